@@ -115,39 +115,144 @@ fn msl_vicar_header_reads_the_same_image() {
     assert_eq!(v.telemetry_pose, p.telemetry_pose);
 }
 
+/// The real M2020 product: `subframe_rect = [1, 1, 1288, 968]`, `scale_factor = 1` and a
+/// 1288 × 968 PNG — a full-resolution tile in the upper-left corner of the sensor, whose model
+/// is the component list unchanged. Checked independently by the service's `camera_vector` (the
+/// image's pointing): it is the carried model's ray through the image centre, and 39° away from
+/// the principal ray that a 4× downsampled full frame would put there.
 #[test]
 fn m2020_json_cahvore_and_its_image() {
     let Some(d) = data() else { return };
-    let p = read_m2020_json(&d.join(format!("{M2020}-metadata.json"))).unwrap();
+    let path = d.join(format!("{M2020}-metadata.json"));
+    let p = read_m2020_json(&path).unwrap();
     assert_eq!(p.id, "NLF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J");
     assert_eq!((p.instrument, p.eye, p.sol, p.site, p.drive), (Instrument::Navcam, Eye::Left, 670, 32, 604));
     assert_eq!((p.raster.width, p.raster.height, p.raster.bits), (1288, 968, 8));
     assert_eq!(p.telemetry_pose, None);
+    assert!(p.notes.is_empty(), "{:?}", p.notes);
     let CameraModel::Cahvore(m) = &p.model_rover else { panic!("{:?}", p.model_rover) };
     assert_eq!(m.kind, CahvoreType::Fisheye);
     assert_eq!(m.c, Vector3::new(0.950849, 0.349753, -1.89429));
-    // The model is given for the full 5152 × 3872 sensor and the image is 4× downsampled: the
-    // principal point lands near the image centre and the field is the Navcam's ~96° × 73°.
-    let ci = p.model_rover.cahv_info().unwrap();
-    assert!((ci.hc - 643.5).abs() < 10.0 && (ci.vc - 483.5).abs() < 10.0, "{ci:?}");
-    let fov = p.model_rover.field_of_view(ImageSize::new(1288, 968)).unwrap();
-    assert!((fov.horizontal_rad.to_degrees() - 96.0).abs() < 3.0, "{fov:?}");
-    assert_eq!(p.notes.len(), 1);
+    // Scale 1 at (1, 1): H and V as listed (A normalised from its six printed digits).
+    assert_eq!((m.h, m.v), (Vector3::new(2041.2, 3032.24, 1457.62), Vector3::new(-71.0941, 9.0217, 3538.0)));
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let cv: Vec<f64> = json["camera_vector"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let cv = Vector3::new(cv[0], cv[1], cv[2]).normalize();
+    // The service's vector is the ray of the model's linear part (CAHV) through the centre.
+    let linear = |m: &CameraModel| CameraModel::Cahv(m.linear_part().unwrap());
+    let centre = Point2::new(643.5, 483.5);
+    let off_deg = cv.angle(&linear(&p.model_rover).unproject(&centre).unwrap().direction).to_degrees();
+    let fisheye_deg = cv.angle(&p.model_rover.unproject(&centre).unwrap().direction).to_degrees();
+    eprintln!("M2020: camera_vector vs the centre ray: {off_deg:.4}° (linear part), {fisheye_deg:.2}° (fisheye model)");
+    assert!(off_deg < 0.05, "{off_deg}°");
+    // What the previous importer did (4× downsampling inferred from the principal point) puts
+    // another ray at the centre: the test tells the two apart.
+    let downsampled = dataset::import::subframe_model(&p.model_rover, [1.0, 1.0], 4.0).unwrap();
+    let wrong = linear(&downsampled).unproject(&centre).unwrap().direction;
+    assert!(cv.angle(&wrong).to_degrees() > 30.0);
+}
+
+/// A synthetic full-resolution CAHVORE (fisheye) model of a 5152 × 3872 sensor, as the service
+/// lists it, and metadata for an image cut from it.
+const FULL_MODEL: &str = "(0.95,0.35,-1.89);(0.824195,0.0290508,0.565575);(2041.2,3032.24,1457.62);(-71.0941,9.0217,3538);(0.824089,0.0304646,0.565654);(0.000001736,0.0501396,-0.0171254);(-0.000000008,0.00000001,-0.000000029);2;0.0";
+
+/// Writes `NAME-metadata.json` with `rect`, `scale` (and `dimension` when given) beside an
+/// 8-bit PNG of `size`, in a fresh directory; returns the JSON's path.
+fn constructed_m2020(name: &str, rect: [f64; 4], scale: f64, size: (usize, usize), dimension: Option<&str>) -> PathBuf {
+    let dir = temp_dir(name);
+    let id = "NLF_0100_0700000000_000ECM_N0010002NCAM00000_01_095J";
+    let img = camera::GrayImage::from_fn(size.0, size.1, |i, j| ((i + 3 * j) % 200) as f32 / 255.0);
+    img.write_png_u8(&dir.join(format!("{id}01.png"))).unwrap();
+    let mut j = serde_json::json!({
+        "sol": 100, "imageid": id, "date_taken_utc": "2021-06-01T12:00:00.000",
+        "subframe_rect": rect, "scale_factor": scale, "instrument": "NAVCAM_LEFT",
+        "mast_az": 10.0, "mast_el": -20.0, "site": 1, "drive": 2,
+        "camera_model_type": "CAHVORE", "camera_model_component_list": FULL_MODEL,
+    });
+    if let Some(d) = dimension {
+        j["dimension"] = serde_json::Value::String(d.to_owned());
+    }
+    let path = dir.join(format!("{id}01-metadata.json"));
+    std::fs::write(&path, j.to_string()).unwrap();
+    path
+}
+
+/// Points seen over the whole sensor (3 to 9 m away, within ~40° of the axis).
+fn scene_points(full: &CameraModel) -> Vec<Vector3<f64>> {
+    let mut pts = Vec::new();
+    for &(x, y) in &[(100.0, 80.0), (2594.0, 1942.0), (5000.0, 3800.0), (1300.0, 3000.0), (4100.0, 500.0)] {
+        let ray = full.unproject(&Point2::new(x, y)).unwrap();
+        for t in [3.0, 9.0] {
+            pts.push(ray.at(t));
+        }
+    }
+    pts
+}
+
+/// Each case of `subframe_rect`/`scale_factor`: the carried model puts every point at
+/// `p' = (p − (x0 − 1) − (s − 1)/2)/s` (and the same for lines), where `p` is where the
+/// full-resolution model puts it. The `(s − 1)/2` follows from the JPL convention (coordinates
+/// of pixel centres, 0 at the centre of the first pixel): an s × s binned pixel `i` averages the
+/// sensor pixels `x0 − 1 + s·i … x0 − 1 + s·i + s − 1`, whose centre is at
+/// `x0 − 1 + s·i + (s − 1)/2`. The expected values are computed from the full model only.
+#[test]
+fn m2020_full_frame_subframe_and_downsampled() {
+    let full = dataset::import::parse_component_list("CAHVORE", FULL_MODEL, "t").unwrap();
+    for (name, rect, s, size) in [
+        ("m20-full", [1.0, 1.0, 5152.0, 3872.0], 1.0, (5152, 3872)),
+        ("m20-tile", [1.0, 1.0, 1288.0, 968.0], 1.0, (1288, 968)),
+        ("m20-sub", [1281.0, 969.0, 1288.0, 968.0], 1.0, (1288, 968)),
+        ("m20-half", [1.0, 1.0, 5152.0, 3872.0], 2.0, (2576, 1936)),
+        ("m20-quarter", [1.0, 1.0, 5152.0, 3872.0], 4.0, (1288, 968)),
+        ("m20-sub-half", [2561.0, 1921.0, 2576.0, 1936.0], 2.0, (1288, 968)),
+        ("m20-eighth-odd", [1.0, 1.0, 5150.0, 3870.0], 8.0, (643, 483)),
+    ] {
+        let path = constructed_m2020(name, rect, s, size, Some(&format!("({},{})", size.0, size.1)));
+        let p = read_m2020_json(&path).unwrap();
+        assert_eq!((p.raster.width, p.raster.height), size, "{name}");
+        assert!(p.notes.is_empty(), "{name}: {:?}", p.notes);
+        for x in scene_points(&full) {
+            let q = full.project(&x).unwrap();
+            let want = Point2::new(
+                (q.x - (rect[0] - 1.0) - (s - 1.0) / 2.0) / s,
+                (q.y - (rect[1] - 1.0) - (s - 1.0) / 2.0) / s,
+            );
+            let got = p.model_rover.project(&x).unwrap();
+            assert!((got - want).norm() < 1e-9, "{name}: {got} vs {want}");
+        }
+        // The pixel-centre convention itself: the centre of binned pixel (i, j) sees what the
+        // full-resolution model sees at sensor (x0 − 1 + s·i + (s − 1)/2, …).
+        for (i, j) in [(0.0, 0.0), (10.0, 7.0), (size.0 as f64 - 1.0, size.1 as f64 - 1.0)] {
+            let sensor = Point2::new(rect[0] - 1.0 + s * i + (s - 1.0) / 2.0, rect[1] - 1.0 + s * j + (s - 1.0) / 2.0);
+            let x = full.unproject(&sensor).unwrap().at(5.0);
+            let got = p.model_rover.project(&x).unwrap();
+            assert!((got - Point2::new(i, j)).norm() < 1e-6, "{name}: pixel ({i}, {j}) → {got}");
+        }
+    }
 }
 
 #[test]
-fn subframe_transform_is_the_pixel_map() {
-    let Some(d) = data() else { return };
-    let p = read_m2020_json(&d.join(format!("{M2020}-metadata.json"))).unwrap();
-    let full = p.model_rover.rescaled(4.0, 4.0);
-    let (first, s) = ([201.0, 101.0], 2.0);
-    let sub = dataset::import::subframe_model(&full, first, s).unwrap();
-    for x in [Vector3::new(5.0, 0.0, 1.0), Vector3::new(3.0, 2.0, 1.5), Vector3::new(4.0, -2.0, 0.5)] {
-        let q = full.project(&x).unwrap();
-        let q2 = sub.project(&x).unwrap();
-        let want =
-            Point2::new((q.x - (first[0] - 1.0) - (s - 1.0) / 2.0) / s, (q.y - (first[1] - 1.0) - (s - 1.0) / 2.0) / s);
-        assert!((q2 - want).norm() < 1e-9, "{q2} vs {want}");
+fn m2020_sizes_that_disagree_are_named() {
+    // A 4× downsampled full frame whose PNG is the full size, a rectangle in downsampled pixels
+    // (what the previous importer guessed at), a non-integer and an excessive scale, a
+    // `dimension` that is not the PNG's.
+    for (name, rect, s, size, dim, keyword) in [
+        ("m20-bad-size", [1.0, 1.0, 5152.0, 3872.0], 4.0, (5152, 3872), None, "subframe_rect"),
+        ("m20-bad-rect", [1.0, 1.0, 1288.0, 968.0], 4.0, (1288, 968), None, "subframe_rect"),
+        ("m20-bad-scale", [1.0, 1.0, 1288.0, 968.0], 1.5, (858, 645), None, "scale_factor"),
+        ("m20-big-scale", [1.0, 1.0, 5152.0, 3872.0], 32.0, (161, 121), None, "scale_factor"),
+        ("m20-bad-dim", [1.0, 1.0, 1288.0, 968.0], 1.0, (1288, 968), Some("(1280,960)"), "dimension"),
+        ("m20-zero-rect", [0.0, 1.0, 1288.0, 968.0], 1.0, (1288, 968), None, "subframe_rect"),
+        ("m20-frac-rect", [1.5, 1.0, 1288.0, 968.0], 1.0, (1288, 968), None, "subframe_rect"),
+    ] {
+        let path = constructed_m2020(name, rect, s, size, dim);
+        match read_m2020_json(&path) {
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(msg.contains(keyword) && msg.contains("-metadata.json"), "{name}: {msg}");
+            }
+            Ok(_) => panic!("{name}: read although {keyword} is wrong"),
+        }
     }
 }
 
@@ -257,8 +362,12 @@ fn other_sample_types_and_pointers_decode_the_same_pixels() {
     let dn: Vec<i16> = p.raster.data.iter().map(|&v| v as i16).collect();
     let pointer = format!("(\"{MSL}.IMG\"\r\n                                     ,25)");
     assert!(text.contains(&pointer));
+    // The rewritten files are not of 2048-byte records: RECORD_TYPE says so.
+    let fixed = "RECORD_TYPE                       = FIXED_LENGTH";
+    assert!(text.contains(fixed));
     let with = |pointer_value: &str, sample_type: &str, bits: u32, extra: &str| {
-        text.replacen(&pointer, pointer_value, 1)
+        text.replacen(fixed, "RECORD_TYPE                       = UNDEFINED", 1)
+            .replacen(&pointer, pointer_value, 1)
             .replacen(
                 "SAMPLE_TYPE                     = MSB_INTEGER",
                 &format!("SAMPLE_TYPE                     = {sample_type}{extra}"),
@@ -333,9 +442,16 @@ fn models_in_the_site_frame_come_back_to_the_rover_frame() {
         let x = Vector3::new(4.0, 1.0, 0.5);
         let e = (q.model_rover.project(&x).unwrap() - p.model_rover.project(&x).unwrap()).norm();
         assert!(e < 1e-6, "{frame}: {e} px");
-        // And a frame the importer does not know is named.
-        let other = label.replacen(&format!("\"{frame}\""), "\"RSM_HEAD_FRAME\"", 1);
-        expect_keyword(read_modified_label(&dir, &other), "REFERENCE_COORD_SYSTEM_NAME");
+        // A frame that no group of the label carries to the rover frame is refused, naming the
+        // file, the keyword and the frame.
+        let other = label.replacen(&format!("\"{frame}\""), "\"PMA_FRAME\"", 1);
+        let msg = read_modified_label(&dir, &other).unwrap_err().to_string();
+        assert!(
+            msg.contains(&format!("{MSL}.LBL"))
+                && msg.contains("GEOMETRIC_CAMERA_MODEL_PARMS.REFERENCE_COORD_SYSTEM_NAME")
+                && msg.contains("PMA_FRAME"),
+            "{msg}"
+        );
     }
 }
 

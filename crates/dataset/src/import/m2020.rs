@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use camera::{Cahv, Cahvor, Cahvore, CameraModel, GrayImage};
+use camera::{Cahv, Cahvor, Cahvore, CameraModel, GrayImage, ImageSize};
 use nalgebra::Vector3;
 use serde_json::Value as Json;
 
@@ -30,34 +30,23 @@ pub fn subframe_model(model: &CameraModel, first: [f64; 2], s: f64) -> Option<Ca
     Some(m)
 }
 
-/// Binning factors a full-frame rectangle may have been given in.
-const BINNING_FACTORS: [f64; 3] = [2.0, 4.0, 8.0];
-/// How closely the model's implied sensor size must match a binned full frame.
-const BINNING_MATCH_TOLERANCE: f64 = 0.05;
+/// How far `camera_vector` (the service's pointing of the image) may be from the ray through the
+/// centre of the image under the carried model before a note says so, degrees. On the test
+/// product the two agree to 0.01°; a wrong subframe or scale moves the ray by tens of degrees.
+const CAMERA_VECTOR_TOLERANCE_DEG: f64 = 0.5;
+/// The largest downsampling factor accepted (the cameras bin by 1, 2, 4 or 8).
+const MAX_SCALE_FACTOR: f64 = 16.0;
 
-/// The downsampling to apply: `scale_factor`, unless the rectangle claims the full frame
-/// (starting at (1, 1)) and the model's principal point says the sensor is 2, 4 or 8 times
-/// that rectangle on both axes — as the service gives for onboard-downsampled Navcam images,
-/// whose `subframe_rect` is in downsampled pixels — in which case that factor times it.
-fn effective_scale(model: &CameraModel, [x0, y0, w, h]: [f64; 4], s: f64) -> (f64, Option<String>) {
-    let Ok(ci) = model.cahv_info() else { return (s, None) };
-    if x0 != 1.0 || y0 != 1.0 {
-        return (s, None);
-    }
-    let fx = (2.0 * ci.hc + 1.0) / (w * s);
-    let fy = (2.0 * ci.vc + 1.0) / (h * s);
-    for f in BINNING_FACTORS {
-        if ((fx - f) / f).abs() < BINNING_MATCH_TOLERANCE && ((fy - f) / f).abs() < BINNING_MATCH_TOLERANCE {
-            let note = format!(
-                "subframe_rect {w}×{h} at scale_factor {s} is {f}× smaller than the sensor the model's principal point ({:.1}, {:.1}) implies: the image is taken as downsampled by {}",
-                ci.hc,
-                ci.vc,
-                f * s
-            );
-            return (f * s, Some(note));
-        }
-    }
-    (s, None)
+/// The angle, degrees, between `camera_vector` and the ray of the carried model's linear part
+/// through the image centre, when the metadata has a usable `camera_vector`.
+fn camera_vector_offset_deg(j: &Json, model: &CameraModel, size: ImageSize) -> Option<f64> {
+    let v: Vec<f64> = j.get("camera_vector")?.as_array()?.iter().filter_map(Json::as_f64).collect();
+    let [x, y, z] = <[f64; 3]>::try_from(v).ok()?;
+    let cv = Vector3::new(x, y, z).try_normalize(1e-9)?;
+    // The service computes it from the model's linear part (CAHV): on the test product the two
+    // agree to 0.01°, while the fisheye ray through the same pixel is 6.6° away.
+    let d = CameraModel::Cahv(model.linear_part().ok()?).unproject(&size.centre()).ok()?.direction;
+    Some(cv.cross(&d).norm().atan2(cv.dot(&d)).to_degrees())
 }
 
 fn field<'a>(j: &'a Json, key: &str, file: &str) -> Result<&'a Json, ImportError> {
@@ -133,11 +122,13 @@ pub fn parse_component_list(kind: &str, list: &str, file: &str) -> Result<Camera
     })
 }
 
-/// The image file a metadata JSON describes: the `link`'s file name, else the JSON's name
-/// without `-metadata.json` (or `.json`), with `.png`, `.PNG`, `.jpg`, beside it.
+/// The PNG a metadata JSON describes: the `link`'s file name, else the JSON's name without
+/// `-metadata.json` (or `.json`) with `.png` or `.PNG`, beside it (JPEG images are not read).
 fn image_path(j: &Json, path: &Path) -> Option<PathBuf> {
     let dir = path.parent().unwrap_or_else(|| Path::new("."));
-    if let Some(name) = j.get("link").and_then(Json::as_str).and_then(|l| l.rsplit('/').next()) {
+    if let Some(name) = j.get("link").and_then(Json::as_str).and_then(|l| l.rsplit('/').next())
+        && name.to_ascii_lowercase().ends_with(".png")
+    {
         let p = dir.join(name);
         if p.is_file() {
             return Some(p);
@@ -145,7 +136,7 @@ fn image_path(j: &Json, path: &Path) -> Option<PathBuf> {
     }
     let name = path.file_name()?.to_string_lossy().into_owned();
     let stem = name.strip_suffix("-metadata.json").or_else(|| name.strip_suffix(".json"))?;
-    ["png", "PNG", "jpg", "JPG"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file())
+    ["png", "PNG"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file())
 }
 
 /// Reads a Mars 2020 raw-image metadata JSON and its image into a [`Product`]: the model is
@@ -181,32 +172,64 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
             )
         })?;
     let s = number(&j, "scale_factor", &file)?;
-    if s < 1.0 {
-        return Err(ImportError::bad(&file, "scale_factor", format!("{s} is below 1")));
+    if !(1.0..=MAX_SCALE_FACTOR).contains(&s) || s.fract() != 0.0 {
+        return Err(ImportError::bad(&file, "scale_factor", format!("{s} is not a whole factor from 1 to 16")));
     }
-    let image =
-        image_path(&j, path).ok_or_else(|| ImportError::bad(&file, "link", "the image is not beside the metadata"))?;
-    let gray = GrayImage::read_png(&image).map_err(|source| ImportError::Camera {
-        file: image.display().to_string(),
-        keyword: "image".into(),
-        source: Box::new(source),
-    })?;
-    let (ew, eh) = ((w / s).round() as usize, (h / s).round() as usize);
-    if (gray.width(), gray.height()) != (ew, eh) {
+    if x0.fract() != 0.0 || y0.fract() != 0.0 || w.fract() != 0.0 || h.fract() != 0.0 {
+        return Err(ImportError::bad(&file, "subframe_rect", format!("{rect:?} is not in whole sensor pixels")));
+    }
+    let image = image_path(&j, path)
+        .ok_or_else(|| ImportError::bad(&file, "link", "the PNG image is not beside the metadata"))?;
+    let header = crate::png::png_header(&image)
+        .map_err(|e| ImportError::bad(&file, "link", format!("{}: {e}", image.display())))?;
+    let (iw, ih) = (header.width, header.height);
+    // The image is the rectangle binned s × s: floor(w/s) × floor(h/s) pixels.
+    let (ew, eh) = ((w / s).floor(), (h / s).floor());
+    if (iw as f64, ih as f64) != (ew, eh) {
         return Err(ImportError::bad(
             &file,
             "subframe_rect",
-            format!(
-                "{w}×{h} at scale {s} gives {ew}×{eh}, but {} is {}×{}",
-                image.display(),
-                gray.width(),
-                gray.height()
-            ),
+            format!("{w}×{h} sensor pixels at scale_factor {s} give {ew}×{eh}, but {} is {iw}×{ih}", image.display()),
         ));
     }
-    let (s, note) = effective_scale(&full, [x0, y0, w, h], s);
+    if let Some(dim) = j.get("dimension").and_then(Json::as_str) {
+        match numbers_in(dim).as_deref() {
+            Some([dw, dh]) if (*dw, *dh) == (iw as f64, ih as f64) => {}
+            _ => {
+                return Err(ImportError::bad(
+                    &file,
+                    "dimension",
+                    format!("{dim:?} is not the size of {} ({iw}×{ih})", image.display()),
+                ));
+            }
+        }
+    }
+    let gray = GrayImage::read_png(&image).map_err(|source| ImportError::Camera {
+        file: image.display().to_string(),
+        keyword: "link".into(),
+        source: Box::new(source),
+    })?;
     let model_rover = subframe_model(&full, [x0, y0], s)
         .ok_or_else(|| ImportError::bad(&file, "camera_model_type", "not a CAHV-family model"))?;
+    let mut notes = Vec::new();
+    if let Some(off) = camera_vector_offset_deg(&j, &model_rover, ImageSize::new(iw, ih))
+        && off > CAMERA_VECTOR_TOLERANCE_DEG
+    {
+        notes.push(format!(
+            "camera_vector is {off:.2}° from the ray through the image centre of the model carried by subframe_rect and scale_factor"
+        ));
+    }
+    let raster = if header.bit_depth > 8 {
+        Raster {
+            width: iw,
+            height: ih,
+            bits: 16,
+            float: false,
+            data: gray.data().iter().map(|v| (v * 65535.0).round()).collect(),
+        }
+    } else {
+        Raster::from_gray_8bit(&gray)
+    };
     let instrument_id = str_field("instrument")?;
     let (instrument, eye) = classify_instrument(&instrument_id, None);
     let start_utc = str_field("date_taken_utc")?;
@@ -240,8 +263,8 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
         telemetry_pose: None,
         site_pose: None,
         mast_az_el_deg: mast,
-        raster: Raster::from_gray_8bit(&gray),
-        notes: note.into_iter().collect(),
+        raster,
+        notes,
     })
 }
 

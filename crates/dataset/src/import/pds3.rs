@@ -106,13 +106,14 @@ pub fn read_pds3_with(path: &Path, pixels: Pixels) -> Result<Product, ImportErro
                 let (data_file, offset) = resolve_pointer(&label, pointer, path, &file)?;
                 layout.offset = offset;
                 let data_bytes;
-                let data: &[u8] = match &data_file {
+                let (data, attached): (&[u8], bool) = match &data_file {
                     Some(p) if !same_file(p, path) => {
                         data_bytes = read(p)?;
-                        &data_bytes
+                        (&data_bytes, false)
                     }
-                    _ => &bytes,
+                    _ => (&bytes, true),
                 };
+                check_records(&label, data.len(), offset, attached, &file)?;
                 decode(data, layout, format, bits, &file, "^IMAGE")?
             }
         }
@@ -184,6 +185,38 @@ fn vicar_from_bytes(bytes: &[u8], file: &str, path: &Path) -> Result<Product, Im
     assemble(&label, file, raster, &stem)
 }
 
+/// The record keywords against the file that holds the image: a file of `FIXED_LENGTH` records
+/// is `FILE_RECORDS × RECORD_BYTES` bytes long, and the image of an attached label starts after
+/// its `LABEL_RECORDS`. (A wrong `RECORD_BYTES` would otherwise move the image silently.)
+fn check_records(label: &Block, data_len: usize, offset: usize, attached: bool, file: &str) -> Result<(), ImportError> {
+    let fixed =
+        label.value("RECORD_TYPE").and_then(Value::as_str).is_some_and(|t| t.eq_ignore_ascii_case("FIXED_LENGTH"));
+    let Some(record_bytes) = label.value("RECORD_BYTES").and_then(count_of).filter(|n| *n > 0) else { return Ok(()) };
+    if fixed && let Some(records) = label.value("FILE_RECORDS").and_then(count_of) {
+        let expected = records.checked_mul(record_bytes);
+        if expected != Some(data_len) {
+            return Err(ImportError::bad(
+                file,
+                "FILE_RECORDS",
+                format!(
+                    "{records} records of RECORD_BYTES = {record_bytes} are not the {data_len} bytes of the data file"
+                ),
+            ));
+        }
+    }
+    if attached && let Some(label_records) = label.value("LABEL_RECORDS").and_then(count_of) {
+        let label_end = label_records.saturating_mul(record_bytes);
+        if offset < label_end {
+            return Err(ImportError::bad(
+                file,
+                "^IMAGE",
+                format!("byte {} is inside the label ({label_records} records of {record_bytes} bytes)", offset + 1),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn same_file(a: &Path, b: &Path) -> bool {
     match (a.canonicalize(), b.canonicalize()) {
         (Ok(x), Ok(y)) => x == y,
@@ -240,6 +273,10 @@ fn resolve_pointer(
         }
     };
     let data_file = |name: &str| -> Result<PathBuf, ImportError> {
+        // PDS3 names a file beside the label: a bare name, never a path.
+        if name.is_empty() || name.contains(['/', '\\']) || name == ".." || name == "." {
+            return Err(ImportError::bad(file, "^IMAGE", format!("{name:?} is not a file name beside the label")));
+        }
         let dir = path.parent().unwrap_or_else(|| Path::new("."));
         let candidates = [name.to_owned(), name.to_ascii_uppercase(), name.to_ascii_lowercase()];
         candidates
@@ -279,8 +316,20 @@ fn vector3(group: &Block, keyword: &str, gname: &str, file: &str) -> Result<Vect
     }
 }
 
-/// The `GEOMETRIC_CAMERA_MODEL` group: the model in its own frame, and that frame's name.
-pub(crate) fn read_model_group(label: &Block, file: &str) -> Result<(CameraModel, String), ImportError> {
+/// The `GEOMETRIC_CAMERA_MODEL` group read: the model in its own frame, that frame, and the
+/// group's name (for errors).
+pub(crate) struct ModelGroup {
+    pub model: CameraModel,
+    pub frame: FrameRef,
+    pub group: String,
+}
+
+/// The component ids each model type's `MODEL_COMPONENT_n` are in, when `MODEL_COMPONENT_ID`
+/// says.
+const COMPONENT_IDS: [&str; 9] = ["C", "A", "H", "V", "O", "R", "E", "T", "P"];
+
+/// The `GEOMETRIC_CAMERA_MODEL` group: the model in its own frame, and that frame.
+pub(crate) fn read_model_group(label: &Block, file: &str) -> Result<ModelGroup, ImportError> {
     let group = label
         .find_block(&|n| n.to_ascii_uppercase().starts_with("GEOMETRIC_CAMERA_MODEL"))
         .ok_or_else(|| ImportError::missing(file, "GEOMETRIC_CAMERA_MODEL"))?;
@@ -306,6 +355,15 @@ pub(crate) fn read_model_group(label: &Block, file: &str) -> Result<(CameraModel
     };
     let camera_err =
         |source| ImportError::Camera { file: file.to_owned(), keyword: g.to_owned(), source: Box::new(source) };
+    let components = match kind.as_str() {
+        "CAHV" => 4,
+        "CAHVOR" => 6,
+        "CAHVORE" => 9,
+        _ => 0,
+    };
+    if components > 0 {
+        check_component_ids(group, g, components, file)?;
+    }
     let model = match kind.as_str() {
         "CAHV" => CameraModel::Cahv(Cahv::new(comp(1)?, comp(2)?, comp(3)?, comp(4)?).map_err(camera_err)?),
         "CAHVOR" => CameraModel::Cahvor(
@@ -328,13 +386,32 @@ pub(crate) fn read_model_group(label: &Block, file: &str) -> Result<(CameraModel
             ));
         }
     };
-    let frame = group
+    let name = group
         .value("REFERENCE_COORD_SYSTEM_NAME")
         .and_then(Value::as_str)
         .ok_or_else(|| ImportError::missing(file, format!("{g}.REFERENCE_COORD_SYSTEM_NAME")))?
         .trim()
         .to_ascii_uppercase();
-    Ok((model, frame))
+    let frame = FrameRef { name, index: frame_index(group.value("REFERENCE_COORD_SYSTEM_INDEX")) };
+    Ok(ModelGroup { model, frame, group: g.to_owned() })
+}
+
+/// Checks `MODEL_COMPONENT_ID`, when given, against the order the model type's components are
+/// read in (`C, A, H, V[, O, R[, E, T, P]]`).
+fn check_component_ids(group: &Block, g: &str, n: usize, file: &str) -> Result<(), ImportError> {
+    let Some(v) = group.value("MODEL_COMPONENT_ID") else { return Ok(()) };
+    let ids: Option<Vec<String>> =
+        v.items().iter().map(|x| x.as_str().map(|s| s.trim().to_ascii_uppercase())).collect();
+    let want = &COMPONENT_IDS[..n];
+    // CAHVORE labels may stop at E (7 ids) or name T and P as well (9).
+    match ids {
+        Some(ids) if ids.len() <= n && ids.len() >= n.min(7) && ids.iter().zip(want).all(|(a, b)| a == b) => Ok(()),
+        _ => Err(ImportError::bad(
+            file,
+            format!("{g}.MODEL_COMPONENT_ID"),
+            format!("{v:?} is not the component order {want:?} this importer reads"),
+        )),
+    }
 }
 
 /// How far a model's unit vector (`A`, `O`) as printed may be from unit length; it is then
@@ -379,20 +456,154 @@ fn pose_of(group: &Block, file: &str) -> Result<PoseRecord, ImportError> {
     Ok(PoseRecord { position_m: [t.x, t.y, t.z], quaternion_wxyz: [w / norm, x / norm, y / norm, z / norm] })
 }
 
-fn group_ref_name(b: &Block) -> Option<String> {
-    b.value("REFERENCE_COORD_SYSTEM_NAME").and_then(Value::as_str).map(|s| s.trim().to_ascii_uppercase())
+fn group_text(b: &Block, keyword: &str) -> Option<String> {
+    b.value(keyword).and_then(Value::as_str).map(|s| s.trim().to_ascii_uppercase())
+}
+
+/// A frame as a label names it: `*_COORD_SYSTEM_NAME` and, when given, `*_COORD_SYSTEM_INDEX`
+/// (the rover motion counter of the frame's instance, or a site number).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct FrameRef {
+    pub name: String,
+    pub index: Option<Vec<f64>>,
+}
+
+impl FrameRef {
+    /// The same frame: the same name and, when both give an index, the same leading entries.
+    fn matches(&self, other: &FrameRef) -> bool {
+        self.name == other.name
+            && match (&self.index, &other.index) {
+                (Some(a), Some(b)) => a.iter().zip(b).all(|(x, y)| x == y),
+                _ => true,
+            }
+    }
+}
+
+fn frame_index(v: Option<&Value>) -> Option<Vec<f64>> {
+    v.and_then(Value::numbers).filter(|n| !n.is_empty())
+}
+
+/// The names of the rover frame the dataset's `model_rover` is in (MSL's navigation frame, MER's
+/// rover frame). MSL's `ROVER_MECH_FRAME` is another frame and is not among them.
+const ROVER_FRAMES: [&str; 2] = ["ROVER_NAV_FRAME", "ROVER_FRAME"];
+
+fn is_rover_frame(name: &str) -> bool {
+    ROVER_FRAMES.contains(&name)
+}
+
+/// A coordinate-system group: the pose of `child` in `reference`, `p_reference = R(q)·p_child +
+/// offset` (JPL: scalar-first quaternion), or why it cannot be read.
+struct FrameLink {
+    child: FrameRef,
+    reference: FrameRef,
+    t_reference_child: Result<Isometry3<f64>, String>,
+}
+
+/// Every group that gives a frame in another (`COORDINATE_SYSTEM_NAME`,
+/// `REFERENCE_COORD_SYSTEM_NAME`, `ORIGIN_OFFSET_VECTOR`, `ORIGIN_ROTATION_QUATERNION`): MSL's
+/// `ROVER_COORD_SYSTEM_PARMS`, `RSM_COORD_SYSTEM_PARMS`, MER's `ROVER_COORDINATE_SYSTEM`,
+/// `PMA_COORDINATE_SYSTEM`, …; plus the local-level frame (the site's axes at the rover's origin)
+/// from the rover's site pose.
+fn frame_links(label: &Block, rover: Option<&RoverPose>, file: &str) -> Vec<FrameLink> {
+    let mut blocks = Vec::new();
+    label.find_blocks(&|_| true, &mut blocks);
+    let mut links: Vec<FrameLink> = blocks
+        .into_iter()
+        .filter_map(|b| {
+            let child = group_text(b, "COORDINATE_SYSTEM_NAME")?;
+            let reference = group_text(b, "REFERENCE_COORD_SYSTEM_NAME")?;
+            b.value("ORIGIN_OFFSET_VECTOR")?;
+            Some(FrameLink {
+                child: FrameRef { name: child, index: frame_index(b.value("COORDINATE_SYSTEM_INDEX")) },
+                reference: FrameRef { name: reference, index: frame_index(b.value("REFERENCE_COORD_SYSTEM_INDEX")) },
+                t_reference_child: pose_of(b, file).map(|p| p.to_isometry()).map_err(|e| e.to_string()),
+            })
+        })
+        .collect();
+    if let Some(r) = rover {
+        let t = r.pose.to_isometry();
+        links.push(FrameLink {
+            child: r.frame.clone(),
+            reference: FrameRef { name: "LOCAL_LEVEL_FRAME".into(), index: r.frame.index.clone() },
+            t_reference_child: Ok(Isometry3::from_parts(Translation3::identity(), t.rotation)),
+        });
+        if !links.iter().any(|l| l.child.matches(&r.frame) && l.reference.name == "SITE_FRAME") {
+            links.push(FrameLink { child: r.frame.clone(), reference: r.site.clone(), t_reference_child: Ok(t) });
+        }
+    }
+    links
+}
+
+/// How many coordinate-system groups a model's frame may be carried through to the rover frame.
+const MAX_FRAME_HOPS: usize = 6;
+
+/// `t_rover_frame`: the pose of `frame` in the rover frame, through the label's coordinate-system
+/// groups (each used forwards or inverted); `Ok(None)` when no chain of groups reaches the rover
+/// frame; an error when a group on the chain cannot be read.
+fn t_rover_of(frame: &FrameRef, links: &[FrameLink]) -> Result<Option<Isometry3<f64>>, String> {
+    // Breadth-first from the model's frame; each entry holds t_start_here.
+    let mut frontier: Vec<(FrameRef, Isometry3<f64>)> = vec![(frame.clone(), Isometry3::identity())];
+    let mut seen: Vec<FrameRef> = vec![frame.clone()];
+    for _ in 0..=MAX_FRAME_HOPS {
+        let mut next = Vec::new();
+        for (here, t_start_here) in frontier {
+            if is_rover_frame(&here.name) {
+                // t_rover_start = (t_start_rover)⁻¹.
+                return Ok(Some(t_start_here.inverse()));
+            }
+            for l in links {
+                let step = if l.child.matches(&here) {
+                    // here = child: t_here_reference = t_reference_child⁻¹.
+                    Some((l.reference.clone(), true))
+                } else if l.reference.matches(&here) {
+                    Some((l.child.clone(), false))
+                } else {
+                    None
+                };
+                let Some((there, invert)) = step else { continue };
+                if seen.iter().any(|f| f.matches(&there) && f.index == there.index) {
+                    continue;
+                }
+                let t = l.t_reference_child.clone()?;
+                let t_here_there = if invert { t.inverse() } else { t };
+                seen.push(there.clone());
+                next.push((there, t_start_here * t_here_there));
+            }
+        }
+        if next.is_empty() {
+            break;
+        }
+        frontier = next;
+    }
+    Ok(None)
+}
+
+/// The rover's onboard pose in the site frame: the group, its frame and its site.
+struct RoverPose {
+    pose: PoseRecord,
+    frame: FrameRef,
+    site: FrameRef,
 }
 
 /// The rover's onboard pose in the site frame (`ROVER_COORDINATE_SYSTEM` /
-/// `ROVER_COORD_SYSTEM_PARMS`), if the label has it.
-fn rover_pose(label: &Block, file: &str) -> Result<Option<PoseRecord>, ImportError> {
+/// `ROVER_COORD_SYSTEM_PARMS` whose reference is `SITE_FRAME`, or not named), if the label has
+/// it. A group that gives another frame (`ROVER_MECH_FRAME`) or another reference is not it.
+fn rover_pose(label: &Block, file: &str) -> Result<Option<RoverPose>, ImportError> {
     let mut groups = Vec::new();
     label.find_blocks(&|n| n.to_ascii_uppercase().starts_with("ROVER_COORD"), &mut groups);
-    let chosen = groups.iter().find(|b| group_ref_name(b).is_none_or(|n| n == "SITE_FRAME"));
-    match chosen {
-        Some(b) => pose_of(b, file).map(Some),
-        None => Ok(None),
-    }
+    let chosen = groups.iter().find(|b| {
+        group_text(b, "REFERENCE_COORD_SYSTEM_NAME").is_none_or(|n| n == "SITE_FRAME")
+            && group_text(b, "COORDINATE_SYSTEM_NAME").is_none_or(|n| is_rover_frame(&n))
+    });
+    let Some(b) = chosen else { return Ok(None) };
+    Ok(Some(RoverPose {
+        pose: pose_of(b, file)?,
+        frame: FrameRef {
+            name: group_text(b, "COORDINATE_SYSTEM_NAME").unwrap_or_else(|| ROVER_FRAMES[0].to_owned()),
+            index: frame_index(b.value("COORDINATE_SYSTEM_INDEX")),
+        },
+        site: FrameRef { name: "SITE_FRAME".into(), index: frame_index(b.value("REFERENCE_COORD_SYSTEM_INDEX")) },
+    }))
 }
 
 /// The site's pose in its reference site (`SITE_COORDINATE_SYSTEM`), with that site's index.
@@ -416,33 +627,39 @@ fn mission_of(host: &str) -> String {
     }
 }
 
-/// Carries a model given in `frame` into the rover frame, with the rover's site pose.
-pub(crate) fn to_rover_frame(
-    model: CameraModel,
-    frame: &str,
-    pose: Option<&PoseRecord>,
+/// Carries a model given in `mg.frame` into the rover frame, through the label's
+/// coordinate-system groups (see [`t_rover_of`]).
+fn to_rover_frame(
+    mg: &ModelGroup,
+    label: &Block,
+    rover: Option<&RoverPose>,
     file: &str,
-    keyword: &str,
 ) -> Result<CameraModel, ImportError> {
-    match frame {
-        "ROVER_NAV_FRAME" | "ROVER_FRAME" => Ok(model),
-        "SITE_FRAME" | "LOCAL_LEVEL_FRAME" => {
-            let pose = pose.ok_or_else(|| {
-                ImportError::missing(file, "ROVER_COORDINATE_SYSTEM (needed for a model in ".to_owned() + frame + ")")
-            })?;
-            let t_site_rover = pose.to_isometry();
-            let t = if frame == "SITE_FRAME" {
-                t_site_rover
-            } else {
-                // The local-level frame is the site's axes at the rover's origin.
-                Isometry3::from_parts(Translation3::identity(), t_site_rover.rotation)
-            };
-            Ok(model.transformed(&t.inverse()))
-        }
-        other => Err(ImportError::bad(
+    let keyword = format!("{}.REFERENCE_COORD_SYSTEM_NAME", mg.group);
+    if is_rover_frame(&mg.frame.name) {
+        return Ok(mg.model);
+    }
+    let links = frame_links(label, rover, file);
+    match t_rover_of(&mg.frame, &links) {
+        Ok(Some(t_rover_frame)) => Ok(mg.model.transformed(&t_rover_frame)),
+        Ok(None) => Err(ImportError::bad(
             file,
             keyword,
-            format!("models in {other} are not supported (ROVER_NAV_FRAME, SITE_FRAME, LOCAL_LEVEL_FRAME)"),
+            format!(
+                "the model is in {}, and no coordinate-system group of the label (COORDINATE_SYSTEM_NAME, \
+                 ORIGIN_OFFSET_VECTOR, ORIGIN_ROTATION_QUATERNION, REFERENCE_COORD_SYSTEM_NAME) carries that frame \
+                 to the rover frame ({})",
+                mg.frame.name,
+                ROVER_FRAMES.join(" or ")
+            ),
+        )),
+        Err(why) => Err(ImportError::bad(
+            file,
+            keyword,
+            format!(
+                "the model is in {}, and a group needed to carry it to the rover frame is bad: {why}",
+                mg.frame.name
+            ),
         )),
     }
 }
@@ -483,15 +700,11 @@ fn assemble(label: &Block, file: &str, raster: Raster, stem: &str) -> Result<Pro
             ));
         }
     };
-    let telemetry_pose = rover_pose(label, file)?;
-    let (model, model_frame) = read_model_group(label, file)?;
-    let model_rover = to_rover_frame(
-        model,
-        &model_frame,
-        telemetry_pose.as_ref(),
-        file,
-        "GEOMETRIC_CAMERA_MODEL.REFERENCE_COORD_SYSTEM_NAME",
-    )?;
+    let rover = rover_pose(label, file)?;
+    let mg = read_model_group(label, file)?;
+    let model_rover = to_rover_frame(&mg, label, rover.as_ref(), file)?;
+    let model_frame = mg.frame.name.clone();
+    let telemetry_pose = rover.map(|r| r.pose);
     let mast_az_el_deg =
         label.find_block(&|n| n.to_ascii_uppercase().starts_with("ROVER_DERIVED_GEOMETRY")).and_then(|g| {
             let az = g.value("INSTRUMENT_AZIMUTH")?.as_f64()?;
