@@ -622,3 +622,245 @@ proptest! {
         let _ = read_modified_label(&dir, &String::from_utf8_lossy(&bytes));
     }
 }
+
+/// `ORIGIN_ROTATION_QUATERNION` is scalar first and rotates the child frame into the reference
+/// frame (`p_reference = R(q)·p_child + offset`): checked on the real label against what the label
+/// itself says elsewhere, so that the convention is not the test's own assumption.
+#[test]
+fn quaternion_convention_from_the_labels_own_geometry() {
+    let Some(d) = data() else { return };
+    let text = label_text(&d);
+    let label = parse_label(&text, "t").unwrap();
+    let p = read_pds3(&d.join(format!("{MSL}.LBL"))).unwrap();
+    let az_el = |v: &Vector3<f64>| {
+        let v = v.normalize();
+        (v.y.atan2(v.x).to_degrees().rem_euclid(360.0), (-v.z).asin().to_degrees())
+    };
+    let derived = |group: &str| {
+        let g = label.find_block(&|n| n == group).unwrap();
+        (
+            g.value("INSTRUMENT_AZIMUTH").unwrap().as_f64().unwrap(),
+            g.value("INSTRUMENT_ELEVATION").unwrap().as_f64().unwrap(),
+        )
+    };
+    let a_rover = p.model_rover.linear_part().unwrap().a;
+    // The label's instrument pointing in the rover frame is within 0.3° of the model's axis ...
+    let (az_r, el_r) = az_el(&a_rover);
+    let (laz_r, lel_r) = derived("ROVER_DERIVED_GEOMETRY_PARMS");
+    assert!((az_r - laz_r).abs() < 0.3 && (el_r - lel_r).abs() < 0.3, "{az_r} {el_r} vs {laz_r} {lel_r}");
+    // ... and the axis carried into the site frame by the telemetry pose lands within 0.5° of the
+    // label's site-frame pointing; the other reading of the quaternion (its conjugate) misses by 50°.
+    let t_site_rover = p.telemetry_pose.unwrap().to_isometry();
+    let (az_s, el_s) = az_el(&(t_site_rover.rotation * a_rover));
+    let (laz_s, lel_s) = derived("SITE_DERIVED_GEOMETRY_PARMS");
+    eprintln!("site pointing: {az_s:.3}°, {el_s:.3}° from the pose; {laz_s}°, {lel_s}° in the label");
+    assert!((az_s - laz_s).abs() < 0.5 && (el_s - lel_s).abs() < 0.5);
+    let (az_wrong, _) = az_el(&(t_site_rover.rotation.inverse() * a_rover));
+    assert!((az_wrong - laz_s).abs() > 20.0);
+    // The RSM head frame (RSM_COORD_SYSTEM_PARMS, in ROVER_NAV_FRAME) read the same way puts the
+    // right Navcam on the head's +Y side at half the 42.4 cm stereo baseline, looking along +X.
+    let g = label.find_block(&|n| n == "RSM_COORD_SYSTEM_PARMS").unwrap();
+    let t_rover_head = pose_of_group(g);
+    let c_head = t_rover_head.inverse() * nalgebra::Point3::from(p.model_rover.centre());
+    let a_head = t_rover_head.rotation.inverse() * a_rover;
+    eprintln!("right Navcam in RSM_HEAD_FRAME: C = {c_head:?}, A = {a_head:?}");
+    assert!((c_head.y - 0.212).abs() < 0.01, "{c_head:?}");
+    assert!(a_head.angle(&Vector3::x()).to_degrees() < 0.5, "{a_head:?}");
+}
+
+/// `p_reference = R(q)·p_child + offset` of a coordinate-system group, written out in the test.
+fn pose_of_group(g: &dataset::import::pvl::Block) -> nalgebra::Isometry3<f64> {
+    let o = g.value("ORIGIN_OFFSET_VECTOR").unwrap().numbers().unwrap();
+    let q = g.value("ORIGIN_ROTATION_QUATERNION").unwrap().numbers().unwrap();
+    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+    nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(o[0], o[1], o[2]), r)
+}
+
+/// The label with its camera model replaced by `model` in `frame`.
+fn with_model(text: &str, model: &CameraModel, frame: &str) -> String {
+    let CameraModel::Cahvor(m) = model else { panic!("{model:?}") };
+    let mut label = text.to_owned();
+    for (k, v) in [m.c, m.a, m.h, m.v, m.o, m.r].iter().enumerate() {
+        let key = format!("MODEL_COMPONENT_{}", k + 1);
+        let start = label.find(&key).unwrap();
+        let end = start + label[start..].find('\n').unwrap();
+        label.replace_range(start..end, &format!("{key} = ({:e}, {:e}, {:e})\r", v.x, v.y, v.z));
+    }
+    let named = "REFERENCE_COORD_SYSTEM_NAME     = \"ROVER_NAV_FRAME\"";
+    assert!(label.contains(named));
+    label.replacen(named, &format!("REFERENCE_COORD_SYSTEM_NAME     = \"{frame}\""), 1)
+}
+
+/// Models in the mast-head frames come back to the rover frame through the label's group for
+/// that frame (MSL's `RSM_COORD_SYSTEM_PARMS`; a MER-style `PMA_COORDINATE_SYSTEM` with unquoted
+/// symbols), and through a site frame one site back.
+#[test]
+fn models_in_mast_head_frames_come_back_to_the_rover_frame() {
+    let Some(d) = data() else { return };
+    let text = label_text(&d);
+    let label = parse_label(&text, "t").unwrap();
+    let p = read_pds3(&d.join(format!("{MSL}.LBL"))).unwrap();
+    let dir = temp_dir("head-frames");
+    let x = [Vector3::new(4.0, 1.0, 0.5), Vector3::new(3.0, -2.0, 1.5)];
+    let same = |q: &Product, what: &str| {
+        for x in &x {
+            let e = (q.model_rover.project(x).unwrap() - p.model_rover.project(x).unwrap()).norm();
+            assert!(e < 1e-6, "{what}: {e} px");
+        }
+    };
+    // RSM_HEAD_FRAME.
+    let t_rover_head = pose_of_group(label.find_block(&|n| n == "RSM_COORD_SYSTEM_PARMS").unwrap());
+    let head = p.model_rover.transformed(&t_rover_head.inverse());
+    let q = read_modified_label(&dir, &with_model(&text, &head, "RSM_HEAD_FRAME")).unwrap();
+    assert_eq!(q.model_frame, "RSM_HEAD_FRAME");
+    same(&q, "RSM_HEAD_FRAME");
+    // PMA_FRAME, with a MER-style group added to the label.
+    let (qw, qx, qy, qz) = (0.9f64, 0.1f64, -0.3f64, 0.2f64);
+    let n = (qw * qw + qx * qx + qy * qy + qz * qz).sqrt();
+    let group = format!(
+        "GROUP = PMA_COORDINATE_SYSTEM\r\n  COORDINATE_SYSTEM_NAME = PMA_FRAME\r\n  ORIGIN_OFFSET_VECTOR = (0.458, 0.028, -1.097)\r\n  ORIGIN_ROTATION_QUATERNION = ({}, {}, {}, {})\r\n  REFERENCE_COORD_SYSTEM_NAME = ROVER_NAV_FRAME\r\nEND_GROUP = PMA_COORDINATE_SYSTEM\r\n",
+        qw / n,
+        qx / n,
+        qy / n,
+        qz / n
+    );
+    let with_group = text.replacen(
+        "OBJECT                            = IMAGE\r\n",
+        &format!("{group}OBJECT                            = IMAGE\r\n"),
+        1,
+    );
+    assert_ne!(with_group, text);
+    let pma_label = parse_label(&with_group, "t").unwrap();
+    let t_rover_pma = pose_of_group(pma_label.find_block(&|n| n == "PMA_COORDINATE_SYSTEM").unwrap());
+    let pma = p.model_rover.transformed(&t_rover_pma.inverse());
+    let q = read_modified_label(&dir, &with_model(&with_group, &pma, "PMA_FRAME")).unwrap();
+    same(&q, "PMA_FRAME");
+    // Without that group the same label is refused, naming the file, the keyword and the frame.
+    let msg = read_modified_label(&dir, &with_model(&text, &pma, "PMA_FRAME")).unwrap_err().to_string();
+    assert!(
+        msg.contains(&format!("{MSL}.LBL")) && msg.contains("REFERENCE_COORD_SYSTEM_NAME") && msg.contains("PMA_FRAME"),
+        "{msg}"
+    );
+    // SITE_FRAME of site 92: through SITE_COORD_SYSTEM_PARMS (site 93 in site 92) and the rover pose.
+    let t_92_93 = pose_of_group(label.find_block(&|n| n == "SITE_COORD_SYSTEM_PARMS").unwrap());
+    let t_92_rover = t_92_93 * p.telemetry_pose.unwrap().to_isometry();
+    let in_92 = with_model(&text, &p.model_rover.transformed(&t_92_rover), "SITE_FRAME").replacen(
+        "REFERENCE_COORD_SYSTEM_INDEX    = (93,3408,58,356,0,0,1450,96,12,0)",
+        "REFERENCE_COORD_SYSTEM_INDEX    = 92",
+        1,
+    );
+    same(&read_modified_label(&dir, &in_92).unwrap(), "SITE_FRAME 92");
+    // A bad group on the way is named.
+    let bad = with_model(&text, &head, "RSM_HEAD_FRAME").replacen(
+        "(0.898959,-0.0519561,-0.419437,-0.115093)",
+        "(0.898959,NaN,-0.419437,-0.115093)",
+        1,
+    );
+    let msg = read_modified_label(&dir, &bad).unwrap_err().to_string();
+    assert!(msg.contains("RSM_COORD_SYSTEM_PARMS.ORIGIN_ROTATION_QUATERNION"), "{msg}");
+}
+
+/// Malformed numbers, record sizes and data files: each an error naming the file and the keyword,
+/// none a panic, none a huge allocation.
+#[test]
+fn malformed_sizes_and_numbers_name_the_keyword() {
+    let Some(d) = data() else { return };
+    let text = label_text(&d);
+    let dir = temp_dir("malformed-sizes");
+    let lbl = format!("{MSL}.LBL");
+    let expect = |t: &str, keyword: &str| {
+        assert_ne!(t, text, "{keyword}: the edit did not apply");
+        let msg = match read_modified_label(&dir, t) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("read although {keyword} is broken"),
+        };
+        assert!(msg.contains(keyword) && msg.contains(&lbl), "{msg:?} does not name {keyword} and the file");
+    };
+    // Sets keyword `k` (the first after the IMAGE object begins, for the IMAGE keywords).
+    let field = |k: &str, v: &str| {
+        let from = if ["LINES", "LINE_SAMPLES", "BANDS", "BAND_STORAGE_TYPE"].contains(&k.trim()) {
+            text.find("OBJECT                            = IMAGE\r").unwrap()
+        } else {
+            0
+        };
+        let start = from + text[from..].find(k).unwrap();
+        let eq = start + text[start..].find('=').unwrap();
+        let end = eq + text[eq..].find('\r').unwrap();
+        format!("{}= {v}{}", &text[..eq], &text[end..])
+    };
+    expect(&text.replacen("(622.104,1100.34,388.488)", "(NaN,1100.34,388.488)", 1), "MODEL_COMPONENT_3");
+    expect(&text.replacen("(0.618021,-0.158337,0.77004)", "(0.618021,inf,0.77004)", 1), "MODEL_COMPONENT_2");
+    expect(&text.replacen("(151.271,-156.017,22.3253)", "(151.271,NaN,22.3253)", 1), "ORIGIN_OFFSET_VECTOR");
+    expect(
+        &text.replacen("(0.253056,-0.103284,-0.00171674,0.961921)", "(0.253056,-0.103284,NaN,0.961921)", 1),
+        "ORIGIN_ROTATION_QUATERNION",
+    );
+    expect(
+        &text.replacen("(\"C\",\"A\",\"H\",\"V\",\"O\",\"R\")", "(\"C\",\"A\",\"V\",\"H\",\"O\",\"R\")", 1),
+        "MODEL_COMPONENT_ID",
+    );
+    for v in ["-5", "2.5", "\"many\"", "1e300"] {
+        expect(&field("LINES ", v), "IMAGE.LINES");
+    }
+    // Sizes whose product overflows, or asks for 10^14 samples: refused before any allocation.
+    expect(
+        &field("LINES ", "100000000000000").replacen(
+            "LINE_SAMPLES                    = 1024",
+            "LINE_SAMPLES                    = 100000000000000",
+            1,
+        ),
+        "^IMAGE",
+    );
+    expect(&field("LINES ", "1000000"), "^IMAGE");
+    expect(&field("RECORD_BYTES", "1024"), "FILE_RECORDS");
+    expect(&field("RECORD_BYTES", "0"), "RECORD_BYTES");
+    expect(&field("FILE_RECORDS", "1047"), "FILE_RECORDS");
+    expect(
+        &text.replacen(
+            &format!("\"{MSL}.IMG\"\r\n                                     ,25)"),
+            "\"../x/NOPE.IMG\", 25)",
+            1,
+        ),
+        "^IMAGE",
+    );
+    expect(&text.replacen(",25)", ",0)", 1), "^IMAGE");
+    expect(&text.replacen(",25)", ",\"x\")", 1), "^IMAGE");
+    expect(
+        &field("BAND_STORAGE_TYPE", "LINE_INTERLEAVED").replacen(
+            "BANDS                           = 1",
+            "BANDS                           = 3",
+            1,
+        ),
+        "BAND_STORAGE_TYPE",
+    );
+
+    // The image file shorter than the label says: with fixed-length records, FILE_RECORDS is
+    // named; without, the image runs past the end.
+    let short = temp_dir("short-img");
+    let bytes = std::fs::read(d.join(format!("{MSL}.IMG"))).unwrap();
+    std::fs::write(short.join(format!("{MSL}.IMG")), &bytes[..bytes.len() - 5000]).unwrap();
+    std::fs::write(short.join(&lbl), &text).unwrap();
+    let msg = read_pds3(&short.join(&lbl)).unwrap_err().to_string();
+    assert!(msg.contains("FILE_RECORDS"), "{msg}");
+    std::fs::write(short.join(&lbl), text.replacen("= FIXED_LENGTH", "= UNDEFINED", 1)).unwrap();
+    let msg = read_pds3(&short.join(&lbl)).unwrap_err().to_string();
+    assert!(msg.contains("^IMAGE") && msg.contains("past the end"), "{msg}");
+    // The attached label's pointer into its own label records.
+    let attached = String::from_utf8_lossy(&bytes[..30 * 2048]).into_owned();
+    let at = attached.find("^IMAGE                       = 25").unwrap() + "^IMAGE                       = ".len();
+    let mut bad = bytes.clone();
+    bad[at..at + 2].copy_from_slice(b"03");
+    std::fs::write(short.join("ATTACHED.IMG"), &bad).unwrap();
+    let msg = read_pds3(&short.join("ATTACHED.IMG")).unwrap_err().to_string();
+    assert!(msg.contains("^IMAGE") && msg.contains("inside the label"), "{msg}");
+    // VICAR: a label size past the end of the file, and a line count past the data.
+    let vic = short.join("X.VIC");
+    std::fs::write(&vic, b"LBLSIZE=999999  FORMAT='HALF' NL=2 NS=2").unwrap();
+    assert!(read_vicar(&vic).unwrap_err().to_string().contains("LBLSIZE"));
+    let mut v = bytes[15 * 2048..].to_vec();
+    let nl = String::from_utf8_lossy(&v[..200]).find("NL=1024").unwrap();
+    v[nl..nl + 7].copy_from_slice(b"NL=9999");
+    std::fs::write(&vic, &v).unwrap();
+    let msg = read_vicar(&vic).unwrap_err().to_string();
+    assert!(msg.contains("X.VIC") && msg.contains("past the end"), "{msg}");
+}
