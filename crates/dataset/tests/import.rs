@@ -864,3 +864,230 @@ fn malformed_sizes_and_numbers_name_the_keyword() {
     let msg = read_vicar(&vic).unwrap_err().to_string();
     assert!(msg.contains("X.VIC") && msg.contains("past the end"), "{msg}");
 }
+
+/// A product with only what pairing looks at.
+fn bare_product(id: &str, mission: &str, instrument: Instrument, eye: Eye, tdb_s: f64) -> Product {
+    let model = CameraModel::Cahv(
+        camera::Cahv::new(
+            Vector3::zeros(),
+            Vector3::x(),
+            Vector3::new(512.0, 1000.0, 0.0),
+            Vector3::new(512.0, 0.0, 1000.0),
+        )
+        .unwrap(),
+    );
+    Product {
+        id: id.to_owned(),
+        source: format!("{id}.LBL"),
+        mission: mission.to_owned(),
+        instrument_id: String::new(),
+        instrument,
+        eye,
+        model_rover: model,
+        model_frame: "ROVER_NAV_FRAME".into(),
+        sol: 1,
+        start_utc: String::new(),
+        tdb_s,
+        sclk: None,
+        site: 1,
+        drive: 0,
+        telemetry_pose: None,
+        site_pose: None,
+        mast_az_el_deg: None,
+        raster: dataset::import::Raster { width: 1, height: 1, bits: 8, float: false, data: vec![0.0] },
+        notes: Vec::new(),
+    }
+}
+
+/// Stereo partners by the id patterns of the three missions: left/right of the same sequence and
+/// time pair; another clock, sequence, filter, camera or eye does not; a right is used once.
+#[test]
+fn stereo_partners_for_mer_msl_and_m2020_ids() {
+    use Eye::{Left, Mono, Right};
+    use Instrument::{FrontHazcam, Navcam, Pancam};
+    let t = 7.0e8;
+    let cases: Vec<(&str, Vec<Product>, Vec<(usize, usize)>)> = vec![
+        (
+            "MSL Navcam",
+            vec![
+                bare_product("NRB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Right, t),
+                bare_product("NLB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Left, t + 0.2),
+                // Another clock (the next image of the sequence), and a left with no partner.
+                bare_product("NLB_701384500RAD_F0933408NCAM00200M1", "MSL", Navcam, Left, t + 6.0),
+            ],
+            vec![(1, 0)],
+        ),
+        (
+            "M2020 Navcam",
+            vec![
+                bare_product("NLF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J", "M2020", Navcam, Left, t),
+                bare_product("NRF_0670_0726421423_362ECM_N0320604NCAM08112_01_095J", "M2020", Navcam, Right, t),
+                bare_product("NRF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J", "M2020", Navcam, Right, t),
+            ],
+            vec![(0, 2)],
+        ),
+        (
+            "MER Navcam and Hazcam",
+            vec![
+                bare_product("1N128285082EFF0506P1545L0M1", "MER-A", Navcam, Left, t),
+                bare_product("1N128285082EFF0506P1545R0M1", "MER-A", Navcam, Right, t),
+                bare_product("1F128285082EFF0506P1545R0M1", "MER-A", FrontHazcam, Right, t),
+                bare_product("1F128285082EFF0506P1545L0M1", "MER-A", FrontHazcam, Left, t),
+            ],
+            vec![(0, 1), (3, 2)],
+        ),
+        (
+            "MER Pancam filters",
+            vec![
+                bare_product("1P128287577EFF0506P2583L2M1", "MER-A", Pancam, Left, t),
+                bare_product("1P128287577EFF0506P2583R7M1", "MER-A", Pancam, Right, t),
+                bare_product("1P128287577EFF0506P2583R2M1", "MER-A", Pancam, Right, t),
+            ],
+            vec![(0, 2)],
+        ),
+        (
+            "times, eyes and missions",
+            vec![
+                bare_product("NLB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Left, t),
+                bare_product("NRB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Right, t + 1.5),
+                bare_product("NRB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Mono, t),
+                bare_product("NRB_701384494RAD_F0933408NCAM00200M1", "M2020", Navcam, Right, t),
+            ],
+            vec![],
+        ),
+        (
+            "one right for two lefts",
+            vec![
+                bare_product("NLB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Left, t),
+                bare_product("NLB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Left, t),
+                bare_product("NRB_701384494RAD_F0933408NCAM00200M1", "MSL", Navcam, Right, t),
+            ],
+            vec![(0, 2)],
+        ),
+    ];
+    for (name, products, want) in cases {
+        assert_eq!(stereo_pairs(&products), want, "{name}");
+    }
+}
+
+mod pvl_round_trip {
+    //! Labels generated from a random tree, written as PDS3 writes them (with comments, CR/LF,
+    //! folded strings, units, nesting and binary data after `END`), must parse back to the same
+    //! tree: a property that fails on any parser bug that changes what a valid label means.
+    use dataset::import::pvl::{Block, Item, Value, parse_label};
+    use proptest::prelude::*;
+
+    fn keyword() -> impl Strategy<Value = String> {
+        ("(MSL:)?[A-Z][A-Z0-9_]{0,12}", any::<bool>())
+            .prop_filter("not a statement word", |(k, _)| {
+                let bare = k.trim_start_matches("MSL:");
+                !matches!(
+                    bare,
+                    "END" | "END_GROUP" | "END_OBJECT" | "GROUP" | "OBJECT" | "BEGIN_GROUP" | "BEGIN_OBJECT"
+                )
+            })
+            .prop_map(|(k, lower)| if lower { k.to_ascii_lowercase() } else { k })
+    }
+
+    fn symbol() -> impl Strategy<Value = String> {
+        "[A-Z][A-Z0-9_.:-]{0,10}".prop_filter("not a number", |s| s.parse::<f64>().is_err())
+    }
+
+    /// A value and how it is written.
+    fn value() -> impl Strategy<Value = (Value, String)> {
+        let number = (any::<f64>().prop_filter("finite", |x| x.is_finite()), proptest::option::of("[a-zA-Z*/.]{1,6}"))
+            .prop_map(|(x, unit)| {
+                let text = match &unit {
+                    Some(u) => format!("{x:?} <{u}>"),
+                    None => format!("{x:?}"),
+                };
+                (Value::Number { value: x, unit }, text)
+            });
+        let text = proptest::collection::vec(("[a-z0-9.,=()/]{1,8}", "[ \n\t]{1,3}"), 0..5).prop_map(|words| {
+            let value = words.iter().map(|(w, _)| w.as_str()).collect::<Vec<_>>().join(" ");
+            let written: String = words.iter().map(|(w, sep)| format!("{w}{sep}")).collect();
+            (Value::Text(value), format!("\"{written}\""))
+        });
+        let sym = symbol().prop_map(|s| (Value::Symbol(s.clone()), s));
+        let literal = "[a-zA-Z0-9 _]{0,10}".prop_map(|s| (Value::Symbol(s.clone()), format!("'{s}'")));
+        let leaf = prop_oneof![number, text, sym, literal];
+        leaf.prop_recursive(3, 24, 5, |inner| {
+            (proptest::collection::vec(inner, 1..5), any::<bool>(), "[ \n]{0,2}").prop_map(|(items, set, pad)| {
+                let (open, close) = if set { ('{', '}') } else { ('(', ')') };
+                let written: Vec<String> = items.iter().map(|(_, t)| t.clone()).collect();
+                let text = format!("{open}{pad}{}{pad}{close}", written.join(&format!(",{pad}")));
+                (Value::List(items.into_iter().map(|(v, _)| v).collect()), text)
+            })
+        })
+    }
+
+    /// A block's entries and how they are written.
+    fn entries(depth: u32) -> BoxedStrategy<(Vec<(String, Item)>, String)> {
+        let statement = (keyword(), value(), proptest::option::of("[a-z ]{0,12}"), any::<bool>())
+            .prop_map(|(k, (v, text), comment, crlf)| {
+                let eol = if crlf { "\r\n" } else { "\n" };
+                let c = comment.map(|c| format!("/* {c} */{eol}")).unwrap_or_default();
+                (vec![(k.clone(), Item::Value(v))], format!("{c}{k} = {text}{eol}"))
+            })
+            .boxed();
+        let one = if depth == 0 {
+            statement
+        } else {
+            let block = (symbol(), any::<bool>(), any::<bool>(), entries(depth - 1))
+                .prop_map(|(name, is_group, named_end, (inner, text))| {
+                    let (open, close) = if is_group { ("GROUP", "END_GROUP") } else { ("OBJECT", "END_OBJECT") };
+                    let end = if named_end { format!("{close} = {name}") } else { close.to_owned() };
+                    let b = Block { name: name.clone(), entries: inner };
+                    let item = if is_group { Item::Group(b) } else { Item::Object(b) };
+                    (vec![(name.clone(), item)], format!("{open} = {name}\n{text}{end}\n"))
+                })
+                .boxed();
+            prop_oneof![3 => statement, 1 => block].boxed()
+        };
+        proptest::collection::vec(one, 0..6)
+            .prop_map(|parts| {
+                let mut entries = Vec::new();
+                let mut text = String::new();
+                for (e, t) in parts {
+                    entries.extend(e);
+                    text.push_str(&t);
+                }
+                (entries, text)
+            })
+            .boxed()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 512, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn generated_labels_parse_back_to_their_tree(
+            (entries, text) in entries(3),
+            trailer in proptest::collection::vec(any::<u8>(), 0..64),
+        ) {
+            let mut bytes = format!("PDS_VERSION_ID = PDS3\r\n{text}END\r\n").into_bytes();
+            bytes.extend(trailer);
+            let label = parse_label(&String::from_utf8_lossy(&bytes), "gen").unwrap();
+            let mut want = vec![("PDS_VERSION_ID".to_owned(), Item::Value(Value::Symbol("PDS3".into())))];
+            want.extend(entries);
+            prop_assert_eq!(label, Block { name: String::new(), entries: want });
+        }
+
+        /// The same labels cut anywhere before their `END`: an error at a line of the label, never
+        /// a panic and never a label.
+        #[test]
+        fn generated_labels_cut_short_are_errors((_, text) in entries(2), cut in any::<prop::sample::Index>()) {
+            let full = format!("A = 1\n{text}");
+            let mut k = cut.index(full.len() + 1);
+            while !full.is_char_boundary(k) {
+                k -= 1;
+            }
+            match parse_label(&full[..k], "gen") {
+                Err(dataset::import::ImportError::Syntax { line, .. }) => {
+                    prop_assert!(line >= 1 && line <= full[..k].lines().count().max(1) + 1);
+                }
+                other => prop_assert!(false, "{:?}", other),
+            }
+        }
+    }
+}
