@@ -906,7 +906,8 @@ fn stereo_partners_for_mer_msl_and_m2020_ids() {
     use Eye::{Left, Mono, Right};
     use Instrument::{FrontHazcam, Navcam, Pancam};
     let t = 7.0e8;
-    let cases: Vec<(&str, Vec<Product>, Vec<(usize, usize)>)> = vec![
+    type Case = (&'static str, Vec<Product>, Vec<(usize, usize)>);
+    let cases: Vec<Case> = vec![
         (
             "MSL Navcam",
             vec![
