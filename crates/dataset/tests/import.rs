@@ -643,20 +643,29 @@ fn quaternion_convention_from_the_labels_own_geometry() {
             g.value("INSTRUMENT_ELEVATION").unwrap().as_f64().unwrap(),
         )
     };
-    let a_rover = p.model_rover.linear_part().unwrap().a;
-    // The label's instrument pointing in the rover frame is within 0.3° of the model's axis ...
-    let (az_r, el_r) = az_el(&a_rover);
+    // The label's instrument pointing is the ray through the image centre, (511.5, 511.5) in the
+    // JPL convention (0 at the centre of the first pixel): in the rover frame it agrees to the
+    // label's digits, while the 1-based centre (512.5, 512.5) is 0.09° away.
+    let centre_ray = |x: f64| p.model_rover.unproject(&Point2::new(x, x)).unwrap().direction;
     let (laz_r, lel_r) = derived("ROVER_DERIVED_GEOMETRY_PARMS");
-    assert!((az_r - laz_r).abs() < 0.3 && (el_r - lel_r).abs() < 0.3, "{az_r} {el_r} vs {laz_r} {lel_r}");
-    // ... and the axis carried into the site frame by the telemetry pose lands within 0.5° of the
-    // label's site-frame pointing; the other reading of the quaternion (its conjugate) misses by 50°.
+    let miss = |(az, el): (f64, f64), (laz, lel): (f64, f64)| (az - laz).hypot(el - lel);
+    let rover_miss = miss(az_el(&centre_ray(511.5)), (laz_r, lel_r));
+    eprintln!(
+        "rover-frame pointing: centre ray misses the label by {rover_miss:.4}° (1-based: {:.4}°)",
+        miss(az_el(&centre_ray(512.5)), (laz_r, lel_r))
+    );
+    assert!(rover_miss < 0.005, "{rover_miss}");
+    assert!(miss(az_el(&centre_ray(512.5)), (laz_r, lel_r)) > 0.03);
+    // The same ray carried into the site frame by the telemetry pose lands on the label's
+    // site-frame pointing; the other reading of the quaternion (its conjugate) misses by 50°.
     let t_site_rover = p.telemetry_pose.unwrap().to_isometry();
-    let (az_s, el_s) = az_el(&(t_site_rover.rotation * a_rover));
+    let site = az_el(&(t_site_rover.rotation * centre_ray(511.5)));
     let (laz_s, lel_s) = derived("SITE_DERIVED_GEOMETRY_PARMS");
-    eprintln!("site pointing: {az_s:.3}°, {el_s:.3}° from the pose; {laz_s}°, {lel_s}° in the label");
-    assert!((az_s - laz_s).abs() < 0.5 && (el_s - lel_s).abs() < 0.5);
-    let (az_wrong, _) = az_el(&(t_site_rover.rotation.inverse() * a_rover));
-    assert!((az_wrong - laz_s).abs() > 20.0);
+    eprintln!("site pointing: {site:?} from the pose; {laz_s}°, {lel_s}° in the label");
+    assert!(miss(site, (laz_s, lel_s)) < 0.01, "{}", miss(site, (laz_s, lel_s)));
+    let wrong = az_el(&(t_site_rover.rotation.inverse() * centre_ray(511.5)));
+    assert!(miss(wrong, (laz_s, lel_s)) > 20.0);
+    let a_rover = p.model_rover.linear_part().unwrap().a;
     // The RSM head frame (RSM_COORD_SYSTEM_PARMS, in ROVER_NAV_FRAME) read the same way puts the
     // right Navcam on the head's +Y side at half the 42.4 cm stereo baseline, looking along +X.
     let g = label.find_block(&|n| n == "RSM_COORD_SYSTEM_PARMS").unwrap();
