@@ -60,22 +60,29 @@ pub fn load_camera(path: &Path, pixels: Pixels) -> Result<LoadedCamera> {
     }
     let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
     let p = if is_json { read_product(path)? } else { read_pds3_with(path, pixels)? };
+    // The rover frame by the mission's name for it (MER: ROVER_FRAME; MSL, M2020: ROVER_NAV_FRAME).
+    let frame = if p.mission.starts_with("MER") { "ROVER_FRAME" } else { "ROVER_NAV_FRAME" };
     Ok(LoadedCamera {
         model: p.model_rover,
-        frame: "ROVER_NAV_FRAME".into(),
+        frame: frame.into(),
         source_frame: p.model_frame.clone(),
         size: Some(ImageSize::new(p.raster.width, p.raster.height)),
         product: Some(p),
     })
 }
 
+/// The pixel convention of every figure and of `camera project`/`unproject`.
+pub const PIXEL_CONVENTION: &str = "JPL (sample, line): (0, 0) is the centre of the first pixel, sample to the right, line down; the image spans -0.5 .. width-0.5";
+
 /// The JSON of `camera info`.
 #[derive(Debug, Clone, Serialize)]
 pub struct CameraInfoReport {
     /// `CAHV`, `CAHVOR`, `CAHVORE` or `pinhole`.
     pub model_type: String,
-    /// The CAHVORE type (`perspective`, `fisheye`, `general`) and its linearity parameter.
-    pub cahvore_type: Option<(String, f64)>,
+    /// The CAHVORE type and its linearity parameter.
+    pub cahvore_type: Option<CahvoreTypeReport>,
+    /// [`PIXEL_CONVENTION`].
+    pub pixel_convention: &'static str,
     /// The frame the model is expressed in.
     pub frame: String,
     /// The frame the source gave it in.
@@ -100,6 +107,15 @@ pub struct CameraInfoReport {
     pub a: [f64; 3],
     /// What the importer inferred rather than read.
     pub notes: Vec<String>,
+}
+
+/// JPL's CAHVORE type.
+#[derive(Debug, Clone, Serialize)]
+pub struct CahvoreTypeReport {
+    /// `perspective` (JPL type 1), `fisheye` (2) or `general` (3).
+    pub kind: String,
+    /// The linearity parameter (1 perspective, 0 fisheye, P for the general type).
+    pub linearity: f64,
 }
 
 /// The derived values of the CAHV part of a model.
@@ -128,15 +144,15 @@ pub fn info(cam: &LoadedCamera) -> Result<CameraInfoReport> {
         None => None,
     };
     let cahvore_type = match &cam.model {
-        CameraModel::Cahvore(m) => Some((
-            match m.kind {
+        CameraModel::Cahvore(m) => Some(CahvoreTypeReport {
+            kind: match m.kind {
                 camera::CahvoreType::Perspective => "perspective",
                 camera::CahvoreType::Fisheye => "fisheye",
                 camera::CahvoreType::General { .. } => "general",
             }
             .to_owned(),
-            m.kind.linearity(),
-        )),
+            linearity: m.kind.linearity(),
+        }),
         _ => None,
     };
     let c = cam.model.centre();
@@ -144,6 +160,7 @@ pub fn info(cam: &LoadedCamera) -> Result<CameraInfoReport> {
     Ok(CameraInfoReport {
         model_type: cam.model.kind().to_owned(),
         cahvore_type,
+        pixel_convention: PIXEL_CONVENTION,
         frame: cam.frame.clone(),
         source_frame: cam.source_frame.clone(),
         width: cam.size.map(|s| s.width),
