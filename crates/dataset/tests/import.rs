@@ -406,6 +406,24 @@ fn other_sample_types_and_pointers_decode_the_same_pixels() {
     let q = read_pds3(&dir.join("EIGHT.IMG")).unwrap();
     assert_eq!(q.raster.bits, 8);
     assert!(q.raster.data.iter().zip(&small).all(|(a, b)| *a == f32::from(*b)));
+
+    // The 8-bit product beside the 16-bit one of the same camera and size, as another product:
+    // two camera records, each of its depth, and a dataset that validates.
+    let key = format!("PRODUCT_ID                        = \"{MSL}\"");
+    let at = attached.windows(key.len()).position(|w| w == key.as_bytes()).unwrap();
+    let mut renamed = attached.clone();
+    let new_id = format!("PRODUCT_ID                        = \"{}8\"", &MSL[..MSL.len() - 1]);
+    renamed[at..at + key.len()].copy_from_slice(new_id.as_bytes());
+    std::fs::write(dir.join("EIGHT2.IMG"), &renamed).unwrap();
+    let out = dir.join("dataset");
+    let report =
+        import_products(&[d.join(format!("{MSL}.LBL")), dir.join("EIGHT2.IMG")], &out, &ImportConfig::default())
+            .unwrap();
+    assert_eq!(report.imported.len(), 2, "{:?}", report.failed);
+    let ds = Dataset::load(&out).unwrap();
+    let mut bits: Vec<u8> = ds.manifest.cameras.iter().map(|c| c.bits).collect();
+    bits.sort_unstable();
+    assert_eq!(bits, vec![8, 16]);
 }
 
 /// A model given in SITE_FRAME (and LOCAL_LEVEL_FRAME) is carried back to the rover frame by the
@@ -822,6 +840,11 @@ fn malformed_sizes_and_numbers_name_the_keyword() {
     );
     expect(&field("LINES ", "1000000"), "^IMAGE");
     expect(&field("RECORD_BYTES", "1024"), "FILE_RECORDS");
+    // The rover pose given in another site than the motion counter's.
+    expect(
+        &text.replacen("REFERENCE_COORD_SYSTEM_INDEX    = 93", "REFERENCE_COORD_SYSTEM_INDEX    = 92", 1),
+        "REFERENCE_COORD_SYSTEM_INDEX",
+    );
     expect(&field("RECORD_BYTES", "0"), "RECORD_BYTES");
     expect(&field("FILE_RECORDS", "1047"), "FILE_RECORDS");
     expect(

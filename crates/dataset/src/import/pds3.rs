@@ -614,7 +614,14 @@ fn site_pose(label: &Block, file: &str) -> Result<Option<(u32, PoseRecord)>, Imp
     else {
         return Ok(None);
     };
-    Ok(Some((parent as u32, pose_of(b, file)?)))
+    let parent = u32::try_from(parent).map_err(|_| {
+        ImportError::bad(
+            file,
+            format!("{}.REFERENCE_COORD_SYSTEM_INDEX", b.name),
+            format!("{parent} is not a site index"),
+        )
+    })?;
+    Ok(Some((parent, pose_of(b, file)?)))
 }
 
 fn mission_of(host: &str) -> String {
@@ -701,6 +708,17 @@ fn assemble(label: &Block, file: &str, raster: Raster, stem: &str) -> Result<Pro
         }
     };
     let rover = rover_pose(label, file)?;
+    // The telemetry pose is the image's t_site_rover for the site the rover motion counter names.
+    if let Some(r) = &rover
+        && let Some(first) = r.site.index.as_ref().and_then(|i| i.first())
+        && *first != f64::from(site)
+    {
+        return Err(ImportError::bad(
+            file,
+            "ROVER_COORDINATE_SYSTEM.REFERENCE_COORD_SYSTEM_INDEX",
+            format!("the rover pose is in site {first}, but ROVER_MOTION_COUNTER says site {site}"),
+        ));
+    }
     let mg = read_model_group(label, file)?;
     let model_rover = to_rover_frame(&mg, label, rover.as_ref(), file)?;
     let model_frame = mg.frame.name.clone();

@@ -162,14 +162,20 @@ pub fn import_products(files: &[PathBuf], out: &Path, config: &ImportConfig) -> 
     for &k in &order {
         let p = &products[k];
         let (w, h) = (p.raster.width, p.raster.height);
-        let cam_id = format!("{}_{w}x{h}", p.instrument_id);
+        // One camera per instrument, image size and depth (products of one instrument may come
+        // at 8 and at 12–16 bits).
+        let bits = p.raster.bits.clamp(1, 16);
+        let mut cam_id = format!("{}_{w}x{h}", p.instrument_id);
+        if cameras.get(&cam_id).is_some_and(|c| c.bits != bits) {
+            cam_id = format!("{cam_id}_{bits}bit");
+        }
         cameras.entry(cam_id.clone()).or_insert(CameraRecord {
             id: cam_id.clone(),
             instrument: p.instrument,
             eye: p.eye,
             width: w,
             height: h,
-            bits: p.raster.bits.clamp(1, 16),
+            bits,
         });
         sites.entry(p.site).or_insert(SiteRecord { id: p.site, sol: p.sol, parent: None, telemetry_pose: None });
         if let Some(sp) = p.site_pose {
