@@ -840,6 +840,16 @@ fn malformed_sizes_and_numbers_name_the_keyword() {
     );
     expect(&field("LINES ", "1000000"), "^IMAGE");
     expect(&field("RECORD_BYTES", "1024"), "FILE_RECORDS");
+    // A bit mask in a radix `from_str_radix` cannot take (it panics outside 2..=36): the mask is
+    // ignored and SAMPLE_BITS used.
+    for mask in ["99#0111#", "0#1#", "1#1#", "37#1#"] {
+        let t = text.replacen(
+            "SAMPLE_BITS                     = 16",
+            &format!("SAMPLE_BITS                     = 16\r\n  SAMPLE_BIT_MASK = {mask}"),
+            1,
+        );
+        assert_eq!(read_modified_label(&dir, &t).unwrap().raster.bits, 16, "{mask}");
+    }
     // The rover pose given in another site than the motion counter's.
     expect(
         &text.replacen("REFERENCE_COORD_SYSTEM_INDEX    = 93", "REFERENCE_COORD_SYSTEM_INDEX    = 92", 1),

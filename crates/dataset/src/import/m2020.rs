@@ -1,4 +1,4 @@
-//! The JSON metadata of the Mars 2020 public raw-image service, with its PNG (or JPEG) beside it.
+//! The JSON metadata of the Mars 2020 public raw-image service, with its PNG beside it.
 
 use std::path::{Path, PathBuf};
 

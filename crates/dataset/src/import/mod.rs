@@ -9,15 +9,18 @@
 //!   `(w, x, y, z)`, rotating the child frame's coordinates into the reference frame: for
 //!   `ROVER_COORDINATE_SYSTEM` in `SITE_FRAME`, `p_site = R(q)·p_rover + ORIGIN_OFFSET_VECTOR`,
 //!   which is the dataset's `t_site_rover` as it stands.
-//! - Camera models are carried to the rover frame (`ROVER_NAV_FRAME`) when a label gives them in
-//!   `SITE_FRAME` or `LOCAL_LEVEL_FRAME`.
+//!   The same holds for every coordinate-system group (`RSM_COORD_SYSTEM_PARMS`, …).
+//! - Camera models are carried to the rover frame (`ROVER_NAV_FRAME`, MER `ROVER_FRAME`) from any
+//!   frame the label's coordinate-system groups tie to it (`SITE_FRAME`, `LOCAL_LEVEL_FRAME`,
+//!   `RSM_HEAD_FRAME`, `PMA_FRAME`, …); a frame they do not is an error naming the keyword.
 //! - Pixels: JPL `(sample, line)`, origin at the centre of the first pixel, as in labels.
 //! - A subframed (`subframe_rect` = 1-based first sample, first line, width, height, in sensor
 //!   pixels) and downsampled (`scale_factor` = s) image maps a full-frame pixel `p` to
-//!   `p' = (p − off − (s − 1)/2)/s` with `off = first − 1`; the `(s − 1)/2` term puts the centre
-//!   of a binned pixel where the centre convention needs it (it vanishes at s = 1). For a
+//!   `p' = (p − off − (s − 1)/2)/s` with `off = first − 1`: a binned pixel `i` averages sensor
+//!   pixels `off + s·i … off + s·i + s − 1`, centred at `off + s·i + (s − 1)/2`. For a
 //!   CAHV-family model that is `H' = (H − k_x·A)/s`, `V' = (V − k_y·A)/s` with
-//!   `k = off + (s − 1)/2`; `O`, `R`, `E` are unchanged.
+//!   `k = off + (s − 1)/2`; `O`, `R`, `E` are unchanged. The metadata are taken as written:
+//!   nothing is inferred from the principal point.
 
 mod error;
 mod m2020;
@@ -83,7 +86,7 @@ pub struct Product {
 /// `FRONT_HAZCAM_LEFT_A`, `PANCAM_RIGHT`, `MI`.
 pub fn classify_instrument(id: &str, frame_id: Option<&str>) -> (Instrument, Eye) {
     let u = id.to_ascii_uppercase();
-    let instrument = if u.contains("NAV") {
+    let instrument = if u.starts_with("NAV") || u.contains("NAVCAM") {
         Instrument::Navcam
     } else if u.contains("FRONT_HAZ") || u.contains("FHAZ") || u.starts_with("FRONT") {
         Instrument::FrontHazcam

@@ -239,7 +239,8 @@ fn bit_mask_ones(v: &Value) -> Option<usize> {
         Value::List(_) => return None,
     };
     let mut parts = s.split('#');
-    let radix: u32 = parts.next()?.parse().ok()?;
+    // `from_str_radix` panics outside 2..=36: a label's radix is checked first.
+    let radix: u32 = parts.next()?.trim().parse().ok().filter(|r| (2..=36).contains(r))?;
     let digits = parts.next()?;
     u64::from_str_radix(digits, radix).ok().map(|m| m.count_ones() as usize)
 }
