@@ -1134,3 +1134,46 @@ mod pvl_round_trip {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 160, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// The real label with its layout, model and pose keywords set to hostile values (drawn from
+    /// the kinds that break readers: zero, negative, fractional, huge, non-finite, text, lists,
+    /// odd radices), read end to end: an error or a product, never a panic or a huge allocation.
+    #[test]
+    fn hostile_keyword_values_never_panic(
+        picks in proptest::collection::vec((0usize..14, 0usize..22), 0..3),
+        mask in proptest::option::of(0usize..22),
+    ) {
+        let Some(d) = data() else { return Ok(()) };
+        const KEYS: [&str; 14] = [
+            "LINES                           =", "LINE_SAMPLES                    =", "SAMPLE_BITS                     =",
+            "SAMPLE_TYPE                     =", "BANDS                           =", "RECORD_BYTES                      =",
+            "FILE_RECORDS                      =", "LABEL_RECORDS                     =", "MODEL_TYPE                      =",
+            "MODEL_COMPONENT_2               =", "ORIGIN_ROTATION_QUATERNION      =", "ROVER_MOTION_COUNTER              =",
+            "PLANET_DAY_NUMBER                 =", "REFERENCE_COORD_SYSTEM_INDEX    =",
+        ];
+        const VALUES: [&str; 22] = [
+            "0", "-1", "2.5", "1e300", "18446744073709551616", "99999999999999", "NaN", "inf", "\"x\"", "(1, 2)",
+            "(1, 2, 3)", "(NaN, 0, 0)", "()", "99#0111#", "0#1#", "2#1111111111111111111111111111111111111111111111111111111111111111111#",
+            "MSB_INTEGER", "PC_REAL", "VAX_REAL", "CAHVORE", "(0.0, 0.0, 0.0, 0.0)", "4294967296",
+        ];
+        let mut text = label_text(&d);
+        // A SAMPLE_BIT_MASK beside the sample bits (the detached label has none).
+        if let Some(v) = mask {
+            text = text.replacen("SAMPLE_BITS ", &format!("SAMPLE_BIT_MASK = {}\r\n  SAMPLE_BITS ", VALUES[v]), 1);
+        }
+        for (k, v) in picks {
+            let Some(at) = text.find(KEYS[k]) else { continue };
+            let start = at + KEYS[k].len();
+            let end = start + text[start..].find('\r').unwrap_or(0);
+            text.replace_range(start..end, &format!(" {}", VALUES[v]));
+        }
+        let dir = std::env::temp_dir().join(format!("roverloc-import-hostile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let _ = read_modified_label(&dir, &text);
+        let lbl = dir.join(format!("{MSL}.LBL"));
+        let _ = read_pds3_with(&lbl, Pixels::SizeOnly);
+    }
+}
