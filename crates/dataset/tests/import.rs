@@ -489,6 +489,22 @@ fn a_label_without_its_data_gives_its_camera() {
     }
 }
 
+/// The detached and the attached label of one product import it once; another product under the
+/// same id (here another model) is named, not silently dropped.
+#[test]
+fn a_second_product_under_the_same_id_is_named() {
+    let Some(d) = data() else { return };
+    let dir = temp_dir("same-id");
+    let other = label_text(&d).replacen("(622.104,1100.34,388.488)", "(622.104,1100.34,390.0)", 1);
+    read_modified_label(&dir, &other).unwrap();
+    let files = [d.join(format!("{MSL}.LBL")), d.join(format!("{MSL}.IMG")), dir.join(format!("{MSL}.LBL"))];
+    let report = import_products(&files, &dir.join("dataset"), &ImportConfig::default()).unwrap();
+    assert_eq!(report.imported.len(), 1);
+    assert_eq!(report.failed.len(), 1, "{:?}", report.failed);
+    let msg = report.failed[0].1.to_string();
+    assert!(msg.contains("PRODUCT_ID") && msg.contains(&dir.display().to_string()), "{msg}");
+}
+
 #[test]
 fn import_pairs_left_and_right() {
     let Some(d) = data() else { return };
@@ -762,6 +778,10 @@ fn models_in_mast_head_frames_come_back_to_the_rover_frame() {
     let pma = p.model_rover.transformed(&t_rover_pma.inverse());
     let q = read_modified_label(&dir, &with_model(&with_group, &pma, "PMA_FRAME")).unwrap();
     same(&q, "PMA_FRAME");
+    // The same group without COORDINATE_SYSTEM_NAME: its frame is taken from the group's name.
+    let unnamed = with_group.replacen("  COORDINATE_SYSTEM_NAME = PMA_FRAME\r\n", "", 1);
+    assert_ne!(unnamed, with_group);
+    same(&read_modified_label(&dir, &with_model(&unnamed, &pma, "PMA_FRAME")).unwrap(), "PMA_FRAME, unnamed group");
     // Without that group the same label is refused, naming the file, the keyword and the frame.
     let msg = read_modified_label(&dir, &with_model(&text, &pma, "PMA_FRAME")).unwrap_err().to_string();
     assert!(

@@ -511,7 +511,7 @@ fn frame_links(label: &Block, rover: Option<&RoverPose>, file: &str) -> Vec<Fram
     let mut links: Vec<FrameLink> = blocks
         .into_iter()
         .filter_map(|b| {
-            let child = group_text(b, "COORDINATE_SYSTEM_NAME")?;
+            let child = group_text(b, "COORDINATE_SYSTEM_NAME").or_else(|| frame_of_group_name(&b.name))?;
             let reference = group_text(b, "REFERENCE_COORD_SYSTEM_NAME")?;
             b.value("ORIGIN_OFFSET_VECTOR")?;
             Some(FrameLink {
@@ -533,6 +533,14 @@ fn frame_links(label: &Block, rover: Option<&RoverPose>, file: &str) -> Vec<Fram
         }
     }
     links
+}
+
+/// The frame a coordinate-system group without `COORDINATE_SYSTEM_NAME` is of, from the group's
+/// name: `PMA_COORDINATE_SYSTEM` → `PMA_FRAME`, `RSM_COORD_SYSTEM_PARMS` → `RSM_FRAME`.
+fn frame_of_group_name(group: &str) -> Option<String> {
+    let g = group.to_ascii_uppercase();
+    let stem = g.strip_suffix("_COORDINATE_SYSTEM").or_else(|| g.strip_suffix("_COORD_SYSTEM_PARMS"))?;
+    (!stem.is_empty()).then(|| format!("{stem}_FRAME"))
 }
 
 /// How many coordinate-system groups a model's frame may be carried through to the rover frame.

@@ -104,6 +104,14 @@ pub fn stereo_pairs(products: &[Product]) -> Vec<(usize, usize)> {
     pairs
 }
 
+/// The same product read twice (its detached and its attached label): the same model, size and
+/// time.
+fn same_product(a: &Product, b: &Product) -> bool {
+    a.model_rover == b.model_rover
+        && (a.raster.width, a.raster.height) == (b.raster.width, b.raster.height)
+        && a.tdb_s == b.tdb_s
+}
+
 fn file_id(id: &str) -> String {
     id.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '_' }).collect()
 }
@@ -116,8 +124,20 @@ pub fn import_products(files: &[PathBuf], out: &Path, config: &ImportConfig) -> 
     let mut failed = Vec::new();
     for f in files {
         match read_product(f) {
-            // The detached label and the attached one of the same product: read once.
-            Ok(p) if products.iter().any(|q| q.id == p.id) => {}
+            // The detached label and the attached one of the same product: read once. Another
+            // product under the same id (another model or size) cannot be told apart: named.
+            Ok(p) if products.iter().any(|q| q.id == p.id) => {
+                if let Some(q) = products.iter().find(|q| q.id == p.id && !same_product(q, &p)) {
+                    failed.push((
+                        f.clone(),
+                        ImportError::bad(
+                            &p.source,
+                            "PRODUCT_ID",
+                            format!("{} is already imported from {} with another camera model or size", p.id, q.source),
+                        ),
+                    ));
+                }
+            }
             Ok(p) => {
                 if let Some(first) = products.first()
                     && first.mission != p.mission
