@@ -205,6 +205,8 @@ fn m2020_full_frame_subframe_and_downsampled() {
         ("m20-half", [1.0, 1.0, 5152.0, 3872.0], 2.0, (2576, 1936)),
         ("m20-quarter", [1.0, 1.0, 5152.0, 3872.0], 4.0, (1288, 968)),
         ("m20-sub-half", [2561.0, 1921.0, 2576.0, 1936.0], 2.0, (1288, 968)),
+        // As the service gives a 2× downsampled Navcam tile: [2545, 1905, 2576, 1936], 1288 × 968.
+        ("m20-service-half", [2545.0, 1905.0, 2576.0, 1936.0], 2.0, (1288, 968)),
         ("m20-eighth-odd", [1.0, 1.0, 5150.0, 3870.0], 8.0, (643, 483)),
     ] {
         let path = constructed_m2020(name, rect, s, size, Some(&format!("({},{})", size.0, size.1)));
