@@ -17,17 +17,18 @@ use mars_frames::reference::{ReferenceCheck, reference_checks};
 use mars_frames::shape::{Ellipsoid, Planetographic};
 use serde::Serialize;
 
-const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... | cargo xtask images\n\n\
+const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... | cargo xtask images [--compare]\n\n\
 validate   check every target that exists and exit non-zero on a miss: the Mars reference systems,\n\
            then each scenario (default: quick) simulated into target/validate/NAME/dataset and run\n\
            into target/validate/NAME/run (report.json)\n\
-images     render a Navcam, a front Hazcam and the orbital image of gusev-1km into docs/images/ and time them";
+images     render a Navcam, a front Hazcam and the orbital image of gusev-1km into docs/images/ and time them\n\
+           (--compare: also render every pixel supersampled and report the adaptive anti-aliasing error)";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("validate") => validate(&args[1..]),
-        Some("images") => images().map(|()| true),
+        Some("images") => images(args.iter().any(|a| a == "--compare")).map(|()| true),
         Some("-h" | "--help" | "help") => {
             println!("{USAGE}");
             Ok(true)
@@ -194,7 +195,7 @@ fn write_browse(image: &camera::GrayImage, path: &Path) -> Result<()> {
 }
 
 /// `cargo xtask images`: full-size views of the gusev-1km site for docs/images/, timed.
-fn images() -> Result<()> {
+fn images(compare: bool) -> Result<()> {
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
     use sim::Ground;
     let scenario = sim::Scenario::load("gusev-1km")?;
@@ -238,26 +239,34 @@ fn images() -> Result<()> {
     let t0 = std::time::Instant::now();
     let scene = sim::scene_cache::CachedScene::new(&world, 0.0, 0.0);
     let cache_s = t0.elapsed().as_secs_f64();
-    let settings = sim::render::RenderSettings { rays_per_pixel_side: 2, max_range_m: 6000.0, shadow_range_m: 200.0 };
+    // The scenario's own anti-aliasing.
+    let imaging = &scenario.scene.imaging;
+    let settings = sim::render::RenderSettings {
+        rays_per_pixel_side: imaging.rays_per_pixel_side,
+        max_range_m: 6000.0,
+        shadow_range_m: 200.0,
+        adaptive_contrast: imaging.adaptive_contrast,
+        prefilter: true,
+    };
+    let n = imaging.rays_per_pixel_side;
+    if compare {
+        return compare_antialiasing(&scene, &mast, &t_s_rover, &light, &settings);
+    }
     let exposure = sim::render::Exposure::mer(1.5, 20.0);
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(7);
     for (name, model) in [
         ("gusev-navcam-left.png", mast.model_for(&navcam, camera::mer::Eye::Left, 0.0, (-12f64).to_radians())?),
         ("gusev-front-hazcam-left.png", hazcam.body_model(camera::mer::Eye::Left)?),
     ] {
+        let model_s = model.transformed(&t_s_rover);
         let t = std::time::Instant::now();
-        let radiance = sim::render::render(
-            &scene,
-            &model.transformed(&t_s_rover),
-            camera::ImageSize::new(size, size),
-            &light,
-            &settings,
-        );
-        let image = sim::render::expose(&radiance, &exposure, &mut rng);
+        let radiance = sim::render::render(&scene, &model_s, camera::ImageSize::new(size, size), &light, &settings);
         let seconds = t.elapsed().as_secs_f64();
+        let image = sim::render::expose(&radiance, &exposure, &mut rng);
         write_browse(&image, &out_dir.join(name))?;
         println!(
-            "{name}: {size}×{size}, 2×2 rays per pixel with cast shadows, rendered in {seconds:.1} s (2 cores; cache {cache_s:.1} s)"
+            "{name}: {size}×{size}, {n}×{n} rays per pixel ({:.1} % of pixels supersampled) with cast shadows, rendered in {seconds:.1} s (2 cores; cache {cache_s:.1} s)",
+            100.0 * radiance.supersampled_fraction
         );
     }
     let t = std::time::Instant::now();
@@ -268,6 +277,78 @@ fn images() -> Result<()> {
         t.elapsed().as_secs_f64()
     );
     ortho.image.write_png_u8(&out_dir.join("gusev-orbital.png"))?;
+    Ok(())
+}
+
+/// The anti-aliasing methods against a 4 × 4-ray point-sampled reference (the pixel's box
+/// integral), on 256² Navcam and front Hazcam views of the gusev-1km site.
+fn compare_antialiasing(
+    scene: &sim::scene_cache::CachedScene<'_>,
+    mast: &camera::mer::MastHead,
+    t_s_rover: &nalgebra::Isometry3<f64>,
+    light: &sim::render::Illumination,
+    base: &sim::render::RenderSettings,
+) -> Result<()> {
+    use sim::render::{RenderSettings, render};
+    let size = 256;
+    let navcam = camera::mer::MerCamera::Navcam.spec()?.resized(size, size)?;
+    let hazcam = camera::mer::MerCamera::FrontHazcam.spec()?.resized(size, size)?;
+    let views = [
+        ("Navcam", mast.model_for(&navcam, camera::mer::Eye::Left, 0.0, (-12f64).to_radians())?),
+        ("front Hazcam", hazcam.body_model(camera::mer::Eye::Left)?),
+    ];
+    let methods: Vec<(String, RenderSettings)> = {
+        let s = |n: u32, adaptive: Option<f64>, prefilter: bool| RenderSettings {
+            rays_per_pixel_side: n,
+            adaptive_contrast: adaptive,
+            prefilter,
+            ..*base
+        };
+        let mut m = vec![
+            ("1 ray, point sample".to_string(), s(1, None, false)),
+            ("1 ray, prefiltered".to_string(), s(1, None, true)),
+            ("2×2 rays, point samples".to_string(), s(2, None, false)),
+            ("2×2 rays, prefiltered".to_string(), s(2, None, true)),
+        ];
+        for c in [0.04, 0.08, 0.15] {
+            m.push((format!("adaptive {c} (2×2), prefiltered"), s(2, Some(c), true)));
+        }
+        m
+    };
+    println!(
+        "anti-aliasing against 4×4 point samples per pixel, {size}² views, DN at 3000 DN for the 99th percentile:"
+    );
+    println!("{:<14} {:<36} {:>10} {:>9} {:>9} {:>8}", "view", "method", "rays/px", "RMS DN", "p99 |DN|", "CPU s");
+    for (view, model) in &views {
+        let model_s = model.transformed(t_s_rover);
+        let image_size = camera::ImageSize::new(size, size);
+        let reference = render(
+            scene,
+            &model_s,
+            image_size,
+            light,
+            &RenderSettings { rays_per_pixel_side: 4, adaptive_contrast: None, prefilter: false, ..*base },
+        );
+        let mut sorted = reference.radiance.clone();
+        sorted.sort_by(f32::total_cmp);
+        let gain = 3000.0 / f64::from(sorted[sorted.len() * 99 / 100]).max(1e-12);
+        for (name, settings) in &methods {
+            let t = std::time::Instant::now();
+            let img = render(scene, &model_s, image_size, light, settings);
+            let secs = t.elapsed().as_secs_f64();
+            let mut d: Vec<f64> = reference
+                .radiance
+                .iter()
+                .zip(&img.radiance)
+                .map(|(a, b)| ((f64::from(*a) - f64::from(*b)) * gain).abs())
+                .collect();
+            let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+            d.sort_by(f64::total_cmp);
+            let n = f64::from(settings.rays_per_pixel_side.pow(2));
+            let rays = if settings.adaptive_contrast.is_some() { 1.0 + n * img.supersampled_fraction } else { n };
+            println!("{view:<14} {name:<36} {rays:>10.2} {rms:>9.2} {:>9.1} {secs:>8.2}", d[d.len() * 99 / 100]);
+        }
+    }
     Ok(())
 }
 

@@ -38,6 +38,19 @@ pub struct SurfaceHit {
 pub trait RayScene: Sync {
     /// The nearest surface along `origin + t·dir`, `0 < t ≤ max_range_m` (`dir` of unit length).
     fn cast_ray(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<SurfaceHit>;
+    /// [`RayScene::cast_ray`] for a ray that stands for a cone of `spread_rad` (the angular size
+    /// of the pixel or sub-pixel it samples): a scene that can prefilters the hit's normal and
+    /// albedo over the cone's footprint. By default the exact hit.
+    fn cast_ray_seen(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+        spread_rad: f64,
+    ) -> Option<SurfaceHit> {
+        let _ = spread_rad;
+        self.cast_ray(origin, dir, max_range_m)
+    }
     /// Whether anything lies along `point + t·dir`, `0 < t ≤ max_range_m`.
     fn occluded(&self, point: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> bool;
 }
@@ -103,12 +116,21 @@ impl Illumination {
 /// How to render.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderSettings {
-    /// Rays per pixel side (n × n rays per pixel).
+    /// Rays per pixel side (n × n rays per pixel) where a pixel is supersampled.
     pub rays_per_pixel_side: u32,
     /// Farthest surface rendered, metres.
     pub max_range_m: f64,
     /// Farthest a shadow caster is looked for, metres.
     pub shadow_range_m: f64,
+    /// Adaptive anti-aliasing: `None` supersamples every pixel; `Some(c)` first casts one ray
+    /// through every pixel centre and supersamples only the pixels whose radiance differs from one
+    /// of their eight neighbours by more than the fraction `c` of the brighter of the two, or
+    /// whose neighbour's ray met the sky where theirs met the ground (edges, silhouettes, shadow
+    /// boundaries, the horizon and fine texture).
+    pub adaptive_contrast: Option<f64>,
+    /// Prefilter each ray's normal and albedo over its footprint ([`RayScene::cast_ray_seen`]);
+    /// `false` takes the exact surface at the hit point (a point sample).
+    pub prefilter: bool,
 }
 
 /// A rendered radiance image, W/m²/sr, row-major.
@@ -120,6 +142,68 @@ pub struct RadianceImage {
     pub radiance: Vec<f32>,
     /// Fraction of rays per pixel that hit a surface.
     pub coverage: Vec<f32>,
+    /// Fraction of the pixels that were supersampled.
+    pub supersampled_fraction: f64,
+}
+
+/// One ray's radiance and whether it met a surface.
+fn trace(
+    scene: &dyn RayScene,
+    model_s: &CameraModel,
+    light: &Illumination,
+    settings: &RenderSettings,
+    px: &Point2<f64>,
+    spread_rad: f64,
+) -> Option<(f64, bool)> {
+    let ray = model_s.unproject(px).ok()?;
+    let spread_rad = if settings.prefilter { spread_rad } else { 0.0 };
+    Some(match scene.cast_ray_seen(&ray.origin, &ray.direction, settings.max_range_m, spread_rad) {
+        Some(hit) => {
+            let lit = light.direct_w_m2 > 0.0
+                && hit.normal.dot(&light.sun_dir_s) > 0.0
+                && !scene.occluded(&(hit.point + hit.normal * 1e-4), &light.sun_dir_s, settings.shadow_range_m);
+            (light.surface_radiance(hit.albedo, &hit.normal, lit), true)
+        }
+        None => (light.sky_radiance(&ray.direction), false),
+    })
+}
+
+/// Sum of radiance and count of hits over the `n × n` stratified rays of pixel `(i, j)`, and the
+/// number of rays that exist (pixels off the model's domain cast none).
+fn supersample(
+    scene: &dyn RayScene,
+    model_s: &CameraModel,
+    light: &Illumination,
+    settings: &RenderSettings,
+    i: usize,
+    j: usize,
+    spread_rad: f64,
+) -> (f64, u32, u32) {
+    let n = settings.rays_per_pixel_side.max(1);
+    let inv = 1.0 / f64::from(n);
+    let (mut sum, mut hits, mut rays) = (0.0, 0u32, 0u32);
+    for b in 0..n {
+        for a in 0..n {
+            let px =
+                Point2::new(i as f64 - 0.5 + (f64::from(a) + 0.5) * inv, j as f64 - 0.5 + (f64::from(b) + 0.5) * inv);
+            if let Some((l, hit)) = trace(scene, model_s, light, settings, &px, spread_rad * inv) {
+                sum += l;
+                hits += u32::from(hit);
+                rays += 1;
+            }
+        }
+    }
+    (sum, hits, rays)
+}
+
+/// Angular size of pixel `(i, j)`: the angle between the rays of its centre and of the centre of
+/// the next pixel along the row (or the previous one at the image's edge).
+fn pixel_spread(model_s: &CameraModel, i: usize, j: usize) -> f64 {
+    let (x, y) = (i as f64, j as f64);
+    match (model_s.unproject(&Point2::new(x, y)), model_s.unproject(&Point2::new(x + 1.0, y))) {
+        (Ok(a), Ok(b)) => a.direction.angle(&b.direction),
+        _ => 0.0,
+    }
 }
 
 /// Renders the scene through `model_s` (camera model in the S frame).
@@ -130,53 +214,86 @@ pub fn render(
     light: &Illumination,
     settings: &RenderSettings,
 ) -> RadianceImage {
-    let n = settings.rays_per_pixel_side.max(1);
-    let inv = 1.0 / f64::from(n);
-    let rows: Vec<(Vec<f32>, Vec<f32>)> = (0..size.height)
+    let (w, h) = (size.width, size.height);
+    let Some(contrast) = settings.adaptive_contrast else {
+        let rows: Vec<Vec<(f32, f32)>> = (0..h)
+            .into_par_iter()
+            .map(|j| {
+                (0..w)
+                    .map(|i| {
+                        let spread = pixel_spread(model_s, i, j);
+                        let (sum, hits, rays) = supersample(scene, model_s, light, settings, i, j, spread);
+                        let total = f64::from(rays.max(1));
+                        ((sum / total) as f32, (f64::from(hits) / total) as f32)
+                    })
+                    .collect()
+            })
+            .collect();
+        let (radiance, coverage) = rows.into_iter().flatten().unzip();
+        return RadianceImage { size, radiance, coverage, supersampled_fraction: 1.0 };
+    };
+    // Pass 1: the pixel centres.
+    let centres: Vec<Option<(f64, bool, f64)>> = (0..h)
         .into_par_iter()
-        .map(|j| {
-            let mut rad = Vec::with_capacity(size.width);
-            let mut cov = Vec::with_capacity(size.width);
-            for i in 0..size.width {
-                let mut sum = 0.0;
-                let mut hits = 0u32;
-                for b in 0..n {
-                    for a in 0..n {
-                        let px = Point2::new(
-                            i as f64 - 0.5 + (f64::from(a) + 0.5) * inv,
-                            j as f64 - 0.5 + (f64::from(b) + 0.5) * inv,
-                        );
-                        let Ok(ray) = model_s.unproject(&px) else { continue };
-                        match scene.cast_ray(&ray.origin, &ray.direction, settings.max_range_m) {
-                            Some(hit) => {
-                                let lit = light.direct_w_m2 > 0.0
-                                    && hit.normal.dot(&light.sun_dir_s) > 0.0
-                                    && !scene.occluded(
-                                        &(hit.point + hit.normal * 1e-4),
-                                        &light.sun_dir_s,
-                                        settings.shadow_range_m,
-                                    );
-                                sum += light.surface_radiance(hit.albedo, &hit.normal, lit);
-                                hits += 1;
-                            }
-                            None => sum += light.sky_radiance(&ray.direction),
-                        }
-                    }
-                }
-                let total = f64::from(n * n);
-                rad.push((sum / total) as f32);
-                cov.push((f64::from(hits) / total) as f32);
-            }
-            (rad, cov)
+        .flat_map_iter(|j| {
+            (0..w).map(move |i| {
+                let spread = pixel_spread(model_s, i, j);
+                trace(scene, model_s, light, settings, &Point2::new(i as f64, j as f64), spread)
+                    .map(|(l, h)| (l, h, spread))
+            })
         })
         .collect();
-    let mut radiance = Vec::with_capacity(size.width * size.height);
-    let mut coverage = Vec::with_capacity(size.width * size.height);
-    for (r, c) in rows {
-        radiance.extend(r);
-        coverage.extend(c);
+    let differs = |a: Option<(f64, bool, f64)>, b: Option<(f64, bool, f64)>| match (a, b) {
+        (Some((la, ha, _)), Some((lb, hb, _))) => ha != hb || (la - lb).abs() > contrast * la.max(lb),
+        (None, None) => false,
+        _ => true,
+    };
+    // Pass 2: supersample where a neighbour differs.
+    let rows: Vec<Vec<(f32, f32, bool)>> = (0..h)
+        .into_par_iter()
+        .map(|j| {
+            (0..w)
+                .map(|i| {
+                    let c = centres[j * w + i];
+                    let mut refine = false;
+                    'n: for dj in -1i64..=1 {
+                        for di in -1i64..=1 {
+                            let (ni, nj) = (i as i64 + di, j as i64 + dj);
+                            if (di, dj) != (0, 0)
+                                && ni >= 0
+                                && nj >= 0
+                                && (ni as usize) < w
+                                && (nj as usize) < h
+                                && differs(c, centres[nj as usize * w + ni as usize])
+                            {
+                                refine = true;
+                                break 'n;
+                            }
+                        }
+                    }
+                    let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |(l, hit, _)| (l, u32::from(hit), 1));
+                    let (sum, hits, rays) = if refine {
+                        let spread = c.map_or_else(|| pixel_spread(model_s, i, j), |(_, _, s)| s);
+                        let (s, hh, r) = supersample(scene, model_s, light, settings, i, j, spread);
+                        (s + c_sum, hh + c_hits, r + c_rays)
+                    } else {
+                        (c_sum, c_hits, c_rays)
+                    };
+                    let total = f64::from(rays.max(1));
+                    ((sum / total) as f32, (f64::from(hits) / total) as f32, refine)
+                })
+                .collect()
+        })
+        .collect();
+    let mut radiance = Vec::with_capacity(w * h);
+    let mut coverage = Vec::with_capacity(w * h);
+    let mut refined = 0usize;
+    for (r, c, f) in rows.into_iter().flatten() {
+        radiance.push(r);
+        coverage.push(c);
+        refined += usize::from(f);
     }
-    RadianceImage { size, radiance, coverage }
+    RadianceImage { size, radiance, coverage, supersampled_fraction: refined as f64 / (w * h).max(1) as f64 }
 }
 
 /// The camera's electronics.
@@ -268,7 +385,13 @@ mod tests {
         let marker = Vector3::new(4.0, 0.3, 0.0);
         let scene = Plane { marker, marker_radius_m: 0.08 };
         let light = Illumination::mars(Vector3::new(0.3, 0.3, -0.9).normalize(), 1.5, 0.5);
-        let settings = RenderSettings { rays_per_pixel_side: 4, max_range_m: 100.0, shadow_range_m: 10.0 };
+        let settings = RenderSettings {
+            rays_per_pixel_side: 4,
+            max_range_m: 100.0,
+            shadow_range_m: 10.0,
+            adaptive_contrast: None,
+            prefilter: true,
+        };
         let img = render(&scene, &model, ImageSize::new(128, 128), &light, &settings);
         // Centroid of the excess brightness over the background.
         let bg = img.radiance.iter().copied().fold(f32::INFINITY, f32::min);
@@ -293,7 +416,12 @@ mod tests {
     #[test]
     fn exposure_is_12_bit_and_deterministic() {
         let size = ImageSize::new(16, 16);
-        let img = RadianceImage { size, radiance: (0..256).map(|v| v as f32).collect(), coverage: vec![1.0; 256] };
+        let img = RadianceImage {
+            size,
+            radiance: (0..256).map(|v| v as f32).collect(),
+            coverage: vec![1.0; 256],
+            supersampled_fraction: 0.0,
+        };
         let e = Exposure::mer(1.0, 50.0);
         let a = expose(&img, &e, &mut ChaCha8Rng::seed_from_u64(3));
         let b = expose(&img, &e, &mut ChaCha8Rng::seed_from_u64(3));

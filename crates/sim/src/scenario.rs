@@ -124,6 +124,11 @@ pub struct ImagingConfig {
     pub image_size_px: usize,
     /// Rays per pixel side: 2 renders 2×2 rays per pixel (anti-aliasing).
     pub rays_per_pixel_side: u32,
+    /// Adaptive anti-aliasing: supersample only the pixels whose centre radiance differs from a
+    /// neighbour's by more than this fraction (see `render::RenderSettings::adaptive_contrast`);
+    /// absent, every pixel is supersampled.
+    #[serde(default)]
+    pub adaptive_contrast: Option<f64>,
     /// Navcam stereo panorama at every site.
     pub navcam_panorama: PanoramaConfig,
     /// Optional Pancam partial panorama at every site.
@@ -329,6 +334,11 @@ impl Scenario {
         }
         if !(1..=4).contains(&im.rays_per_pixel_side) {
             return Err(bad("scene.imaging.rays_per_pixel_side", im.rays_per_pixel_side.to_string(), "not in 1..=4"));
+        }
+        if let Some(c) = im.adaptive_contrast
+            && !(0.0..=1.0).contains(&c)
+        {
+            return Err(bad("scene.imaging.adaptive_contrast", c.to_string(), "not in [0, 1]"));
         }
         for (name, p) in
             [("navcam_panorama", Some(&im.navcam_panorama)), ("pancam_panorama", im.pancam_panorama.as_ref())]

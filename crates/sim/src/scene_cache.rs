@@ -198,28 +198,42 @@ const MAX_BISECTIONS: usize = 40;
 /// Grid margin of the primary rays, cells (the exact surface can stand this far above the grid).
 const PRIMARY_MARGIN_CELLS: f64 = 1.0;
 
-impl RayScene for CachedScene<'_> {
-    fn cast_ray(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<SurfaceHit> {
+impl CachedScene<'_> {
+    /// A hit at `t` along the ray, its normal and albedo prefiltered over the footprint of a
+    /// cone of `spread_rad`: `t · spread`, widened by `1/√|d_z|` for the foreshortening of
+    /// near-horizontal ground seen at a grazing angle (the geometric mean of the footprint's two
+    /// axes).
+    fn hit_at(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64, spread_rad: f64) -> SurfaceHit {
+        let point = origin + dir * t;
+        let footprint = t * spread_rad / dir.z.abs().max(0.05).sqrt();
+        let (normal, albedo) = self.world.surface_seen(point.x, point.y, footprint);
+        SurfaceHit { point, normal, albedo, distance_m: t }
+    }
+
+    fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64, spread_rad: f64) -> Option<SurfaceHit> {
         let mut t = 0.0;
+        // The farthest exact sample taken so far, all of whose predecessors were clear: a ray that
+        // grazes the surface over many cells re-enters stretches that overlap the last one.
+        let mut last_clear: Option<(f64, f64)> = None;
         while t < max_range_m {
             let (a, b) = self.march(origin, dir, t, max_range_m, PRIMARY_MARGIN_CELLS)?;
             // The exact surface near the grid: find its first crossing in [a − cell, b].
             let cell = b - a;
             let lo0 = (a - cell).max(0.0);
-            let mut prev = (lo0, self.clearance(origin, dir, lo0));
+            let mut prev = match last_clear {
+                Some((tc, c)) if tc >= lo0 && tc <= b => (tc, c),
+                _ => (lo0, self.clearance(origin, dir, lo0)),
+            };
+            let lo0 = prev.0;
             if prev.1 <= 0.0 {
                 // Started at or below the surface (a ray from inside a rock): report it there.
-                let p = origin + dir * lo0;
-                return Some(SurfaceHit {
-                    point: p,
-                    normal: self.world.normal(p.x, p.y),
-                    albedo: self.world.albedo(p.x, p.y),
-                    distance_m: lo0,
-                });
+                return Some(self.hit_at(origin, dir, lo0, spread_rad));
             }
             let mut bracket = None;
-            for k in 1..=STRETCH_SAMPLES {
-                let tk = lo0 + (b - lo0) * k as f64 / STRETCH_SAMPLES as f64;
+            // Samples at most one cell apart over what is left of the stretch.
+            let samples = (((b - lo0) / cell).ceil() as usize).clamp(1, STRETCH_SAMPLES);
+            for k in 1..=samples {
+                let tk = lo0 + (b - lo0) * k as f64 / samples as f64;
                 let ck = self.clearance(origin, dir, tk);
                 if ck <= 0.0 {
                     bracket = Some((prev, (tk, ck)));
@@ -227,6 +241,7 @@ impl RayScene for CachedScene<'_> {
                 }
                 prev = (tk, ck);
             }
+            last_clear = Some(prev);
             if let Some(((mut lo, mut f_lo), (mut hi, mut f_hi))) = bracket {
                 // Illinois regula falsi: a few evaluations on smooth ground, and never worse than
                 // bisection at a step (a rock's flank), which it falls back to.
@@ -262,17 +277,27 @@ impl RayScene for CachedScene<'_> {
                 // The ray's own point: on the surface, or on the wall of a step in it (the side of
                 // a rock whose top overhangs the ground).
                 let t_hit = if hi - lo < HIT_RESOLUTION_M { hi } else { last };
-                let point = origin + dir * t_hit;
-                return Some(SurfaceHit {
-                    point,
-                    normal: self.world.normal(point.x, point.y),
-                    albedo: self.world.albedo(point.x, point.y),
-                    distance_m: t_hit,
-                });
+                return Some(self.hit_at(origin, dir, t_hit, spread_rad));
             }
             t = b;
         }
         None
+    }
+}
+
+impl RayScene for CachedScene<'_> {
+    fn cast_ray(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<SurfaceHit> {
+        self.cast(origin, dir, max_range_m, 0.0)
+    }
+
+    fn cast_ray_seen(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+        spread_rad: f64,
+    ) -> Option<SurfaceHit> {
+        self.cast(origin, dir, max_range_m, spread_rad)
     }
 
     fn occluded(&self, point: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> bool {

@@ -626,6 +626,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         rays_per_pixel_side: scene.imaging.rays_per_pixel_side,
         max_range_m: scene.imaging.max_range_m,
         shadow_range_m: 200.0,
+        adaptive_contrast: scene.imaging.adaptive_contrast,
+        prefilter: true,
     };
     let exposure = Exposure::mer(scenario.noise.camera.read_noise_dn, scenario.noise.camera.electrons_per_dn);
     let camera_seed = derive_seed(scenario.seed, seeds::CAMERA);

@@ -65,12 +65,6 @@ impl Surface {
         Self { cfg, texture, outcrop, loose }
     }
 
-    /// Unit-RMS texture at `(n, e)`.
-    #[inline]
-    pub fn texture(&self, n: f64, e: f64) -> f64 {
-        self.texture.eval(n, e)
-    }
-
     /// Outcrop weight in [0, 1].
     #[inline]
     pub fn outcrop(&self, n: f64, e: f64) -> f64 {
@@ -85,6 +79,12 @@ impl Surface {
 
     /// Albedo of the soil (no rock) at `(n, e)`.
     pub fn soil_albedo(&self, n: f64, e: f64, mix: SoilMix) -> f64 {
+        self.soil_albedo_filtered(n, e, mix, 0.0)
+    }
+
+    /// Albedo of the soil averaged over a footprint of `footprint_m` (its texture band-limited
+    /// to wavelengths above twice the footprint; 0: every octave).
+    pub fn soil_albedo_filtered(&self, n: f64, e: f64, mix: SoilMix, footprint_m: f64) -> f64 {
         let c = &self.cfg;
         let out = self.outcrop(n, e) * (1.0 - mix.sand) * (1.0 - mix.infill);
         let mut base = c.soil_albedo;
@@ -92,13 +92,18 @@ impl Surface {
         base += (c.sand_albedo - base) * mix.sand * (1.0 - mix.infill);
         base += (c.dust_albedo - base) * mix.infill;
         let contrast = c.texture_contrast + (c.sand_texture_contrast - c.texture_contrast) * mix.sand;
-        clamp_albedo(base * (1.0 + contrast * self.texture(n, e)))
+        clamp_albedo(base * (1.0 + contrast * self.texture.eval_band_limited(n, e, 2.0 * footprint_m)))
     }
 
     /// Albedo of a rock of base albedo `base` at world point `p` on its surface.
     pub fn rock_albedo(&self, base: f64, p: &Vector3<f64>) -> f64 {
+        self.rock_albedo_filtered(base, p, 0.0)
+    }
+
+    /// [`Surface::rock_albedo`] averaged over a footprint of `footprint_m`.
+    pub fn rock_albedo_filtered(&self, base: f64, p: &Vector3<f64>, footprint_m: f64) -> f64 {
         // Fold depth into the plane coordinates so that vertical faces are textured as well.
-        let t = self.texture(p.x + 0.6 * p.z, p.y - 0.8 * p.z);
+        let t = self.texture.eval_band_limited(p.x + 0.6 * p.z, p.y - 0.8 * p.z, 2.0 * footprint_m);
         clamp_albedo(base * (1.0 + self.cfg.texture_contrast * t))
     }
 }

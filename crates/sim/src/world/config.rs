@@ -165,6 +165,12 @@ pub struct RockConfig {
     pub aspect_min: f64,
     /// Largest tilt of a rock's axis from the vertical, degrees.
     pub max_tilt_deg: f64,
+    /// Planar facets cut into each rock's ellipsoid, making an angular, broken block (0: smooth
+    /// ellipsoids).
+    pub facet_count: u32,
+    /// Deepest facet cut, as a fraction of the semi-axis along its normal (each cut's depth is
+    /// uniform in `[0.05, facet_depth_max]`).
+    pub facet_depth_max: f64,
     /// Number of extra large rocks that serve as landmarks.
     pub landmark_count: u32,
     /// Smallest diameter of a landmark rock, metres.
@@ -291,6 +297,8 @@ impl Default for RockConfig {
             height_ratio_sd: 0.1,
             aspect_min: 0.6,
             max_tilt_deg: 15.0,
+            facet_count: 12,
+            facet_depth_max: 0.35,
             landmark_count: 6,
             landmark_diameter_min_m: 2.5,
             landmark_diameter_max_m: 4.0,
@@ -452,6 +460,8 @@ impl WorldConfig {
         range("rocks.height_ratio_sd", k.height_ratio_sd, 0.0, 1.0)?;
         range("rocks.aspect_min", k.aspect_min, 0.1, 1.0)?;
         range("rocks.max_tilt_deg", k.max_tilt_deg, 0.0, 60.0)?;
+        range("rocks.facet_count", f64::from(k.facet_count), 0.0, 64.0)?;
+        range("rocks.facet_depth_max", k.facet_depth_max, 0.05, 0.6)?;
         range("rocks.landmark_count", f64::from(k.landmark_count), 0.0, 1000.0)?;
         range("rocks.landmark_diameter_min_m", k.landmark_diameter_min_m, 0.1, 50.0)?;
         range("rocks.landmark_diameter_max_m", k.landmark_diameter_max_m, 0.1, 50.0)?;

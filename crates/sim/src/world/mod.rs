@@ -5,7 +5,7 @@
 //! - craters with a power-law size–frequency distribution, fresh and degraded profiles,
 //! - distant hills (landmarks on the horizon),
 //! - sand patches with ripples,
-//! - a Golombek–Rapp rock field of ellipsoidal rocks near the traverse, and large landmark rocks,
+//! - a Golombek–Rapp rock field of faceted rocks (ellipsoids cut by planes) near the traverse, and large landmark rocks,
 //! - albedo with texture at every scale, and soil classes.
 //!
 //! Every query is a pure function of position: [`World::elevation_m`](Ground::elevation_m),
@@ -65,7 +65,7 @@ pub use config::{
 };
 pub use craters::Crater;
 pub use raycast::Hit;
-pub use rocks::{Rock, golombek_rapp_area_fraction, golombek_rapp_number_density, golombek_rapp_q};
+pub use rocks::{Facet, Rock, golombek_rapp_area_fraction, golombek_rapp_number_density, golombek_rapp_q};
 pub use terrain::Hill;
 
 use albedo::{SoilMix, Surface};
@@ -89,6 +89,8 @@ pub const STREAM_ROCKS: u64 = 6;
 pub const STREAM_LANDMARK_ROCKS: u64 = 7;
 /// RNG stream of the albedo texture and soil masks.
 pub const STREAM_SURFACE: u64 = 8;
+/// RNG stream of the rocks' facets.
+pub const STREAM_ROCK_FACETS: u64 = 9;
 
 /// Largest number of crater-rim landmarks reported.
 const MAX_CRATER_LANDMARKS: usize = 20;
@@ -161,6 +163,7 @@ impl World {
             &|n, e| terrain.height(n, e),
             &mut stream(seed, STREAM_ROCKS),
             &mut stream(seed, STREAM_LANDMARK_ROCKS),
+            &mut stream(seed, STREAM_ROCK_FACETS),
         )?;
         let surface = Surface::new(config, &mut stream(seed, STREAM_SURFACE));
         let mut world = Self { config: config.clone(), seed, terrain, rocks, surface, landmarks: Vec::new() };
@@ -260,6 +263,32 @@ impl World {
     fn terrain_normal(&self, north_m: f64, east_m: f64) -> Vector3<f64> {
         let (gn, ge) = self.terrain.gradient(north_m, east_m);
         Vector3::new(-gn, -ge, -1.0).normalize()
+    }
+
+    /// The surface as a pixel of ground footprint `footprint_m` sees it at `(north, east)`: the
+    /// upward unit normal (world frame) and the Lambert albedo, both prefiltered over the
+    /// footprint (the terrain's slope averaged over it, the albedo texture band-limited to twice
+    /// it), so that detail finer than a pixel is averaged as the pixel would, not aliased. Rock
+    /// surfaces are smooth at that scale and keep their exact normal. `footprint_m` = 0 gives
+    /// [`World::normal`] and [`World::albedo`].
+    pub fn surface_seen(&self, north_m: f64, east_m: f64, footprint_m: f64) -> (Vector3<f64>, f64) {
+        let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
+        match self.rock_above(north_m, east_m) {
+            Some((k, top)) => {
+                let p = Vector3::new(north_m, east_m, -top);
+                (
+                    self.rocks.normal(k, &p),
+                    self.surface.rock_albedo_filtered(self.rocks.rocks[k].albedo, &p, footprint_m),
+                )
+            }
+            None => {
+                let (gn, ge) = self.terrain.gradient_over(north_m, east_m, footprint_m);
+                let normal = Vector3::new(-gn, -ge, -1.0).normalize();
+                let albedo =
+                    self.surface.soil_albedo_filtered(north_m, east_m, self.soil_mix(north_m, east_m), footprint_m);
+                (normal, albedo)
+            }
+        }
     }
 
     /// Upward unit normal of the surface (rocks included) at `(north, east)`, world frame.

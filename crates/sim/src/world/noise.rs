@@ -176,6 +176,24 @@ impl Fbm {
         self.octaves.iter().map(|o| o.eval(x, y)).sum()
     }
 
+    /// Sum of the octaves band-limited to wavelengths above `min_wavelength_m`: an octave of
+    /// wavelength `λ` is weighted by `clamp(λ / min − 1, 0, 1)` (full from `2·min`, none at or
+    /// below `min`), the prefilter of a pixel whose footprint is `min / 2` (its Nyquist limit).
+    /// `min_wavelength_m` ≤ 0 sums every octave.
+    #[inline]
+    pub fn eval_band_limited(&self, x: f64, y: f64, min_wavelength_m: f64) -> f64 {
+        let mut sum = 0.0;
+        for o in &self.octaves {
+            let w = (o.wavelength_m / min_wavelength_m - 1.0).clamp(0.0, 1.0);
+            if min_wavelength_m > 0.0 && w <= 0.0 {
+                break; // octaves are ordered coarsest first
+            }
+            let v = o.eval(x, y);
+            sum += if min_wavelength_m > 0.0 { w * v } else { v };
+        }
+        sum
+    }
+
     /// Sum of octaves `0..n`, octaves from `split` on multiplied by `fine_factor`.
     #[inline]
     pub fn eval_split(&self, x: f64, y: f64, n: usize, split: usize, fine_factor: f64) -> f64 {

@@ -7,9 +7,16 @@
 //! The number density per unit area and diameter is then
 //! `n(D) = −F'(D) / (π D² / 4) = 4 k q exp(−q D) / (π D²)`.
 //!
-//! A rock is an ellipsoid: horizontal semi-axes `a ≥ b` with `a + b = D` (so `D` is the mean of
-//! the long and short plan-view axes), exposed height `H = η D` with `η ~ N(0.5, 0.1)`, vertical
-//! semi-axis `c ∈ [0.55 H, H]` (the lower part is buried), random yaw and a small tilt.
+//! A rock is an ellipsoid cut by planar facets: horizontal semi-axes `a ≥ b` with `a + b = D` (so
+//! `D` is the mean of the long and short plan-view axes of the envelope), exposed height
+//! `H = η D` with `η ~ N(0.5, 0.1)`, vertical semi-axis `c ∈ [0.55 H, H]` (the lower part is
+//! buried), random yaw and a small tilt. In the ellipsoid's unit-sphere coordinates
+//! `q = diag(1/a, 1/b, 1/c) Rᵀ (x − centre)` the rock is `{q : |q| ≤ 1, u_k·q ≤ s_k}`: `u_k`
+//! uniform unit normals, `s_k = 1 − depth_k` with the depth uniform in `[0.05, facet_depth_max]`,
+//! each raised so that the ellipsoid's highest point stays on the rock (the top, the exposed
+//! height and every bound derived from the envelope are unchanged). The result looks like the
+//! broken, angular basalt blocks of Gusev rather than eggs; its plan area is smaller than the
+//! envelope's (measured in the tests).
 
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 use rand::Rng;
@@ -78,6 +85,18 @@ pub struct Rock {
     pub albedo: f64,
     /// A large rock placed as a landmark (not part of the size–frequency sample).
     pub is_landmark: bool,
+    /// Planar cuts, in the unit-sphere coordinates of the ellipsoid (see the module docs).
+    #[serde(default)]
+    pub facets: Vec<Facet>,
+}
+
+/// A planar cut of a rock: the rock keeps `{q : normal · q ≤ offset}` (unit-sphere coordinates).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Facet {
+    /// Unit outward normal.
+    pub normal: Vector3<f64>,
+    /// Distance of the plane from the centre, in (0, 1].
+    pub offset: f64,
 }
 
 /// What ray queries need of a rock, packed.
@@ -86,10 +105,11 @@ struct Shape {
     c: Vector3<f64>,
     /// Maps a world offset from `c` to the unit sphere: `diag(1/axes) · Rᵀ`.
     m: Matrix3<f64>,
+    facets: Vec<Facet>,
 }
 
 impl Shape {
-    /// Roots of `|m (o + t d − c)|² = 1`, ascending.
+    /// The interval of `o + t d` inside the rock, `(t_in, t_out)`.
     #[inline]
     fn roots(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, f64)> {
         let q0 = self.m * (o - self.c);
@@ -104,12 +124,60 @@ impl Shape {
         let s = disc.sqrt();
         // Numerically stable pair of roots.
         let qq = -(b + b.signum() * s);
-        if qq == 0.0 {
-            return Some((0.0, 0.0));
+        let (mut t_in, mut t_out) = if qq == 0.0 {
+            (0.0, 0.0)
+        } else {
+            let (t1, t2) = (qq / a, c / qq);
+            (t1.min(t2), t1.max(t2))
+        };
+        for f in &self.facets {
+            let rate = f.normal.dot(&qd);
+            let room = f.offset - f.normal.dot(&q0);
+            if rate > 0.0 {
+                t_out = t_out.min(room / rate);
+            } else if rate < 0.0 {
+                t_in = t_in.max(room / rate);
+            } else if room < 0.0 {
+                return None;
+            }
+            if t_in > t_out {
+                return None;
+            }
         }
-        let (t1, t2) = (qq / a, c / qq);
-        Some((t1.min(t2), t1.max(t2)))
+        Some((t_in, t_out))
     }
+
+    /// Outward unit normal at `p` (on the surface): of the facet or sphere patch `p` lies on.
+    fn normal(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        let q = self.m * (p - self.c);
+        let mut g = q;
+        let mut best = q.norm() - 1.0;
+        for f in &self.facets {
+            let v = f.normal.dot(&q) - f.offset;
+            if v > best {
+                best = v;
+                g = f.normal;
+            }
+        }
+        (self.m.transpose() * g).try_normalize(0.0).unwrap_or_else(|| Vector3::new(0.0, 0.0, -1.0))
+    }
+}
+
+/// Facets for a rock whose highest point is `q_top` in unit-sphere coordinates.
+fn draw_facets(rng: &mut ChaCha8Rng, count: u32, depth_max: f64, q_top: &Vector3<f64>) -> Vec<Facet> {
+    (0..count)
+        .map(|_| {
+            // Uniform on the sphere.
+            let z: f64 = rng.random_range(-1.0..=1.0);
+            let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let normal = Vector3::new(r * phi.cos(), r * phi.sin(), z);
+            let depth = rng.random_range(0.05..=depth_max.max(0.05));
+            // Keep the top: the plane may pass through it, never below.
+            let offset = (1.0 - depth).max(normal.dot(q_top));
+            Facet { normal, offset }
+        })
+        .collect()
 }
 
 /// The rocks and their grid.
@@ -179,7 +247,17 @@ impl Placer<'_> {
         let w = q_inv * up;
         let top = center + w / up.dot(&w).sqrt();
         let albedo = rng.random_range(self.surface.rock_albedo_min..=self.surface.rock_albedo_max);
-        Rock { center, semi_axes_m, r_world_rock, diameter_m, height_m: -top.z - ground, top, albedo, is_landmark }
+        Rock {
+            center,
+            semi_axes_m,
+            r_world_rock,
+            diameter_m,
+            height_m: -top.z - ground,
+            top,
+            albedo,
+            is_landmark,
+            facets: Vec::new(),
+        }
     }
 }
 
@@ -195,6 +273,7 @@ impl RockField {
         ground: &dyn Fn(f64, f64) -> f64,
         rng: &mut ChaCha8Rng,
         landmark_rng: &mut ChaCha8Rng,
+        facet_rng: &mut ChaCha8Rng,
     ) -> Result<Self, WorldError> {
         let k = cfg.k_fraction;
         let q = golombek_rapp_q(k);
@@ -246,6 +325,10 @@ impl RockField {
             let d = landmark_rng.random_range(cfg.landmark_diameter_min_m..=cfg.landmark_diameter_max_m);
             rocks.push(placer.rock(landmark_rng, cn + r * az.cos(), ce + r * az.sin(), d, true));
         }
+        for r in &mut rocks {
+            let m = Matrix3::from_diagonal(&r.semi_axes_m.map(|x| 1.0 / x)) * r.r_world_rock.transpose();
+            r.facets = draw_facets(facet_rng, cfg.facet_count, cfg.facet_depth_max, &(m * (r.top - r.center)));
+        }
         let reach = cfg.outer_radius_m.max(cfg.landmark_distance_max_m)
             + 1.2 * cfg.landmark_diameter_max_m.max(cfg.max_diameter_m)
             + 1.0;
@@ -259,6 +342,7 @@ impl RockField {
             .map(|r| Shape {
                 c: r.center,
                 m: Matrix3::from_diagonal(&r.semi_axes_m.map(|x| 1.0 / x)) * r.r_world_rock.transpose(),
+                facets: r.facets.clone(),
             })
             .collect();
         let discs: Vec<(f64, f64, f64)> = rocks.iter().map(|r| (r.center.x, r.center.y, r.semi_axes_m.max())).collect();
@@ -291,9 +375,7 @@ impl RockField {
 
     /// Outward unit normal of rock `index` at `p` (on its surface).
     pub fn normal(&self, index: usize, p: &Vector3<f64>) -> Vector3<f64> {
-        let s = &self.shapes[index];
-        let g = s.m.transpose() * (s.m * (p - s.c));
-        g.try_normalize(0.0).unwrap_or_else(|| Vector3::new(0.0, 0.0, -1.0))
+        self.shapes[index].normal(p)
     }
 
     /// Nearest rock hit of `o + t d` for `t ∈ [t_min, t_max]` (at `t_min` when the ray starts
@@ -383,7 +465,9 @@ mod tests {
         let cfg = RockConfig { k_fraction: k, landmark_count: 0, ..RockConfig::default() };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut lrng = ChaCha8Rng::seed_from_u64(seed + 100);
-        let f = RockField::generate(&cfg, &SurfaceConfig::default(), &|_, _| 1.0, &mut rng, &mut lrng).unwrap();
+        let mut frng = ChaCha8Rng::seed_from_u64(seed + 200);
+        let f =
+            RockField::generate(&cfg, &SurfaceConfig::default(), &|_, _| 1.0, &mut rng, &mut lrng, &mut frng).unwrap();
         (cfg, f)
     }
 
@@ -473,6 +557,45 @@ mod tests {
         }
     }
 
+    /// Facets cut the envelope (a share of the surface is flat and the plan area shrinks) but
+    /// leave a substantial block whose top is the envelope's.
+    #[test]
+    fn facets_make_angular_blocks_that_keep_their_top() {
+        let (_, f) = field(0.1, 5);
+        let (mut kept, mut envelope, mut flat, mut samples) = (0usize, 0usize, 0usize, 0usize);
+        for (k, (rock, shape)) in f.rocks.iter().zip(&f.shapes).enumerate().take(300) {
+            let smooth = Shape { facets: Vec::new(), ..shape.clone() };
+            let reach = rock.semi_axes_m.max();
+            let down = Vector3::new(0.0, 0.0, 1.0);
+            for a in 0..16 {
+                for b in 0..16 {
+                    let o = rock.center
+                        + Vector3::new(reach * (f64::from(a) / 7.5 - 1.0), reach * (f64::from(b) / 7.5 - 1.0), -10.0);
+                    if smooth.roots(&o, &down).is_some() {
+                        envelope += 1;
+                    }
+                    if let Some((t_in, _)) = shape.roots(&o, &down) {
+                        kept += 1;
+                        let n = shape.normal(&(o + down * t_in));
+                        let q = shape.m * (o + down * t_in - shape.c);
+                        samples += 1;
+                        if (q.norm() - 1.0).abs() > 1e-9 {
+                            flat += 1;
+                            assert!(n.z < 0.0 || n.norm() > 0.99, "rock {k}: bad facet normal {n}");
+                        }
+                    }
+                }
+            }
+            // The top is on the rock's surface.
+            let (a, b) = shape.roots(&(rock.top - down * 5.0), &down).unwrap();
+            assert!((a - 5.0).abs() < 1e-9 && b >= a, "rock {k}: top not on the surface ({a}, {b})");
+        }
+        let plan = kept as f64 / envelope as f64;
+        let flat_share = flat as f64 / samples as f64;
+        assert!(plan > 0.6 && plan < 0.97, "plan area ratio {plan}");
+        assert!(flat_share > 0.3, "only {flat_share} of the seen surface is faceted");
+    }
+
     #[test]
     fn ray_hits_the_nearest_rock_surface() {
         let (_, f) = field(0.1, 4);
@@ -481,9 +604,14 @@ mod tests {
         let d = (r.top - o).normalize();
         let h = f.cast(&o, &d, 0.0, 100.0).unwrap();
         let p = o + d * h.t;
-        // Whatever rock is hit first, the point is on its surface and no nearer root exists.
+        // Whatever rock is hit first, the point is on its surface (the sphere or one of its
+        // facets, inside all the others) and no nearer root exists.
         let s = &f.shapes[h.index];
-        assert!(((s.m * (p - s.c)).norm() - 1.0).abs() < 1e-9);
+        let q = s.m * (p - s.c);
+        let on_sphere = (q.norm() - 1.0).abs() < 1e-9;
+        let on_facet = s.facets.iter().any(|fc| (fc.normal.dot(&q) - fc.offset).abs() < 1e-9);
+        assert!(on_sphere || on_facet, "hit point off the rock's surface");
+        assert!(q.norm() <= 1.0 + 1e-9 && s.facets.iter().all(|fc| fc.normal.dot(&q) <= fc.offset + 1e-9));
         for (k, sh) in f.shapes.iter().enumerate() {
             if let Some((ta, _)) = sh.roots(&o, &d) {
                 assert!(ta >= h.t - 1e-9 || ta <= 0.0, "rock {k} is nearer");

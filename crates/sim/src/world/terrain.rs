@@ -251,10 +251,19 @@ impl Terrain {
 
     /// Gradient `(∂h/∂n, ∂h/∂e)` of the full-detail terrain by central differences over ±0.25 mm.
     pub fn gradient(&self, n: f64, e: f64) -> (f64, f64) {
-        const H: f64 = 2.5e-4;
-        let dn = (self.height(n + H, e) - self.height(n - H, e)) / (2.0 * H);
-        let de = (self.height(n, e + H) - self.height(n, e - H)) / (2.0 * H);
-        (dn, de)
+        self.gradient_over(n, e, 0.0)
+    }
+
+    /// Gradient averaged over a footprint of `footprint_m`: central differences over
+    /// ±max(footprint/2, 0.25 mm), which is the mean gradient over that segment — the box
+    /// prefilter of the slope, so that relief finer than a pixel does not alias its shading.
+    pub fn gradient_over(&self, n: f64, e: f64, footprint_m: f64) -> (f64, f64) {
+        let h_step = (0.5 * footprint_m).max(2.5e-4);
+        let (dn, de) = (
+            (self.height(n + h_step, e) - self.height(n - h_step, e)) / (2.0 * h_step),
+            (self.height(n, e + h_step) - self.height(n, e - h_step)) / (2.0 * h_step),
+        );
+        if dn.is_finite() && de.is_finite() { (dn, de) } else { (0.0, 0.0) }
     }
 }
 

@@ -38,8 +38,19 @@ fn brute_first_hit(w: &World, o: &Vector3<f64>, d: &Vector3<f64>, t_max: f64) ->
         let (a, b, c) = (qd.norm_squared(), q0.dot(&qd), q0.norm_squared() - 1.0);
         let disc = b * b - a * c;
         if disc >= 0.0 {
-            let (t1, t2) = ((-b - disc.sqrt()) / a, (-b + disc.sqrt()) / a);
-            if t2 > 0.0 {
+            let (mut t1, mut t2) = ((-b - disc.sqrt()) / a, (-b + disc.sqrt()) / a);
+            // Clipped by the facets' half-spaces n·q ≤ s.
+            for f in &r.facets {
+                let (rate, room) = (f.normal.dot(&qd), f.offset - f.normal.dot(&q0));
+                if rate > 0.0 {
+                    t2 = t2.min(room / rate);
+                } else if rate < 0.0 {
+                    t1 = t1.max(room / rate);
+                } else if room < 0.0 {
+                    t2 = f64::NEG_INFINITY;
+                }
+            }
+            if t2 > 0.0 && t1 <= t2 {
                 t_rock = t_rock.min(t1.max(0.0));
             }
         }
@@ -214,18 +225,28 @@ fn rays_hit_points_on_rocks_known_from_truth() {
     let (mut verified, mut tried) = (0, 0);
     let mut worst: f64 = 0.0;
     for (k, r) in w.rocks().iter().enumerate().filter(|(_, r)| r.diameter_m > 0.15).take(120) {
-        // A point on the upper half of the ellipsoid, and its outward normal.
+        // A point on the upper half of the rock, and its outward normal.
         let u = loop {
             let v = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.3..1.0));
             if v.norm() <= 1.0 {
                 break v.normalize();
             }
         };
-        let p = r.center + r.r_world_rock * r.semi_axes_m.component_mul(&u);
+        // Along u from the centre (unit-sphere coordinates), the surface is where the sphere or
+        // the first facet plane is reached; its normal is that of the sphere or the facet.
+        let (mut lambda, mut g) = (1.0, u);
+        for f in &r.facets {
+            let rate = f.normal.dot(&u);
+            if rate > 0.0 && f.offset / rate < lambda {
+                lambda = f.offset / rate;
+                g = f.normal;
+            }
+        }
+        let p = r.center + r.r_world_rock * r.semi_axes_m.component_mul(&(u * lambda));
         if -p.z < w.terrain_elevation_m(p.x, p.y) + 1e-3 {
             continue;
         }
-        let normal = w.rocks.normal(k, &p);
+        let normal = (r.r_world_rock * g.component_div(&r.semi_axes_m)).normalize();
         let o = p + (normal + Vector3::new(0.0, 0.0, -0.5)).normalize() * 1.5;
         tried += 1;
         let (ok, err, hit) = check_cast(w, o, p, &format!("rock {k}"));

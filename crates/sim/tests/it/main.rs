@@ -117,14 +117,23 @@ struct Marked<'a> {
     radius_m: f64,
 }
 
-impl RayScene for Marked<'_> {
-    fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max: f64) -> Option<SurfaceHit> {
-        self.inner.cast_ray(o, d, max).map(|mut h| {
+impl Marked<'_> {
+    fn mark(&self, hit: Option<SurfaceHit>) -> Option<SurfaceHit> {
+        hit.map(|mut h| {
             if (h.point - self.at).norm() < self.radius_m {
                 h.albedo = 1.0;
             }
             h
         })
+    }
+}
+
+impl RayScene for Marked<'_> {
+    fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max: f64) -> Option<SurfaceHit> {
+        self.mark(self.inner.cast_ray(o, d, max))
+    }
+    fn cast_ray_seen(&self, o: &Vector3<f64>, d: &Vector3<f64>, max: f64, spread: f64) -> Option<SurfaceHit> {
+        self.mark(self.inner.cast_ray_seen(o, d, max, spread))
     }
     fn occluded(&self, p: &Vector3<f64>, d: &Vector3<f64>, max: f64) -> bool {
         self.inner.occluded(p, d, max)
@@ -140,61 +149,104 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
     let mast = MastHead::mer().unwrap();
     let t_s_rover =
         Isometry3::from_parts(Translation3::new(0.0, 0.0, -world.elevation_m(0.0, 0.0)), UnitQuaternion::identity());
-    let model: CameraModel =
-        mast.model_for(&navcam, Eye::Left, 0.0, (-30f64).to_radians()).unwrap().transformed(&t_s_rover);
     let scene = CachedScene::new(&world, 0.0, 0.0);
     let light = Illumination::mars(Vector3::new(0.4, 0.2, -0.9).normalize(), 1.45, 0.6);
-    let settings = RenderSettings { rays_per_pixel_side: 3, max_range_m: 500.0, shadow_range_m: 50.0 };
+    let settings = RenderSettings {
+        rays_per_pixel_side: 3,
+        max_range_m: 500.0,
+        shadow_range_m: 50.0,
+        adaptive_contrast: None,
+        prefilter: true,
+    };
     let bounds = ImageSize::new(size, size);
-    // Rocks whose top is in view, well inside the image, and visible from the camera.
-    let centre = model.centre();
+    // Points on rocks facing the camera, well inside the image and visible from it. The point
+    // is computed from the rock's truth (its ellipsoid and facets): along the direction of the
+    // camera from the rock's centre, in the ellipsoid's unit-sphere coordinates, the surface is
+    // the sphere or the first facet plane met.
     let mut checked = 0;
-    for rock in world.rocks().iter().filter(|r| r.diameter_m > 0.15) {
-        let Ok(px) = model.project(&rock.top) else { continue };
-        if !(px.x > 20.0
-            && px.y > 20.0
-            && px.x < size as f64 - 20.0
-            && px.y < size as f64 - 20.0
-            && bounds.contains(&px))
-        {
-            continue;
-        }
-        let to = rock.top - centre;
-        let range = to.norm();
-        let Some(hit) = scene.cast_ray(&centre, &(to / range), range + 1.0) else { continue };
-        if (hit.point - rock.top).norm() > 2e-3 {
-            continue; // hidden behind something
-        }
-        // A disc about two pixels across, on the rock's top.
-        let ifov = 0.0031;
-        let radius_m = 2.0 * ifov * range;
-        let plain = render(&scene, &model, bounds, &light, &settings);
-        let marked = render(&Marked { inner: &scene, at: rock.top, radius_m }, &model, bounds, &light, &settings);
-        let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
-        for j in 0..size {
-            for i in 0..size {
-                let w = f64::from(marked.radiance[j * size + i] - plain.radiance[j * size + i]);
-                if w > 0.0 {
-                    sx += w * i as f64;
-                    sy += w * j as f64;
-                    sw += w;
+    'views: for az_deg in [0.0f64, 90.0, 180.0, 270.0] {
+        let model: CameraModel = mast
+            .model_for(&navcam, Eye::Left, az_deg.to_radians(), (-30f64).to_radians())
+            .unwrap()
+            .transformed(&t_s_rover);
+        let centre = model.centre();
+        for rock in world.rocks().iter().filter(|r| r.diameter_m > 0.15) {
+            let to_unit = |v: Vector3<f64>| (rock.r_world_rock.transpose() * v).component_div(&rock.semi_axes_m);
+            let Some(u) = to_unit(centre - rock.center).try_normalize(0.0) else { continue };
+            let (mut lambda, mut active) = (1.0f64, None);
+            for (k, f) in rock.facets.iter().enumerate() {
+                let rate = f.normal.dot(&u);
+                if rate > 0.0 && f.offset / rate < lambda {
+                    (lambda, active) = (f.offset / rate, Some(k));
                 }
             }
-        }
-        assert!(sw > 0.0, "marker on the rock at {:?} not seen", rock.top);
-        let (x, y) = (sx / sw, sy / sw);
-        // Rays sample each pixel on a 3×3 grid; the disc's image is a few pixels wide, so the
-        // centroid of its samples lands within a fraction of a pixel of the projection.
-        assert!(
-            (x - px.x).abs() < 0.25 && (y - px.y).abs() < 0.25,
-            "rock top projects to {px}, seen at ({x:.3}, {y:.3})"
-        );
-        checked += 1;
-        if checked == 3 {
-            break;
+            let q = u * lambda;
+            let point = rock.center + rock.r_world_rock * rock.semi_axes_m.component_mul(&q);
+            if -point.z < world.terrain_elevation_m(point.x, point.y) + 0.02 {
+                continue; // buried
+            }
+            // The marker below must lie on that one face (a facet or the smooth envelope): a disc
+            // across an edge would be shaded unevenly and bias its centroid. World distance to the
+            // other facet planes, and to the envelope (conservatively, by the smallest semi-axis).
+            let range_guess = (point - centre).norm();
+            let margin = 1.2 * 2.0 * 0.0031 * range_guess;
+            let to_plane = |f: &sim::world::Facet| {
+                let n_world = rock.r_world_rock * f.normal.component_div(&rock.semi_axes_m);
+                (f.offset - f.normal.dot(&q)) / n_world.norm()
+            };
+            let clear_of_facets =
+                rock.facets.iter().enumerate().filter(|(k, _)| Some(*k) != active).all(|(_, f)| to_plane(f) > margin);
+            let clear_of_envelope = active.is_none() || (1.0 - q.norm()) * rock.semi_axes_m.min() > margin;
+            if !(clear_of_facets && clear_of_envelope) {
+                continue;
+            }
+            let Ok(px) = model.project(&point) else { continue };
+            if !(px.x > 20.0
+                && px.y > 20.0
+                && px.x < size as f64 - 20.0
+                && px.y < size as f64 - 20.0
+                && bounds.contains(&px))
+            {
+                continue;
+            }
+            let to = point - centre;
+            let range = to.norm();
+            let Some(hit) = scene.cast_ray(&centre, &(to / range), range + 1.0) else { continue };
+            if (hit.point - point).norm() > 2e-3 {
+                continue; // hidden behind something
+            }
+            // A disc about two pixels across round that point.
+            let ifov = 0.0031;
+            let radius_m = 2.0 * ifov * range;
+            let plain = render(&scene, &model, bounds, &light, &settings);
+            let marked = render(&Marked { inner: &scene, at: point, radius_m }, &model, bounds, &light, &settings);
+            let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+            for j in 0..size {
+                for i in 0..size {
+                    let w = f64::from(marked.radiance[j * size + i] - plain.radiance[j * size + i]);
+                    if w > 0.0 {
+                        sx += w * i as f64;
+                        sy += w * j as f64;
+                        sw += w;
+                    }
+                }
+            }
+            assert!(sw > 0.0, "marker on the rock at {point:?} not seen");
+            let (x, y) = (sx / sw, sy / sw);
+            // Rays sample each pixel on a 3×3 grid; the disc's image is a few pixels wide, so the
+            // centroid of its samples lands within a fraction of a pixel of the projection.
+            assert!(
+                (x - px.x).abs() < 0.25 && (y - px.y).abs() < 0.25,
+                "rock point projects to {px}, seen at ({x:.3}, {y:.3})"
+            );
+            checked += 1;
+            if checked == 3 {
+                break 'views;
+            }
+            continue 'views; // one rock per view
         }
     }
-    assert!(checked >= 2, "only {checked} rock tops were in view");
+    assert!(checked >= 2, "only {checked} rock points were checked");
 }
 
 #[test]
