@@ -163,7 +163,11 @@ fn vicar_from_bytes(bytes: &[u8], file: &str, path: &Path) -> Result<Product, Im
         "DOUB" => (8, true),
         other => return Err(ImportError::bad(file, "FORMAT", format!("{other:?} is not supported"))),
     };
-    let recsize = count("RECSIZE", Some(nbb + ns * bytes_per))?;
+    let line_bytes = ns
+        .checked_mul(bytes_per)
+        .and_then(|n| n.checked_add(nbb))
+        .ok_or_else(|| ImportError::bad(file, "NS", format!("{ns} samples of {bytes_per} bytes overflow")))?;
+    let recsize = count("RECSIZE", Some(line_bytes))?;
     let big_endian = if float { text("REALFMT", "VAX") == "IEEE" } else { text("INTFMT", "LOW") == "HIGH" };
     if float && text("REALFMT", "VAX") == "VAX" {
         return Err(ImportError::bad(file, "REALFMT", "VAX floating point is not supported"));
@@ -172,7 +176,7 @@ fn vicar_from_bytes(bytes: &[u8], file: &str, path: &Path) -> Result<Product, Im
         return Err(ImportError::bad(file, "ORG", "only band-sequential files with several bands are supported"));
     }
     let suffix = recsize
-        .checked_sub(nbb + ns * bytes_per)
+        .checked_sub(line_bytes)
         .ok_or_else(|| ImportError::bad(file, "RECSIZE", format!("{recsize} is shorter than a line")))?;
     let format = SampleFormat { bytes: bytes_per, big_endian, float, signed: bytes_per > 1 };
     let offset = nlb
@@ -180,7 +184,7 @@ fn vicar_from_bytes(bytes: &[u8], file: &str, path: &Path) -> Result<Product, Im
         .and_then(|n| n.checked_add(lblsize))
         .ok_or_else(|| ImportError::bad(file, "NLB", "overflow"))?;
     let layout = Layout { offset, width: ns, height: nl, prefix: nbb, suffix };
-    let raster = decode(bytes, layout, format, (bytes_per * 8).min(16) as u8, file, "FORMAT")?;
+    let raster = decode(bytes, layout, format, (bytes_per * 8).min(16) as u8, file, "NL")?;
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     assemble(&label, file, raster, &stem)
 }
