@@ -1199,3 +1199,72 @@ proptest! {
         let _ = read_pds3_with(&lbl, Pixels::SizeOnly);
     }
 }
+
+/// A MER-style EDR, constructed (no MER product is in the shared data): attached label of
+/// 64-byte records with unquoted symbols, `GROUP = GEOMETRIC_CAMERA_MODEL` in `ROVER_FRAME`,
+/// `ROVER_COORDINATE_SYSTEM` in `SITE_FRAME`, 12 significant bits in MSB 16-bit samples; written
+/// for the left and the right eye, imported as a stereo pair of Spirit (MER2 → MER-A).
+fn mer_edr(dir: &Path, eye: char) -> PathBuf {
+    let (w, h) = (24usize, 16usize);
+    let id = format!("2N126468021EFF0000P1900{eye}0M1");
+    let y = if eye == 'L' { -0.1 } else { 0.1 };
+    let label_for = |label_records: usize, file_records: usize| {
+        format!(
+            "PDS_VERSION_ID = PDS3\r\nRECORD_TYPE = FIXED_LENGTH\r\nRECORD_BYTES = 64\r\nFILE_RECORDS = {file_records}\r\n\
+             LABEL_RECORDS = {label_records}\r\n^IMAGE = {}\r\nDATA_SET_ID = \"MER2-M-NAVCAM-2-EDR-OPS-V1.0\"\r\n\
+             PRODUCT_ID = \"{id}\"\r\nINSTRUMENT_HOST_ID = MER2\r\nINSTRUMENT_ID = \"NAVCAM_{}\"\r\nFRAME_ID = {}\r\n\
+             PLANET_DAY_NUMBER = 1\r\nSTART_TIME = 2004-01-04T13:46:43.536Z\r\nSPACECRAFT_CLOCK_START_COUNT = \"126468021.683\"\r\n\
+             ROVER_MOTION_COUNTER = (0, 0, 0, 0, 0)\r\n/* CAMERA MODEL */\r\nGROUP = GEOMETRIC_CAMERA_MODEL\r\n\
+             MODEL_TYPE = CAHVOR\r\nMODEL_COMPONENT_ID = (\"C\",\"A\",\"H\",\"V\",\"O\",\"R\")\r\n\
+             MODEL_COMPONENT_1 = (0.45, {y}, -1.5)\r\nMODEL_COMPONENT_2 = (1.0, 0.0, 0.0)\r\n\
+             MODEL_COMPONENT_3 = (11.5, 30.0, 0.0)\r\nMODEL_COMPONENT_4 = (7.5, 0.0, 30.0)\r\nMODEL_COMPONENT_5 = (1.0, 0.0, 0.0)\r\n\
+             MODEL_COMPONENT_6 = (0.0, 0.01, 0.0)\r\nREFERENCE_COORD_SYSTEM_INDEX = (0, 0, 0, 0, 0)\r\n\
+             REFERENCE_COORD_SYSTEM_NAME = ROVER_FRAME\r\nEND_GROUP = GEOMETRIC_CAMERA_MODEL\r\n\
+             GROUP = ROVER_COORDINATE_SYSTEM\r\nCOORDINATE_SYSTEM_INDEX = (0, 0, 0, 0, 0)\r\nCOORDINATE_SYSTEM_NAME = ROVER_FRAME\r\n\
+             ORIGIN_OFFSET_VECTOR = (1.0, 2.0, 0.1)\r\nORIGIN_ROTATION_QUATERNION = (0.6, 0.0, 0.0, 0.8)\r\n\
+             REFERENCE_COORD_SYSTEM_INDEX = 0\r\nREFERENCE_COORD_SYSTEM_NAME = SITE_FRAME\r\nEND_GROUP = ROVER_COORDINATE_SYSTEM\r\n\
+             OBJECT = IMAGE\r\nLINES = {h}\r\nLINE_SAMPLES = {w}\r\nSAMPLE_TYPE = MSB_INTEGER\r\nSAMPLE_BITS = 16\r\n\
+             SAMPLE_BIT_MASK = 2#0000111111111111#\r\nEND_OBJECT = IMAGE\r\nEND\r\n",
+            label_records + 1,
+            if eye == 'L' { "LEFT" } else { "RIGHT" },
+            if eye == 'L' { "LEFT" } else { "RIGHT" },
+        )
+    };
+    let label_records = label_for(99, 99).len().div_ceil(64);
+    let data_records = (w * h * 2).div_ceil(64);
+    let mut bytes = label_for(label_records, label_records + data_records).into_bytes();
+    assert!(bytes.len() <= label_records * 64);
+    bytes.resize(label_records * 64, b' ');
+    for k in 0..w * h {
+        bytes.extend((((k * 37) % 4096) as u16).to_be_bytes());
+    }
+    bytes.resize((label_records + data_records) * 64, 0);
+    let path = dir.join(format!("{id}.IMG"));
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+#[test]
+fn mer_style_edr_and_its_stereo_partner() {
+    let dir = temp_dir("mer");
+    let (left, right) = (mer_edr(&dir, 'L'), mer_edr(&dir, 'R'));
+    let p = read_pds3(&left).unwrap();
+    assert_eq!((p.mission.as_str(), p.instrument, p.eye), ("MER-A", Instrument::Navcam, Eye::Left));
+    assert_eq!((p.sol, p.site, p.drive, p.model_frame.as_str()), (1, 0, 0, "ROVER_FRAME"));
+    assert_eq!(p.sclk.as_deref(), Some("126468021.683"));
+    assert_eq!((p.raster.width, p.raster.height, p.raster.bits), (24, 16, 12));
+    assert!(p.raster.data.iter().enumerate().all(|(k, v)| *v == ((k * 37) % 4096) as f32));
+    let pose = p.telemetry_pose.unwrap();
+    assert_eq!((pose.position_m, pose.quaternion_wxyz), ([1.0, 2.0, 0.1], [0.6, 0.0, 0.0, 0.8]));
+    let CameraModel::Cahvor(m) = p.model_rover else { panic!("{:?}", p.model_rover) };
+    assert_eq!(m.c, Vector3::new(0.45, -0.1, -1.5));
+    let out = dir.join("dataset");
+    let report = import_products(&[right, left], &out, &ImportConfig::default()).unwrap();
+    assert_eq!(
+        report.pairs,
+        vec![("2N126468021EFF0000P1900L0M1".to_owned(), "2N126468021EFF0000P1900R0M1".to_owned())]
+    );
+    let ds = Dataset::load(&out).unwrap();
+    assert_eq!((ds.manifest.mission.as_str(), ds.manifest.images.len()), ("MER-A", 2));
+    assert_eq!(ds.manifest.cameras.iter().map(|c| c.bits).collect::<Vec<_>>(), vec![12, 12]);
+}
