@@ -192,17 +192,17 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
             format!("{w}×{h} sensor pixels at scale_factor {s} give {ew}×{eh}, but {} is {iw}×{ih}", image.display()),
         ));
     }
-    if let Some(dim) = j.get("dimension").and_then(Json::as_str) {
-        match numbers_in(dim).as_deref() {
-            Some([dw, dh]) if (*dw, *dh) == (iw as f64, ih as f64) => {}
-            _ => {
-                return Err(ImportError::bad(
-                    &file,
-                    "dimension",
-                    format!("{dim:?} is not the size of {} ({iw}×{ih})", image.display()),
-                ));
-            }
-        }
+    // `dimension` ("(1288,968)"), when it reads as two numbers, must be the PNG's size (a browse
+    // image reduced after the metadata were written would carry the wrong model).
+    if let Some(dim) = j.get("dimension").and_then(Json::as_str)
+        && let Some([dw, dh]) = numbers_in(dim).as_deref()
+        && (*dw, *dh) != (iw as f64, ih as f64)
+    {
+        return Err(ImportError::bad(
+            &file,
+            "dimension",
+            format!("{dim:?} is not the size of {} ({iw}×{ih})", image.display()),
+        ));
     }
     let gray = GrayImage::read_png(&image).map_err(|source| ImportError::Camera {
         file: image.display().to_string(),
