@@ -19,6 +19,16 @@ fn read(path: &Path) -> Result<Vec<u8>, ImportError> {
     std::fs::read(path).map_err(|source| ImportError::Io { path: path.to_path_buf(), source })
 }
 
+/// The first `n` bytes of a file (fewer if it is shorter).
+fn read_prefix(path: &Path, n: usize) -> Result<Vec<u8>, ImportError> {
+    use std::io::Read;
+    let io = |source| ImportError::Io { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut out = Vec::new();
+    file.take(u64::try_from(n).unwrap_or(u64::MAX)).read_to_end(&mut out).map_err(io)?;
+    Ok(out)
+}
+
 /// Reads a PDS3 product from its label file (a detached `.LBL`, or an `.IMG` with an attached
 /// label); a file that begins with a VICAR label is read by [`read_vicar`].
 pub fn read_pds3(path: &Path) -> Result<Product, ImportError> {
@@ -106,14 +116,23 @@ pub fn read_pds3_with(path: &Path, pixels: Pixels) -> Result<Product, ImportErro
                 let (data_file, offset) = resolve_pointer(&label, pointer, path, &file)?;
                 layout.offset = offset;
                 let data_bytes;
-                let (data, attached): (&[u8], bool) = match &data_file {
+                let data: &[u8] = match &data_file {
                     Some(p) if !same_file(p, path) => {
-                        data_bytes = read(p)?;
-                        (&data_bytes, false)
+                        // Only as much of the data file as the image needs is read (the sizes
+                        // are checked against the file's length first).
+                        let io = |source| ImportError::Io { path: p.clone(), source };
+                        let len = std::fs::metadata(p).map_err(io)?.len();
+                        let len = usize::try_from(len).unwrap_or(usize::MAX);
+                        check_records(&label, len, offset, false, &file)?;
+                        let want = layout.end(format).unwrap_or(usize::MAX).min(len);
+                        data_bytes = read_prefix(p, want)?;
+                        &data_bytes
                     }
-                    _ => (&bytes, true),
+                    _ => {
+                        check_records(&label, bytes.len(), offset, true, &file)?;
+                        &bytes
+                    }
                 };
-                check_records(&label, data.len(), offset, attached, &file)?;
                 decode(data, layout, format, bits, &file, "^IMAGE")?
             }
         }

@@ -95,6 +95,18 @@ pub struct Layout {
     pub suffix: usize,
 }
 
+impl Layout {
+    /// The byte just past the image's last line, `None` when it overflows.
+    pub fn end(&self, format: SampleFormat) -> Option<usize> {
+        self.width
+            .checked_mul(format.bytes)
+            .and_then(|n| n.checked_add(self.prefix))
+            .and_then(|n| n.checked_add(self.suffix))
+            .and_then(|n| n.checked_mul(self.height))
+            .and_then(|n| n.checked_add(self.offset))
+    }
+}
+
 /// Decodes the first band from `bytes`; `file` and `keyword` name the source in errors.
 pub fn decode(
     bytes: &[u8],
