@@ -294,8 +294,20 @@ fn round_trips_on_the_real_models() {
     assert!(e < 1e-6, "{e}");
     let m = read_m2020_json(&d.join(format!("{M2020}-metadata.json"))).unwrap();
     let e = round_trip_max_px(&m.model_rover, ImageSize::new(1288, 968), 16);
-    eprintln!("M2020 Navcam CAHVORE (fisheye): max round-trip error {e:.3e} px");
+    eprintln!("M2020 Navcam CAHVORE (fisheye), the 1288 × 968 tile: max round-trip error {e:.3e} px");
     assert!(e < 1e-6, "{e}");
+    // The tile's model is the full-resolution model (scale 1 at (1, 1)): over the whole
+    // 5152 × 3872 sensor (4 × 4 tiles), to the corners of the fisheye field.
+    let e = round_trip_max_px(&m.model_rover, ImageSize::new(5152, 3872), 64);
+    let fov = m.model_rover.field_of_view(ImageSize::new(5152, 3872)).unwrap();
+    eprintln!(
+        "M2020 Navcam CAHVORE (fisheye), the whole sensor ({:.1}° × {:.1}°): max round-trip error {e:.3e} px",
+        fov.horizontal_rad.to_degrees(),
+        fov.vertical_rad.to_degrees()
+    );
+    assert!(e < 1e-6, "{e}");
+    // The published Navcam field (Maki et al. 2020: 96° × 73°) is that of the whole sensor.
+    assert!((fov.horizontal_rad.to_degrees() - 96.0).abs() < 2.0 && (fov.vertical_rad.to_degrees() - 73.0).abs() < 2.0);
 }
 
 #[test]
