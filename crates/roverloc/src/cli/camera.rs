@@ -381,12 +381,24 @@ mod tests {
 
     #[test]
     fn linearized_images_keep_straight_edges_straight() {
-        for name in [
-            "NLF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J01-metadata.json",
-            "NRB_701384494RAD_F0933408NCAM00200M1.LBL",
-        ] {
-            let Some(cam) = real(name) else { return };
-            let size = cam.size.unwrap();
+        const M2020: &str = "NLF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J01-metadata.json";
+        for name in [M2020, "NRB_701384494RAD_F0933408NCAM00200M1.LBL", "whole M2020 sensor, 4x downsampled"] {
+            let (model, size) = if name.starts_with("whole") {
+                // The real product is a full-resolution tile; its model over the whole 5152 × 3872
+                // sensor binned 4 × 4 (1288 × 968) sees the full 97° × 74° fisheye field.
+                let Some(cam) = real(M2020) else { return };
+                (dataset::import::subframe_model(&cam.model, [1.0, 1.0], 4.0).unwrap(), ImageSize::new(1288, 968))
+            } else {
+                let Some(cam) = real(name) else { return };
+                (cam.model, cam.size.unwrap())
+            };
+            let cam = LoadedCamera {
+                model,
+                frame: String::new(),
+                source_frame: String::new(),
+                size: Some(size),
+                product: None,
+            };
             for (axis, vertical) in [(Vector3::x(), true), (Vector3::y(), false)] {
                 let src = render(&cam.model, size, &axis);
                 let lin = linearize(&src, &cam.model).unwrap();
