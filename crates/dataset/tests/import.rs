@@ -811,7 +811,14 @@ fn models_in_mast_head_frames_come_back_to_the_rover_frame() {
         1,
     );
     same(&read_modified_label(&dir, &in_92).unwrap(), "SITE_FRAME 92");
-    // A bad group on the way is named.
+    // A bad group beside the chain (another frame on the RSM head) is passed over ...
+    let beside = with_model(&text, &head, "RSM_HEAD_FRAME").replacen(
+        "OBJECT                            = IMAGE\r\n",
+        "GROUP = TOOL_COORD_SYSTEM_PARMS\r\n  COORDINATE_SYSTEM_NAME = TOOL_FRAME\r\n  ORIGIN_OFFSET_VECTOR = (0, 0, 0)\r\n  ORIGIN_ROTATION_QUATERNION = (NaN, 0, 0, 0)\r\n  REFERENCE_COORD_SYSTEM_NAME = RSM_HEAD_FRAME\r\nEND_GROUP = TOOL_COORD_SYSTEM_PARMS\r\nOBJECT                            = IMAGE\r\n",
+        1,
+    );
+    same(&read_modified_label(&dir, &beside).unwrap(), "RSM_HEAD_FRAME beside a bad group");
+    // ... and a bad group on the way is named.
     let bad = with_model(&text, &head, "RSM_HEAD_FRAME").replacen(
         "(0.898959,-0.0519561,-0.419437,-0.115093)",
         "(0.898959,NaN,-0.419437,-0.115093)",

@@ -573,21 +573,23 @@ const MAX_FRAME_HOPS: usize = 6;
 /// groups (each used forwards or inverted); `Ok(None)` when no chain of groups reaches the rover
 /// frame; an error when a group on the chain cannot be read.
 fn t_rover_of(frame: &FrameRef, links: &[FrameLink]) -> Result<Option<Isometry3<f64>>, String> {
-    // Breadth-first from the model's frame; each entry holds t_start_here.
+    // Breadth-first from the model's frame; each entry holds t_start_here. A group that cannot
+    // be read is passed over, and reported only if no chain reaches the rover frame.
     let mut frontier: Vec<(FrameRef, Isometry3<f64>)> = vec![(frame.clone(), Isometry3::identity())];
     let mut seen: Vec<FrameRef> = vec![frame.clone()];
+    let mut first_bad: Option<String> = None;
     for _ in 0..=MAX_FRAME_HOPS {
+        if let Some((_, t_start_rover)) = frontier.iter().find(|(f, _)| is_rover_frame(&f.name)) {
+            // t_rover_start = (t_start_rover)⁻¹.
+            return Ok(Some(t_start_rover.inverse()));
+        }
         let mut next = Vec::new();
-        for (here, t_start_here) in frontier {
-            if is_rover_frame(&here.name) {
-                // t_rover_start = (t_start_rover)⁻¹.
-                return Ok(Some(t_start_here.inverse()));
-            }
+        for (here, t_start_here) in &frontier {
             for l in links {
-                let step = if l.child.matches(&here) {
+                let step = if l.child.matches(here) {
                     // here = child: t_here_reference = t_reference_child⁻¹.
                     Some((l.reference.clone(), true))
-                } else if l.reference.matches(&here) {
+                } else if l.reference.matches(here) {
                     Some((l.child.clone(), false))
                 } else {
                     None
@@ -596,7 +598,13 @@ fn t_rover_of(frame: &FrameRef, links: &[FrameLink]) -> Result<Option<Isometry3<
                 if seen.iter().any(|f| f.matches(&there) && f.index == there.index) {
                     continue;
                 }
-                let t = l.t_reference_child.clone()?;
+                let t = match &l.t_reference_child {
+                    Ok(t) => *t,
+                    Err(why) => {
+                        first_bad.get_or_insert_with(|| why.clone());
+                        continue;
+                    }
+                };
                 let t_here_there = if invert { t.inverse() } else { t };
                 seen.push(there.clone());
                 next.push((there, t_start_here * t_here_there));
@@ -607,7 +615,7 @@ fn t_rover_of(frame: &FrameRef, links: &[FrameLink]) -> Result<Option<Isometry3<
         }
         frontier = next;
     }
-    Ok(None)
+    first_bad.map_or(Ok(None), Err)
 }
 
 /// The rover's onboard pose in the site frame: the group, its frame and its site.
