@@ -290,7 +290,8 @@ fn compare_antialiasing(
     base: &sim::render::RenderSettings,
 ) -> Result<()> {
     use sim::render::{RenderSettings, render};
-    let size = 256;
+    // 256² by default; XTASK_COMPARE_SIZE for another size.
+    let size: usize = std::env::var("XTASK_COMPARE_SIZE").ok().and_then(|v| v.parse().ok()).unwrap_or(256);
     let navcam = camera::mer::MerCamera::Navcam.spec()?.resized(size, size)?;
     let hazcam = camera::mer::MerCamera::FrontHazcam.spec()?.resized(size, size)?;
     let views = [
@@ -318,7 +319,7 @@ fn compare_antialiasing(
     println!(
         "anti-aliasing against 4×4 point samples per pixel, {size}² views, DN at 3000 DN for the 99th percentile:"
     );
-    println!("{:<14} {:<36} {:>10} {:>9} {:>9} {:>8}", "view", "method", "rays/px", "RMS DN", "p99 |DN|", "CPU s");
+    println!("{:<14} {:<36} {:>10} {:>9} {:>9} {:>8}", "view", "method", "rays/px", "RMS DN", "p99 |DN|", "wall s");
     for (view, model) in &views {
         let model_s = model.transformed(t_s_rover);
         let image_size = camera::ImageSize::new(size, size);

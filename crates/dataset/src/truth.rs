@@ -62,6 +62,10 @@ pub struct TruthSummary {
     /// Fraction of truth samples with a wheel more than 1 cm from the ground.
     #[serde(default)]
     pub wheel_contact_gap_over_1cm_fraction: f64,
+    /// Drives the rover's fault protection stopped early (a wheel against a rock it could not
+    /// follow, or the tilt limit), as MER's stopped.
+    #[serde(default)]
+    pub halted_drives: usize,
 }
 
 /// A raster of f32 heights on a north/east grid of the S frame.

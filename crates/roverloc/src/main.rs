@@ -216,9 +216,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 out.display()
             );
             eprintln!(
-                "  wheel contact: largest gap {:.1} mm, {:.2} % of samples above 1 cm",
+                "  wheel contact: largest gap {:.1} mm, {:.2} % of samples above 1 cm; {} drive(s) halted by fault protection",
                 1e3 * summary.wheel_contact_max_gap_m,
-                100.0 * summary.wheel_contact_gap_over_1cm_fraction
+                100.0 * summary.wheel_contact_gap_over_1cm_fraction,
+                summary.halted_drives
             );
             for (stage, seconds) in &summary.timings_s {
                 eprintln!("  {stage:>18}: {seconds:8.1} s");

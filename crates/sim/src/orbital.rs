@@ -62,10 +62,11 @@ pub fn render_orthoimage(
                         let up = world.elevation_m(north, east);
                         if up.is_finite() {
                             let point = Vector3::new(north, east, -up);
-                            let normal = world.normal(north, east);
+                            // Each of the 2 × 2 samples stands for a quarter of the pixel.
+                            let (normal, albedo) = world.surface_seen(north, east, 0.5 * gsd_m);
                             let lit = normal.dot(&light.sun_dir_s) > 0.0
                                 && !shadows.occluded(&(point + normal * 1e-3), &light.sun_dir_s, SHADOW_RANGE_M);
-                            sum += light.surface_radiance(world.albedo(north, east), &normal, lit);
+                            sum += light.surface_radiance(albedo, &normal, lit);
                         }
                     }
                     (sum / 4.0) as f32

@@ -197,12 +197,41 @@ fn supersample(
 }
 
 /// Angular size of pixel `(i, j)`: the angle between the rays of its centre and of the centre of
-/// the next pixel along the row (or the previous one at the image's edge).
+/// the next pixel along the row.
 fn pixel_spread(model_s: &CameraModel, i: usize, j: usize) -> f64 {
     let (x, y) = (i as f64, j as f64);
     match (model_s.unproject(&Point2::new(x, y)), model_s.unproject(&Point2::new(x + 1.0, y))) {
         (Ok(a), Ok(b)) => a.direction.angle(&b.direction),
         _ => 0.0,
+    }
+}
+
+/// Pixel spreads on a grid every [`SPREAD_STEP`] pixels (they vary slowly over the image, even
+/// for a fisheye), looked up at the nearest node.
+const SPREAD_STEP: usize = 8;
+
+struct SpreadMap {
+    cols: usize,
+    values: Vec<f64>,
+}
+
+impl SpreadMap {
+    fn new(model_s: &CameraModel, size: ImageSize) -> Self {
+        let cols = size.width / SPREAD_STEP + 1;
+        let rows = size.height / SPREAD_STEP + 1;
+        let values = (0..rows * cols)
+            .into_par_iter()
+            .map(|k| {
+                let (i, j) = ((k % cols) * SPREAD_STEP, (k / cols) * SPREAD_STEP);
+                pixel_spread(model_s, i.min(size.width.saturating_sub(1)), j.min(size.height.saturating_sub(1)))
+            })
+            .collect();
+        Self { cols, values }
+    }
+
+    fn at(&self, i: usize, j: usize) -> f64 {
+        let (c, r) = ((i + SPREAD_STEP / 2) / SPREAD_STEP, (j + SPREAD_STEP / 2) / SPREAD_STEP);
+        self.values.get(r * self.cols + c.min(self.cols - 1)).copied().unwrap_or(0.0)
     }
 }
 
@@ -215,13 +244,15 @@ pub fn render(
     settings: &RenderSettings,
 ) -> RadianceImage {
     let (w, h) = (size.width, size.height);
+    let spreads = SpreadMap::new(model_s, size);
+    let spreads = &spreads;
     let Some(contrast) = settings.adaptive_contrast else {
         let rows: Vec<Vec<(f32, f32)>> = (0..h)
             .into_par_iter()
             .map(|j| {
                 (0..w)
                     .map(|i| {
-                        let spread = pixel_spread(model_s, i, j);
+                        let spread = spreads.at(i, j);
                         let (sum, hits, rays) = supersample(scene, model_s, light, settings, i, j, spread);
                         let total = f64::from(rays.max(1));
                         ((sum / total) as f32, (f64::from(hits) / total) as f32)
@@ -237,7 +268,7 @@ pub fn render(
         .into_par_iter()
         .flat_map_iter(|j| {
             (0..w).map(move |i| {
-                let spread = pixel_spread(model_s, i, j);
+                let spread = spreads.at(i, j);
                 trace(scene, model_s, light, settings, &Point2::new(i as f64, j as f64), spread)
                     .map(|(l, h)| (l, h, spread))
             })
@@ -273,7 +304,7 @@ pub fn render(
                     }
                     let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |(l, hit, _)| (l, u32::from(hit), 1));
                     let (sum, hits, rays) = if refine {
-                        let spread = c.map_or_else(|| pixel_spread(model_s, i, j), |(_, _, s)| s);
+                        let spread = spreads.at(i, j);
                         let (s, hh, r) = supersample(scene, model_s, light, settings, i, j, spread);
                         (s + c_sum, hh + c_hits, r + c_rays)
                     } else {

@@ -191,8 +191,11 @@ impl<'a> CachedScene<'a> {
 const STRETCH_SAMPLES: usize = 2;
 /// A hit whose exact clearance is within this of the surface is located, metres.
 const CLEARANCE_RESOLUTION_M: f64 = 2e-6;
-/// A hit is located along its ray to this, metres.
+/// A hit is located along its ray to this, metres, or to this fraction of its distance when
+/// that is larger (2·10⁻⁵ of the range is a fortieth of a full-resolution Navcam pixel's
+/// footprint there).
 const HIT_RESOLUTION_M: f64 = 1e-4;
+const HIT_RESOLUTION_OF_RANGE: f64 = 2e-5;
 /// Bisection steps at most (a 20 m stretch of the coarsest level needs 18).
 const MAX_BISECTIONS: usize = 40;
 /// Grid margin of the primary rays, cells (the exact surface can stand this far above the grid).
@@ -243,12 +246,13 @@ impl CachedScene<'_> {
             }
             last_clear = Some(prev);
             if let Some(((mut lo, mut f_lo), (mut hi, mut f_hi))) = bracket {
+                let resolution = HIT_RESOLUTION_M.max(HIT_RESOLUTION_OF_RANGE * lo);
                 // Illinois regula falsi: a few evaluations on smooth ground, and never worse than
                 // bisection at a step (a rock's flank), which it falls back to.
                 let mut side = 0i8;
                 let mut last = hi;
                 for _ in 0..MAX_BISECTIONS {
-                    if hi - lo < HIT_RESOLUTION_M {
+                    if hi - lo < resolution {
                         break;
                     }
                     let secant = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
@@ -276,7 +280,7 @@ impl CachedScene<'_> {
                 }
                 // The ray's own point: on the surface, or on the wall of a step in it (the side of
                 // a rock whose top overhangs the ground).
-                let t_hit = if hi - lo < HIT_RESOLUTION_M { hi } else { last };
+                let t_hit = if hi - lo < resolution { hi } else { last };
                 return Some(self.hit_at(origin, dir, t_hit, spread_rad));
             }
             t = b;
@@ -308,7 +312,7 @@ impl RayScene for CachedScene<'_> {
             if self.clearance(point, dir, t) < 0.0 {
                 return true;
             }
-            t += 0.01;
+            t += 0.013;
         }
         self.march(point, dir, EXACT_SHADOW_M, max_range_m, -0.5).is_some()
     }

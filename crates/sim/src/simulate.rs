@@ -99,6 +99,8 @@ pub struct SimSummary {
     pub wheel_contact_max_gap_m: f64,
     /// Fraction of samples with a wheel more than 1 cm from the ground.
     pub wheel_contact_gap_over_1cm_fraction: f64,
+    /// Drives the rover's fault protection stopped before their plan was done.
+    pub halted_drives: usize,
 }
 
 /// The cameras the simulator flies, with their dataset ids.
@@ -319,7 +321,32 @@ fn route(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Vec<(f64, f64)
             }
         }
     }
-    // The rover stands where it stands, and goes where it is told: free both ends.
+    // A goal on a hazard is moved to the nearest free cell, as an operator would pick the end of
+    // a drive beside the rock rather than on it.
+    let mut to = to;
+    {
+        let (gi, gj) = cell_of(to);
+        let (gi, gj) = (gi.min(rows - 1), gj.min(cols - 1));
+        if blocked[gi * cols + gj] {
+            let k = (ROUTE_MARGIN_M / ROUTE_CELL_M) as usize;
+            let mut nearest: Option<(f64, (usize, usize))> = None;
+            for i in gi.saturating_sub(k)..=(gi + k).min(rows - 1) {
+                for j in gj.saturating_sub(k)..=(gj + k).min(cols - 1) {
+                    if !blocked[i * cols + j] {
+                        let c = centre_of((i, j));
+                        let d = (c.0 - to.0).hypot(c.1 - to.1);
+                        if nearest.is_none_or(|(b, _)| d < b) {
+                            nearest = Some((d, (i, j)));
+                        }
+                    }
+                }
+            }
+            if let Some((_, cell)) = nearest {
+                to = centre_of(cell);
+            }
+        }
+    }
+    // The rover stands where it stands: free its start.
     for p in [from, to] {
         let (ci, cj) = cell_of(p);
         for i in ci.saturating_sub(2)..=(ci + 2).min(rows - 1) {
@@ -522,6 +549,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let mut encoders = Vec::new();
     let mut sun = Vec::new();
     let mut drives = Vec::new();
+    let mut halted_drives = 0usize;
     let mut sites = vec![SiteRecord { id: 0, sol: 1, parent: None, telemetry_pose: None }];
     let mut site_truth = Vec::new();
     let mut record_meta: Option<(u32, f64, f64)> = None; // (counts/rev, wheel radius, dt)
@@ -559,6 +587,10 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             let plan = DrivePlan::new(routed_commands(&leg.commands, (from.x, from.y), &hazards));
             tracing::debug!(?plan, "routed leg");
             let record = rover.drive(&rover_ground, &plan, epoch(t))?;
+            if let Some(h) = &record.halted {
+                tracing::warn!(sol = sol_plan.sol, site, reason = %h.reason, "drive halted by the rover's fault protection");
+                halted_drives += 1;
+            }
             record_meta.get_or_insert((record.counts_per_wheel_rev, record.wheel_radius_m, record.dt_s));
             let Some(last) = record.truth.last().copied() else { continue };
             // Hazcam pairs along the drive, at every `spacing` metres of true path.
@@ -807,6 +839,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         wheel_contact_gap_over_1cm_fraction: truth_samples.iter().filter(|s| s.contact_residual_m > 0.01).count()
             as f64
             / truth_samples.len().max(1) as f64,
+        halted_drives,
     };
     let contact = (summary.wheel_contact_max_gap_m, summary.wheel_contact_gap_over_1cm_fraction);
     let summary_text = ron::ser::to_string_pretty(&summary, ron::ser::PrettyConfig::new())
@@ -916,6 +949,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         render_s_per_image: render_time.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect(),
         wheel_contact_max_gap_m: contact.0,
         wheel_contact_gap_over_1cm_fraction: contact.1,
+        halted_drives,
     })
 }
 

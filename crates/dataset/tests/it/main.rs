@@ -121,6 +121,7 @@ fn write_valid(dir: &Path) -> PathBuf {
         orbital_georeference_error_en_m: [10.0, -20.0],
         wheel_contact_max_gap_m: 0.0,
         wheel_contact_gap_over_1cm_fraction: 0.0,
+        halted_drives: 0,
     };
     w.write_file("truth/summary.ron", ron::to_string(&summary).unwrap().as_bytes()).unwrap();
     let dem = Dem {

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use super::geometry::{WHEELS, rigid_fit, wheel_command, wheel_point_velocities};
 use super::imu::true_increments;
 use super::suspension::{SiteGround, SuspensionState, r_site_rover, solve};
-use super::{DriveRecord, RoverError, RoverSim, TruthSample};
+use super::{DriveHalt, DriveRecord, RoverError, RoverSim, TruthSample};
 use crate::{Ground, Soil};
 
 /// A planar pose in the site frame.
@@ -298,6 +298,18 @@ impl RoverSim {
         let mut heading = start.heading_deg.to_radians();
         let warm = if plan.start.is_none() { self.suspension } else { None };
         let mut susp = solve(&g, &site_ground, north, east, heading, &self.steer_rad, warm.as_ref())?;
+        let limit = c.max_tilt_deg.to_radians();
+        if susp.roll_rad.abs() > limit || susp.pitch_rad.abs() > limit {
+            return Err(RoverError::TiltLimit {
+                roll_deg: susp.roll_rad.to_degrees(),
+                pitch_deg: susp.pitch_rad.to_degrees(),
+                limit_deg: c.max_tilt_deg,
+                north_m: north,
+                east_m: east,
+                tdb_s: t0,
+            });
+        }
+        let mut halted = None;
         let mut steer = self.steer_rad;
         let radius_error = self.encoders.errors().wheel_radius_error;
 
@@ -342,7 +354,7 @@ impl RoverSim {
         let mut commanded = 0.0;
         let mut velocity = Vector3::zeros();
         let sun_sigma = self.noise.sun.sigma_deg.to_radians();
-        for &(index, segment) in &segments {
+        'segments: for &(index, segment) in &segments {
             let (vx_cmd, omega_cmd, steps, in_place) = match segment {
                 Segment::Move { vx_m_s, omega_rad_s, steps, in_place } => (vx_m_s, omega_rad_s, steps, in_place),
                 Segment::Wait { steps } => (0.0, 0.0, steps, false),
@@ -399,23 +411,40 @@ impl RoverSim {
                             break;
                         }
                     }
-                    (north, east, heading, susp) = moved?;
+                    // The rover's fault protection stops the drive where its wheels cannot
+                    // follow the ground (a rock it was driven against) or its tilt passes the
+                    // limit, as MER's did; the drive ends at the last good sample.
+                    let tilt_of = |s: &SuspensionState| s.roll_rad.abs().max(s.pitch_rad.abs());
+                    match moved {
+                        Ok(m) if tilt_of(&m.3) <= limit => (north, east, heading, susp) = m,
+                        Ok(m) => {
+                            halted = Some(DriveHalt {
+                                tdb_s: t0 + k as f64 * dt,
+                                command_index: index,
+                                reason: format!(
+                                    "tilt limit of {}° (roll {:.1}°, pitch {:.1}°)",
+                                    c.max_tilt_deg,
+                                    m.3.roll_rad.to_degrees(),
+                                    m.3.pitch_rad.to_degrees()
+                                ),
+                            });
+                            break 'segments;
+                        }
+                        Err(RoverError::SuspensionNotConverged { residual_m, .. }) => {
+                            halted = Some(DriveHalt {
+                                tdb_s: t0 + k as f64 * dt,
+                                command_index: index,
+                                reason: format!("wheels cannot follow the ground (contact gap {residual_m:.3} m)"),
+                            });
+                            break 'segments;
+                        }
+                        Err(e) => return Err(e),
+                    }
                     commanded += vx_cmd.abs() * dt;
                     self.encoders.rotate(&w.speed_m_s.map(|s| s * dt / g.wheel_radius_m));
                 }
                 k += 1;
                 let tdb_s = t0 + k as f64 * dt;
-                let limit = c.max_tilt_deg.to_radians();
-                if susp.roll_rad.abs() > limit || susp.pitch_rad.abs() > limit {
-                    return Err(RoverError::TiltLimit {
-                        roll_deg: susp.roll_rad.to_degrees(),
-                        pitch_deg: susp.pitch_rad.to_degrees(),
-                        limit_deg: c.max_tilt_deg,
-                        north_m: north,
-                        east_m: east,
-                        tdb_s,
-                    });
-                }
                 let r_k1 = r_site_rover(heading, susp.pitch_rad, susp.roll_rad);
                 let p_k1 = Vector3::new(north, east, susp.z_m);
                 let v_new = (p_k1 - p_k) / dt;
@@ -449,6 +478,7 @@ impl RoverSim {
             omega_mars_site_rad_s: omega_mars_site,
             imu_errors: *self.imu.errors(),
             odometry_errors: *self.encoders.errors(),
+            halted,
         })
     }
 }

@@ -239,6 +239,20 @@ pub struct DriveRecord {
     pub imu_errors: ImuErrors,
     /// The odometry's constant errors (truth).
     pub odometry_errors: OdometryErrors,
+    /// Set when the rover's fault protection stopped the drive before its plan was done.
+    #[serde(default)]
+    pub halted: Option<DriveHalt>,
+}
+
+/// Why and when a drive stopped early.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriveHalt {
+    /// When, seconds past J2000.0 TDB (the last sample of the drive).
+    pub tdb_s: f64,
+    /// Index of the command that was being driven.
+    pub command_index: usize,
+    /// What stopped it.
+    pub reason: String,
 }
 
 /// A simulated rover: its configuration, its instruments with their drawn errors, and where it

@@ -37,6 +37,10 @@ pub const CONTACT_TOLERANCE_M: f64 = 1e-9;
 /// pose is the pose the IMU and the cameras see, so the telemetry stays consistent with it either
 /// way; accepted residuals above [`CONTACT_TOLERANCE_M`] are logged at debug level.
 pub const CONTACT_ACCEPT_M: f64 = 0.10;
+/// Largest attitude or linkage angle (pitch, roll, rocker, bogies) of a configuration the solver
+/// may return, radians: beyond it the linkage would be folded, which no terrain the rover can
+/// drive on asks for (its tilt limit is far below).
+const PHYSICAL_ANGLE_RAD: f64 = 1.0;
 /// Rounds of the fixed-point fallback of the contact solver.
 const FIXED_POINT_ROUNDS: usize = 60;
 /// Iterations allowed to the contact solver.
@@ -291,10 +295,14 @@ pub fn solve(
     let mut with_gradient = false;
     let mut current = evaluate(&q, with_gradient)?;
     let mut last_residual = current.residual.amax();
-    let mut best = (last_residual, q);
+    let physical = |q: &Vector6<f64>| q.rows(1, 5).amax() < PHYSICAL_ANGLE_RAD;
+    let mut best = (if physical(&q) { last_residual } else { f64::INFINITY }, q);
     for iteration in 0..MAX_ITERATIONS {
         if last_residual < CONTACT_TOLERANCE_M {
-            return Ok(state(&q, &current, iteration));
+            if physical(&q) {
+                return Ok(state(&q, &current, iteration));
+            }
+            break; // converged onto a folded linkage: not a rover
         }
         let jac = linkage_jacobian(g, north, east, heading, &q, with_gradient.then_some(&current.gradient));
         let Some(mut step) = jac.lu().solve(&(-current.residual)) else {
@@ -329,7 +337,7 @@ pub fn solve(
         let previous = last_residual;
         last_residual = e.residual.amax();
         current = e;
-        if last_residual < best.0 {
+        if last_residual < best.0 && physical(&q) {
             best = (last_residual, q);
         }
         if !with_gradient && last_residual > 0.5 * previous && last_residual >= CONTACT_TOLERANCE_M {
@@ -342,7 +350,7 @@ pub fn solve(
     // contact heights under the wheels, solves the (smooth) linkage for them, and repeats as the
     // wheels' horizontal places move with the attitude.
     if best.0 >= CONTACT_TOLERANCE_M * 1e3 {
-        let mut qf = best.1;
+        let mut qf = if best.0.is_finite() { best.1 } else { q };
         for round in 0..FIXED_POINT_ROUNDS {
             let e = evaluate(&qf, false)?;
             let heights: Vec<f64> = (0..WHEELS).map(|i| -e.centres[i].z - e.residual[i]).collect();
@@ -355,7 +363,11 @@ pub fn solve(
                     break;
                 }
                 let jac = linkage_jacobian(g, north, east, heading, &ql, None);
-                let Some(step) = jac.lu().solve(&(-res)) else { break };
+                let Some(mut step) = jac.lu().solve(&(-res)) else { break };
+                let max_angle = step.rows(1, 5).amax();
+                if max_angle > 0.2 {
+                    step *= 0.2 / max_angle;
+                }
                 ql += step;
             }
             // Damp later rounds more and more, so that a wheel on an edge cannot make the iteration
@@ -363,6 +375,9 @@ pub fn solve(
             let damping = 4.0 / (4.0 + round as f64);
             qf += (ql - qf) * damping;
             if !qf.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            if !physical(&qf) {
                 break;
             }
             let r = evaluate(&qf, false)?.residual.amax();
@@ -378,6 +393,11 @@ pub fn solve(
         let e = evaluate(&best.1, false)?;
         tracing::debug!(north, east, residual_m = best.0, "rocker-bogie contact accepted at its best residual");
         return Ok(state(&best.1, &e, MAX_ITERATIONS));
+    }
+    if warm.is_some() {
+        // A warm start from the previous step can sit in the wrong basin (a wheel on one side of
+        // a rock's edge when it belongs on the other): start once more from a level rover.
+        return solve(g, ground, north, east, heading, steer_rad, None);
     }
     Err(RoverError::SuspensionNotConverged { north_m: north, east_m: east, residual_m: best.0 })
 }

@@ -248,6 +248,9 @@ fn rays_hit_points_on_rocks_known_from_truth() {
         }
         let normal = (r.r_world_rock * g.component_div(&r.semi_axes_m)).normalize();
         let o = p + (normal + Vector3::new(0.0, 0.0, -0.5)).normalize() * 1.5;
+        if -o.z < w.terrain_elevation_m(o.x, o.y) + 0.05 {
+            continue; // an undercut facet faces the ground: no camera could stand there
+        }
         tried += 1;
         let (ok, err, hit) = check_cast(w, o, p, &format!("rock {k}"));
         if ok {

@@ -164,7 +164,7 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
     // camera from the rock's centre, in the ellipsoid's unit-sphere coordinates, the surface is
     // the sphere or the first facet plane met.
     let mut checked = 0;
-    'views: for az_deg in [0.0f64, 90.0, 180.0, 270.0] {
+    'views: for az_deg in [0.0f64, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0] {
         let model: CameraModel = mast
             .model_for(&navcam, Eye::Left, az_deg.to_radians(), (-30f64).to_radians())
             .unwrap()
@@ -189,7 +189,7 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
             // across an edge would be shaded unevenly and bias its centroid. World distance to the
             // other facet planes, and to the envelope (conservatively, by the smallest semi-axis).
             let range_guess = (point - centre).norm();
-            let margin = 1.2 * 2.0 * 0.0031 * range_guess;
+            let margin = 1.2 * 1.5 * 0.0031 * range_guess;
             let to_plane = |f: &sim::world::Facet| {
                 let n_world = rock.r_world_rock * f.normal.component_div(&rock.semi_axes_m);
                 (f.offset - f.normal.dot(&q)) / n_world.norm()
@@ -215,9 +215,9 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
             if (hit.point - point).norm() > 2e-3 {
                 continue; // hidden behind something
             }
-            // A disc about two pixels across round that point.
+            // A disc three pixels across round that point.
             let ifov = 0.0031;
-            let radius_m = 2.0 * ifov * range;
+            let radius_m = 1.5 * ifov * range;
             let plain = render(&scene, &model, bounds, &light, &settings);
             let marked = render(&Marked { inner: &scene, at: point, radius_m }, &model, bounds, &light, &settings);
             let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
