@@ -567,3 +567,44 @@ fn bad_inputs_are_errors_that_name_the_culprit() {
     let e = rover.drive(&flat, &DrivePlan::starting_at(start(f64::NAN, 0.0, 0.0), vec![]), epoch());
     assert!(matches!(e, Err(RoverError::InvalidCommand { field: "start.north_m", .. })), "{e:?}");
 }
+
+/// A wall across the whole path, far higher than a wheel: the wheels cannot follow it, and the
+/// rover's fault protection ends the drive in front of it with the record marked halted, its
+/// truth, IMU and odometry consistent up to that sample; the next drive starts from there.
+#[test]
+fn a_wall_halts_the_drive_in_front_of_it() {
+    struct Wall;
+    impl Ground for Wall {
+        fn elevation_m(&self, n: f64, _: f64) -> f64 {
+            if n > 3.0 { 0.8 } else { 0.0 }
+        }
+        fn soil(&self, _: f64, _: f64) -> Soil {
+            Soil::Hard
+        }
+    }
+    let mut rover = exact_rover(5);
+    let plan = DrivePlan::starting_at(start(0.0, 0.0, 0.0), vec![DriveCommand::Straight { distance_m: 6.0 }]);
+    let record = rover.drive(&Wall, &plan, epoch()).unwrap();
+    let halt = record.halted.as_ref().expect("the drive must be halted");
+    let last = record.truth.last().unwrap();
+    // Stopped with the front wheels at the wall (the wheel base reaches ~0.7 m ahead of the
+    // rover's origin), far short of the 6 m planned.
+    let p = position(last);
+    assert!(p.x < 3.0 && p.x > 1.5, "stopped at {p}");
+    assert!((halt.tdb_s - last.tdb_s).abs() < 1e-9, "{halt:?} vs {}", last.tdb_s);
+    assert_eq!(record.imu.len() + 1, record.truth.len());
+    assert_eq!(record.encoders.len(), record.truth.len());
+    assert!(last.contact_residual_m < 0.1);
+    // The rover stays where it stopped.
+    assert!((rover.pose().north_m - p.x).abs() < 1e-9);
+    // A drive that can be done is not marked.
+    let mut rover = exact_rover(5);
+    let ok = rover
+        .drive(
+            &Wall,
+            &DrivePlan::starting_at(start(0.0, 0.0, 0.0), vec![DriveCommand::Straight { distance_m: 1.0 }]),
+            epoch(),
+        )
+        .unwrap();
+    assert!(ok.halted.is_none());
+}
