@@ -264,18 +264,16 @@ pub fn render(
         return RadianceImage { size, radiance, coverage, supersampled_fraction: 1.0 };
     };
     // Pass 1: the pixel centres.
-    let centres: Vec<Option<(f64, bool, f64)>> = (0..h)
+    let centres: Vec<Option<(f64, bool)>> = (0..h)
         .into_par_iter()
         .flat_map_iter(|j| {
             (0..w).map(move |i| {
-                let spread = spreads.at(i, j);
-                trace(scene, model_s, light, settings, &Point2::new(i as f64, j as f64), spread)
-                    .map(|(l, h)| (l, h, spread))
+                trace(scene, model_s, light, settings, &Point2::new(i as f64, j as f64), spreads.at(i, j))
             })
         })
         .collect();
-    let differs = |a: Option<(f64, bool, f64)>, b: Option<(f64, bool, f64)>| match (a, b) {
-        (Some((la, ha, _)), Some((lb, hb, _))) => ha != hb || (la - lb).abs() > contrast * la.max(lb),
+    let differs = |a: Option<(f64, bool)>, b: Option<(f64, bool)>| match (a, b) {
+        (Some((la, ha)), Some((lb, hb))) => ha != hb || (la - lb).abs() > contrast * la.max(lb),
         (None, None) => false,
         _ => true,
     };
@@ -302,10 +300,9 @@ pub fn render(
                             }
                         }
                     }
-                    let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |(l, hit, _)| (l, u32::from(hit), 1));
+                    let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |(l, hit)| (l, u32::from(hit), 1));
                     let (sum, hits, rays) = if refine {
-                        let spread = spreads.at(i, j);
-                        let (s, hh, r) = supersample(scene, model_s, light, settings, i, j, spread);
+                        let (s, hh, r) = supersample(scene, model_s, light, settings, i, j, spreads.at(i, j));
                         (s + c_sum, hh + c_hits, r + c_rays)
                     } else {
                         (c_sum, c_hits, c_rays)

@@ -346,7 +346,8 @@ fn route(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Vec<(f64, f64)
             }
         }
     }
-    // The rover stands where it stands: free its start.
+    // The rover stands where it stands, and a goal with no free cell near it is driven to as
+    // told: free both ends.
     for p in [from, to] {
         let (ci, cj) = cell_of(p);
         for i in ci.saturating_sub(2)..=(ci + 2).min(rows - 1) {

@@ -163,6 +163,12 @@ impl Shape {
     }
 }
 
+/// The map of a world offset from a rock's centre to its ellipsoid's unit sphere:
+/// `diag(1/axes) · Rᵀ`.
+fn unit_map(r: &Rock) -> Matrix3<f64> {
+    Matrix3::from_diagonal(&r.semi_axes_m.map(|x| 1.0 / x)) * r.r_world_rock.transpose()
+}
+
 /// Facets for a rock whose highest point is `q_top` in unit-sphere coordinates.
 fn draw_facets(rng: &mut ChaCha8Rng, count: u32, depth_max: f64, q_top: &Vector3<f64>) -> Vec<Facet> {
     (0..count)
@@ -326,8 +332,8 @@ impl RockField {
             rocks.push(placer.rock(landmark_rng, cn + r * az.cos(), ce + r * az.sin(), d, true));
         }
         for r in &mut rocks {
-            let m = Matrix3::from_diagonal(&r.semi_axes_m.map(|x| 1.0 / x)) * r.r_world_rock.transpose();
-            r.facets = draw_facets(facet_rng, cfg.facet_count, cfg.facet_depth_max, &(m * (r.top - r.center)));
+            let q_top = unit_map(r) * (r.top - r.center);
+            r.facets = draw_facets(facet_rng, cfg.facet_count, cfg.facet_depth_max, &q_top);
         }
         let reach = cfg.outer_radius_m.max(cfg.landmark_distance_max_m)
             + 1.2 * cfg.landmark_diameter_max_m.max(cfg.max_diameter_m)
@@ -337,14 +343,8 @@ impl RockField {
     }
 
     fn from_rocks(rocks: Vec<Rock>, spec: GridSpec) -> Result<Self, WorldError> {
-        let shapes: Vec<Shape> = rocks
-            .iter()
-            .map(|r| Shape {
-                c: r.center,
-                m: Matrix3::from_diagonal(&r.semi_axes_m.map(|x| 1.0 / x)) * r.r_world_rock.transpose(),
-                facets: r.facets.clone(),
-            })
-            .collect();
+        let shapes: Vec<Shape> =
+            rocks.iter().map(|r| Shape { c: r.center, m: unit_map(r), facets: r.facets.clone() }).collect();
         let discs: Vec<(f64, f64, f64)> = rocks.iter().map(|r| (r.center.x, r.center.y, r.semi_axes_m.max())).collect();
         let grid = BucketGrid::build(spec, &discs, "rock grid entries", "rocks.outer_radius_m")?;
         let mut cell_top = vec![f64::NEG_INFINITY; grid.rows() * grid.cols()];
