@@ -18,6 +18,21 @@ pub struct SiteTruth {
     pub distance_m: f64,
 }
 
+/// A drive the rover's fault protection stopped before its plan was done.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HaltTruth {
+    /// Sol of the drive.
+    pub sol: u32,
+    /// Site the drive started from.
+    pub site: u32,
+    /// When it stopped, seconds past J2000.0 TDB.
+    pub tdb_s: f64,
+    /// Where the rover stopped in the site frame of the drive's start: north, east, metres.
+    pub north_east_m: [f64; 2],
+    /// What stopped it.
+    pub reason: String,
+}
+
 /// A true landmark position.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LandmarkTruth {
@@ -66,6 +81,9 @@ pub struct TruthSummary {
     /// follow, or the tilt limit), as MER's stopped.
     #[serde(default)]
     pub halted_drives: usize,
+    /// The halted drives, in order.
+    #[serde(default)]
+    pub halts: Vec<HaltTruth>,
 }
 
 /// A raster of f32 heights on a north/east grid of the S frame.

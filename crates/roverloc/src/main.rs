@@ -221,6 +221,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 100.0 * summary.wheel_contact_gap_over_1cm_fraction,
                 summary.halted_drives
             );
+            for h in &summary.halts {
+                eprintln!(
+                    "  halted: sol {} drive from site {} at (N {:.1}, E {:.1}) m: {}",
+                    h.sol, h.site, h.north_east_m[0], h.north_east_m[1], h.reason
+                );
+            }
             for (stage, seconds) in &summary.timings_s {
                 eprintln!("  {stage:>18}: {seconds:8.1} s");
             }

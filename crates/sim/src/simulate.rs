@@ -22,7 +22,7 @@ use dataset::manifest::{
     SiteRecord, TelemetryFiles, TruthFiles,
 };
 use dataset::telemetry::{self as tel, ImagePoseTruth, RoverPoseTruth};
-use dataset::truth::{Dem, LandmarkTruth, SiteTruth, SlipStat, TruthSummary};
+use dataset::truth::{Dem, HaltTruth, LandmarkTruth, SiteTruth, SlipStat, TruthSummary};
 use dataset::{DatasetError, DatasetWriter, PoseRecord};
 use mars_frames::Epoch;
 use mars_frames::local::LocalFrame;
@@ -101,6 +101,8 @@ pub struct SimSummary {
     pub wheel_contact_gap_over_1cm_fraction: f64,
     /// Drives the rover's fault protection stopped before their plan was done.
     pub halted_drives: usize,
+    /// Each halted drive: when, where and why.
+    pub halts: Vec<HaltTruth>,
 }
 
 /// The cameras the simulator flies, with their dataset ids.
@@ -279,6 +281,9 @@ struct Hazard {
     radius_m: f64,
 }
 
+/// How far the operators back the rover away from where its last drive was halted, metres.
+const BACK_AWAY_M: f64 = 1.0;
+
 /// Cell of the planning grid, metres.
 const ROUTE_CELL_M: f64 = 0.25;
 /// Margin of the planning grid around the segment, metres.
@@ -452,28 +457,36 @@ impl Ord for OrderedF64 {
     }
 }
 
-/// The leg's commands with every `GoTo` routed around hazards.
+/// The leg's commands with every `GoTo` routed around hazards, and every `AutoNav` goal moved off
+/// a hazard.
 fn routed_commands(commands: &[DriveCommand], start: (f64, f64), hazards: &[Hazard]) -> Vec<DriveCommand> {
     let mut out = Vec::with_capacity(commands.len());
     let mut at = start;
     for c in commands {
-        match c {
+        match *c {
             DriveCommand::GoTo { north_m, east_m } => {
-                for (n, e) in route(at, (*north_m, *east_m), hazards) {
+                for (n, e) in route(at, (north_m, east_m), hazards) {
                     out.push(DriveCommand::GoTo { north_m: n, east_m: e });
                 }
-                at = (*north_m, *east_m);
+                at = (north_m, east_m);
             }
-            other => out.push(*other),
+            DriveCommand::AutoNav { north_m, east_m } => {
+                // The rover finds its own way; the operators only move a goal that lies on a
+                // hazard beside it.
+                let (n, e) = route(at, (north_m, east_m), hazards).last().copied().unwrap_or((north_m, east_m));
+                out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
+                at = (north_m, east_m);
+            }
+            other => out.push(other),
         }
     }
     out
 }
 
-/// The last GoTo waypoint of a leg, if any.
+/// The last `GoTo` or `AutoNav` goal of a leg, if any.
 fn leg_target(commands: &[DriveCommand]) -> Option<(f64, f64)> {
     commands.iter().rev().find_map(|c| match c {
-        DriveCommand::GoTo { north_m, east_m } => Some((*north_m, *east_m)),
+        DriveCommand::GoTo { north_m, east_m } | DriveCommand::AutoNav { north_m, east_m } => Some((*north_m, *east_m)),
         _ => None,
     })
 }
@@ -550,7 +563,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let mut encoders = Vec::new();
     let mut sun = Vec::new();
     let mut drives = Vec::new();
-    let mut halted_drives = 0usize;
+    let mut halts: Vec<HaltTruth> = Vec::new();
     let mut sites = vec![SiteRecord { id: 0, sol: 1, parent: None, telemetry_pose: None }];
     let mut site_truth = Vec::new();
     let mut record_meta: Option<(u32, f64, f64)> = None; // (counts/rev, wheel radius, dt)
@@ -585,12 +598,25 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
                 mission.mast_pair(false, az, link_el, &pose, t, sol_plan.sol, site, 0, ImagePurpose::SiteLink)?;
                 t += seconds_per_pair;
             }
-            let plan = DrivePlan::new(routed_commands(&leg.commands, (from.x, from.y), &hazards));
+            let mut commands = routed_commands(&leg.commands, (from.x, from.y), &hazards);
+            if halts.last().is_some_and(|h| h.site == site.wrapping_sub(1)) {
+                // The last drive was halted against something: the operators back away from it
+                // first.
+                commands.insert(0, DriveCommand::Straight { distance_m: -BACK_AWAY_M });
+            }
+            let plan = DrivePlan::new(commands);
             tracing::debug!(?plan, "routed leg");
             let record = rover.drive(&rover_ground, &plan, epoch(t))?;
             if let Some(h) = &record.halted {
                 tracing::warn!(sol = sol_plan.sol, site, reason = %h.reason, "drive halted by the rover's fault protection");
-                halted_drives += 1;
+                let at = record.truth.last().map_or(from, |s| s.t_site_rover.translation());
+                halts.push(HaltTruth {
+                    sol: sol_plan.sol,
+                    site,
+                    tdb_s: h.tdb_s,
+                    north_east_m: [at.x, at.y],
+                    reason: h.reason.clone(),
+                });
             }
             record_meta.get_or_insert((record.counts_per_wheel_rev, record.wheel_radius_m, record.dt_s));
             let Some(last) = record.truth.last().copied() else { continue };
@@ -840,7 +866,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         wheel_contact_gap_over_1cm_fraction: truth_samples.iter().filter(|s| s.contact_residual_m > 0.01).count()
             as f64
             / truth_samples.len().max(1) as f64,
-        halted_drives,
+        halted_drives: halts.len(),
+        halts: halts.clone(),
     };
     let contact = (summary.wheel_contact_max_gap_m, summary.wheel_contact_gap_over_1cm_fraction);
     let summary_text = ron::ser::to_string_pretty(&summary, ron::ser::PrettyConfig::new())
@@ -950,7 +977,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         render_s_per_image: render_time.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect(),
         wheel_contact_max_gap_m: contact.0,
         wheel_contact_gap_over_1cm_fraction: contact.1,
-        halted_drives,
+        halted_drives: halts.len(),
+        halts,
     })
 }
 

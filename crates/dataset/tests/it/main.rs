@@ -122,6 +122,7 @@ fn write_valid(dir: &Path) -> PathBuf {
         wheel_contact_max_gap_m: 0.0,
         wheel_contact_gap_over_1cm_fraction: 0.0,
         halted_drives: 0,
+        halts: vec![],
     };
     w.write_file("truth/summary.ron", ron::to_string(&summary).unwrap().as_bytes()).unwrap();
     let dem = Dem {

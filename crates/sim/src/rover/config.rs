@@ -147,6 +147,8 @@ pub struct RoverConfig {
     pub max_waypoint_distance_m: f64,
     /// Upper bound on the samples of one drive (guards memory against a runaway plan).
     pub max_samples: usize,
+    /// The onboard hazard avoidance that `AutoNav` commands drive under.
+    pub autonav: super::autonav::AutoNavConfig,
 }
 
 impl Default for RoverConfig {
@@ -169,6 +171,7 @@ impl Default for RoverConfig {
             min_sun_elevation_deg: 0.0,
             max_waypoint_distance_m: 1_000.0,
             max_samples: 1_000_000,
+            autonav: super::autonav::AutoNavConfig::default(),
         }
     }
 }
@@ -202,7 +205,7 @@ impl RoverConfig {
         if self.max_samples == 0 {
             return Err(bad("max_samples", 0.0, "must be at least 1"));
         }
-        Ok(())
+        self.autonav.validate()
     }
 
     /// The sample interval, seconds.

@@ -24,11 +24,12 @@ use mars_frames::pose::Pose;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::autonav::{Decision, GoalField, HazardMap, decide};
 use super::geometry::{WHEELS, rigid_fit, wheel_command, wheel_point_velocities};
-use super::imu::true_increments;
+use super::imu::{ImuSample, true_increments};
 use super::suspension::{SiteGround, SuspensionState, r_site_rover, solve};
 use super::{DriveHalt, DriveRecord, RoverError, RoverSim, TruthSample};
-use crate::{Ground, Soil};
+use crate::Ground;
 
 /// A planar pose in the site frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -69,6 +70,14 @@ pub enum DriveCommand {
         /// Waypoint east, metres.
         east_m: f64,
     },
+    /// Drive to a site-frame goal under onboard hazard avoidance ([`super::autonav`]): look,
+    /// pick a safe arc toward the goal from the onboard estimate, drive a short step, look again.
+    AutoNav {
+        /// Goal north, metres.
+        north_m: f64,
+        /// Goal east, metres.
+        east_m: f64,
+    },
     /// Stand still, seconds.
     Wait {
         /// Duration, seconds.
@@ -104,9 +113,26 @@ impl DrivePlan {
 /// One executable piece of a plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Segment {
-    Move { vx_m_s: f64, omega_rad_s: f64, steps: usize, in_place: bool },
-    Wait { steps: usize },
+    Move {
+        vx_m_s: f64,
+        omega_rad_s: f64,
+        steps: usize,
+        in_place: bool,
+    },
+    Wait {
+        steps: usize,
+    },
     Sun,
+    /// Turn toward a waypoint and drive straight to it, from the onboard estimate when reached.
+    GoTo {
+        north_m: f64,
+        east_m: f64,
+    },
+    /// Drive to a goal under hazard avoidance.
+    AutoNav {
+        north_m: f64,
+        east_m: f64,
+    },
 }
 
 /// Minimum length of a waypoint leg worth driving, metres.
@@ -238,12 +264,48 @@ impl RoverSim {
                         return Err(unreachable("farther than max_waypoint_distance_m"));
                     }
                     if distance_m >= MIN_WAYPOINT_DISTANCE_M {
+                        // The plan's length is reckoned as if the wheels rolled as commanded;
+                        // the turn and the leg are computed when the rover gets there.
                         let a = wrap_pi(de.atan2(dn) - est.2);
-                        if a.abs() > 1e-9 {
-                            out.push(turn(index, a, &mut est));
-                        }
-                        out.push(straight(index, distance_m, &mut est));
+                        let turn_steps = if a.abs() > 1e-9 {
+                            match turn(index, a, &mut est).1 {
+                                Segment::Move { steps, .. } => steps,
+                                _ => 0,
+                            }
+                        } else {
+                            0
+                        };
+                        let leg_steps = match straight(index, distance_m, &mut est).1 {
+                            Segment::Move { steps, .. } => steps,
+                            _ => 0,
+                        };
+                        total = total.saturating_add(turn_steps + leg_steps);
+                        out.push((index, Segment::GoTo { north_m, east_m }));
                     }
+                }
+                DriveCommand::AutoNav { north_m, east_m } => {
+                    if !north_m.is_finite() {
+                        return Err(invalid(index, "north_m", north_m, "must be finite"));
+                    }
+                    if !east_m.is_finite() {
+                        return Err(invalid(index, "east_m", east_m, "must be finite"));
+                    }
+                    let (dn, de) = (north_m - est.0, east_m - est.1);
+                    let distance_m = dn.hypot(de);
+                    if distance_m > c.max_waypoint_distance_m {
+                        return Err(RoverError::UnreachableWaypoint {
+                            index,
+                            north_m,
+                            east_m,
+                            distance_m,
+                            reason: "farther than max_waypoint_distance_m",
+                        });
+                    }
+                    est.2 = de.atan2(dn);
+                    est.0 = north_m;
+                    est.1 = east_m;
+                    total = total.saturating_add(steps_for(distance_m / v, dt));
+                    out.push((index, Segment::AutoNav { north_m, east_m }));
                 }
                 DriveCommand::Wait { duration_s } => {
                     if !(duration_s.is_finite() && duration_s >= 0.0) {
@@ -258,9 +320,9 @@ impl RoverSim {
             }
             if let Some((_, Segment::Move { steps, .. } | Segment::Wait { steps })) = out.last() {
                 total = total.saturating_add(*steps);
-                if total >= c.max_samples {
-                    return Err(RoverError::PlanTooLong { samples: total.saturating_add(1), max: c.max_samples });
-                }
+            }
+            if total >= c.max_samples {
+                return Err(RoverError::PlanTooLong { samples: total.saturating_add(1), max: c.max_samples });
             }
         }
         Ok(out)
@@ -268,6 +330,10 @@ impl RoverSim {
 
     /// Drives `plan` on `ground`, starting at `start_epoch`, and returns the truth and telemetry.
     /// The rover keeps its place, instrument errors and random streams for the next drive.
+    ///
+    /// The rover's onboard estimate, which `GoTo` and `AutoNav` steer by, starts at the drive's
+    /// start pose and is kept as MER's was: heading from the gyros (less Mars' spin, the known
+    /// tilt), position from the wheel odometry along it.
     pub fn drive(
         &mut self,
         ground: &dyn Ground,
@@ -293,11 +359,11 @@ impl RoverSim {
         let attitude = mars_frames::rotation::RotationModel::default().attitude(start_epoch);
         let omega_mars_site = self.lander.r_mbf_s().transpose() * attitude.omega_mbf_rad_s;
 
-        let mut north = start.north_m;
-        let mut east = start.east_m;
-        let mut heading = start.heading_deg.to_radians();
+        let north = start.north_m;
+        let east = start.east_m;
+        let heading = start.heading_deg.to_radians();
         let warm = if plan.start.is_none() { self.suspension } else { None };
-        let mut susp = solve(&g, &site_ground, north, east, heading, &self.steer_rad, warm.as_ref())?;
+        let susp = solve(&g, &site_ground, north, east, heading, &self.steer_rad, warm.as_ref())?;
         let limit = c.max_tilt_deg.to_radians();
         if susp.roll_rad.abs() > limit || susp.pitch_rad.abs() > limit {
             return Err(RoverError::TiltLimit {
@@ -309,177 +375,327 @@ impl RoverSim {
                 tdb_s: t0,
             });
         }
-        let mut halted = None;
-        let mut steer = self.steer_rad;
-        let radius_error = self.encoders.errors().wheel_radius_error;
-
-        let soils =
-            |s: &SuspensionState| -> [Soil; WHEELS] { s.wheel_centres_site_m.map(|p| site_ground.soil(p.x, p.y)) };
-        let pose_of = |n: f64, e: f64, h: f64, s: &SuspensionState| {
-            Pose::from_parts(r_site_rover(h, s.pitch_rad, s.roll_rad), Vector3::new(n, e, s.z_m))
+        let estimated_steps: usize = segments
+            .iter()
+            .map(|(_, s)| match s {
+                Segment::Move { steps, .. } | Segment::Wait { steps } => *steps,
+                _ => 0,
+            })
+            .sum();
+        let mut run = Run {
+            ground: site_ground,
+            t0,
+            dt,
+            omega_mars_site,
+            north,
+            east,
+            heading,
+            susp,
+            steer: self.steer_rad,
+            est: (north, east, heading),
+            k: 0,
+            distance: 0.0,
+            commanded: 0.0,
+            velocity: Vector3::zeros(),
+            truth: Vec::with_capacity(estimated_steps + 1),
+            imu: Vec::with_capacity(estimated_steps),
+            encoders: Vec::with_capacity(estimated_steps + 1),
+            sun: Vec::new(),
+            halted: None,
         };
-        let truth_at = |k: usize, n: f64, e: f64, h: f64, s: &SuspensionState| TruthSample {
-            tdb_s: t0 + k as f64 * dt,
-            t_site_rover: pose_of(n, e, h, s),
-            heading_rad: h,
+        run.truth.push(run.truth_at(0));
+        run.encoders.push(self.encoders.read(t0, &run.steer));
+
+        let v = c.drive_speed_m_s;
+        let turn_rate = c.turn_rate_deg_s.to_radians();
+        let turn_move = |a: f64| {
+            let steps = steps_for(a.abs() / turn_rate, dt);
+            (0.0, a / (steps as f64 * dt), steps, true)
+        };
+        let arc_move = |length: f64, kappa: f64| {
+            let steps = steps_for(length.abs() / v, dt);
+            let vx = length / (steps as f64 * dt);
+            (vx, vx * kappa, steps, false)
+        };
+        'segments: for &(index, segment) in &segments {
+            match segment {
+                Segment::Move { vx_m_s, omega_rad_s, steps, in_place } => {
+                    if !run.drive(self, index, (vx_m_s, omega_rad_s, steps, in_place))? {
+                        break 'segments;
+                    }
+                }
+                Segment::Wait { steps } => {
+                    if !run.drive(self, index, (0.0, 0.0, steps, false))? {
+                        break 'segments;
+                    }
+                }
+                Segment::Sun => {
+                    let epoch = Epoch::from_tdb_seconds(t0 + run.k as f64 * dt);
+                    let r = r_site_rover(run.heading, run.susp.pitch_rad, run.susp.roll_rad);
+                    if let Some(obs) = super::sun::observe(
+                        &self.lander,
+                        epoch,
+                        &r,
+                        self.noise.sun.sigma_deg.to_radians(),
+                        c.min_sun_elevation_deg,
+                        &mut self.sun_rng,
+                    ) {
+                        run.sun.push(obs);
+                    }
+                    if let Some(last) = run.truth.last_mut() {
+                        last.command_index = index;
+                    }
+                }
+                Segment::GoTo { north_m, east_m } => {
+                    let (dn, de) = (north_m - run.est.0, east_m - run.est.1);
+                    let distance_m = dn.hypot(de);
+                    if distance_m >= MIN_WAYPOINT_DISTANCE_M {
+                        let a = wrap_pi(de.atan2(dn) - run.est.2);
+                        if a.abs() > 1e-9 && !run.drive(self, index, turn_move(a))? {
+                            break 'segments;
+                        }
+                        if !run.drive(self, index, arc_move(distance_m, 0.0))? {
+                            break 'segments;
+                        }
+                    }
+                }
+                Segment::AutoNav { north_m, east_m } => {
+                    let nav = c.autonav;
+                    let goal = (north_m, east_m);
+                    let mut map = HazardMap::new(nav.cell_m);
+                    let d0 = (north_m - run.est.0).hypot(east_m - run.est.1);
+                    let max_cycles = 40 + (nav.max_cycles_per_m * d0).ceil() as usize;
+                    let mut back_ups = 0;
+                    for cycle in 0.. {
+                        if cycle >= max_cycles {
+                            run.halt(
+                                index,
+                                format!(
+                                    "AutoNav: goal (N {north_m:.2}, E {east_m:.2}) m not reached in {max_cycles} cycles"
+                                ),
+                            );
+                            break 'segments;
+                        }
+                        let ground = &run.ground;
+                        map.sense(&nav, run.est, (run.north, run.east, run.heading), &|n, e| ground.height_m(n, e));
+                        let field = GoalField::new(&nav, &g, &map, (run.est.0, run.est.1), goal);
+                        let step = match decide(&nav, &g, &map, field.as_ref(), run.est, goal) {
+                            Decision::Arrived => break,
+                            Decision::Arc { kappa, length_m } => arc_move(length_m, kappa),
+                            Decision::Turn(a) => turn_move(a),
+                            Decision::Stuck if back_ups < nav.max_back_ups => {
+                                // Back away the way it came, and look again.
+                                back_ups += 1;
+                                arc_move(-nav.cycle_m, 0.0)
+                            }
+                            Decision::Stuck => {
+                                run.halt(
+                                    index,
+                                    format!(
+                                        "AutoNav: no safe path toward (N {north_m:.2}, E {east_m:.2}) m after {back_ups} back-ups"
+                                    ),
+                                );
+                                break 'segments;
+                            }
+                        };
+                        if !run.drive(self, index, step)? {
+                            break 'segments;
+                        }
+                    }
+                }
+            }
+        }
+
+        self.pose = PlanarPose { north_m: run.north, east_m: run.east, heading_deg: run.heading.to_degrees() };
+        self.suspension = Some(run.susp);
+        self.steer_rad = run.steer;
+        Ok(DriveRecord {
+            start_tdb_s: t0,
+            dt_s: dt,
+            truth: run.truth,
+            imu: run.imu,
+            encoders: run.encoders,
+            sun: run.sun,
+            counts_per_wheel_rev: self.encoders.counts_per_rev(),
+            wheel_radius_m: g.wheel_radius_m,
+            omega_mars_site_rad_s: omega_mars_site,
+            imu_errors: *self.imu.errors(),
+            odometry_errors: *self.encoders.errors(),
+            halted: run.halted,
+        })
+    }
+}
+
+/// The state of a drive being executed.
+struct Run<'g> {
+    ground: SiteGround<'g>,
+    t0: f64,
+    dt: f64,
+    omega_mars_site: Vector3<f64>,
+    north: f64,
+    east: f64,
+    heading: f64,
+    susp: SuspensionState,
+    steer: [f64; WHEELS],
+    /// The onboard estimate (north, east, heading).
+    est: (f64, f64, f64),
+    k: usize,
+    distance: f64,
+    commanded: f64,
+    velocity: Vector3<f64>,
+    truth: Vec<TruthSample>,
+    imu: Vec<ImuSample>,
+    encoders: Vec<super::EncoderSample>,
+    sun: Vec<super::SunObservation>,
+    halted: Option<DriveHalt>,
+}
+
+impl Run<'_> {
+    fn truth_at(&self, k: usize) -> TruthSample {
+        let s = &self.susp;
+        TruthSample {
+            tdb_s: self.t0 + k as f64 * self.dt,
+            t_site_rover: Pose::from_parts(
+                r_site_rover(self.heading, s.pitch_rad, s.roll_rad),
+                Vector3::new(self.north, self.east, s.z_m),
+            ),
+            heading_rad: self.heading,
             pitch_rad: s.pitch_rad,
             roll_rad: s.roll_rad,
             velocity_site_m_s: Vector3::zeros(),
             rocker_rad: [s.rocker_rad, -s.rocker_rad],
             bogie_rad: s.bogie_rad,
             wheel_slip: [0.0; WHEELS],
-            wheel_soil: soils(s),
+            wheel_soil: s.wheel_centres_site_m.map(|p| self.ground.soil(p.x, p.y)),
             distance_m: 0.0,
             commanded_distance_m: 0.0,
             command_index: 0,
             contact_residual_m: s.residual_m,
-        };
-
-        let n_steps: usize = segments
-            .iter()
-            .map(|(_, s)| match s {
-                Segment::Move { steps, .. } | Segment::Wait { steps } => *steps,
-                Segment::Sun => 0,
-            })
-            .sum();
-        let mut truth = Vec::with_capacity(n_steps + 1);
-        let mut imu = Vec::with_capacity(n_steps);
-        let mut encoders = Vec::with_capacity(n_steps + 1);
-        let mut sun = Vec::new();
-        truth.push(truth_at(0, north, east, heading, &susp));
-        encoders.push(self.encoders.read(t0, &steer));
-
-        let mut k = 0usize;
-        let mut distance = 0.0;
-        let mut commanded = 0.0;
-        let mut velocity = Vector3::zeros();
-        let sun_sigma = self.noise.sun.sigma_deg.to_radians();
-        'segments: for &(index, segment) in &segments {
-            let (vx_cmd, omega_cmd, steps, in_place) = match segment {
-                Segment::Move { vx_m_s, omega_rad_s, steps, in_place } => (vx_m_s, omega_rad_s, steps, in_place),
-                Segment::Wait { steps } => (0.0, 0.0, steps, false),
-                Segment::Sun => {
-                    let epoch = Epoch::from_tdb_seconds(t0 + k as f64 * dt);
-                    let r = r_site_rover(heading, susp.pitch_rad, susp.roll_rad);
-                    if let Some(obs) = super::sun::observe(
-                        &self.lander,
-                        epoch,
-                        &r,
-                        sun_sigma,
-                        c.min_sun_elevation_deg,
-                        &mut self.sun_rng,
-                    ) {
-                        sun.push(obs);
-                    }
-                    if let Some(last) = truth.last_mut() {
-                        last.command_index = index;
-                    }
-                    continue;
-                }
-            };
-            let command = wheel_command(&g, vx_cmd, omega_cmd);
-            if let Some(w) = command {
-                steer = w.steer_rad;
-            }
-            for _ in 0..steps {
-                let r_k = r_site_rover(heading, susp.pitch_rad, susp.roll_rad);
-                let p_k = Vector3::new(north, east, susp.z_m);
-                let mut wheel_slip = [0.0; WHEELS];
-                if let Some(w) = command {
-                    // Slip from the soil under the wheels and the slope along the travel.
-                    let wheel_soil = soils(&susp);
-                    let slope_along = if in_place { 0.0 } else { susp.pitch_rad.to_degrees() * vx_cmd.signum() };
-                    let slip = self.slip.step(dt, &wheel_soil, slope_along, susp.roll_rad.to_degrees());
-                    let true_speed: [f64; WHEELS] = std::array::from_fn(|i| w.speed_m_s[i] * (1.0 + radius_error[i]));
-                    let mut body = rigid_fit(&g, &w.steer_rad, &true_speed);
-                    let keep = 1.0 - if in_place { slip.yaw } else { slip.longitudinal };
-                    body *= keep;
-                    if !in_place {
-                        body.y += body.x.abs() * slip.lateral;
-                    }
-                    for (i, v) in wheel_point_velocities(&g, &body).iter().enumerate() {
-                        let along = v.dot(&Vector2::new(w.steer_rad[i].cos(), w.steer_rad[i].sin()));
-                        wheel_slip[i] = if true_speed[i].abs() > 1e-12 { 1.0 - along / true_speed[i] } else { 0.0 };
-                    }
-                    // Move in 1 sub-step; where the ground is too abrupt for the contact solver
-                    // to follow in one, retry from the same state in 4, then 16 sub-steps.
-                    let mut moved =
-                        Err(RoverError::SuspensionNotConverged { north_m: north, east_m: east, residual_m: f64::NAN });
-                    for sub in [1usize, 4, 16] {
-                        moved = advance(&g, &site_ground, (north, east, heading), &susp, &body, dt, sub, &steer);
-                        if !matches!(moved, Err(RoverError::SuspensionNotConverged { .. })) {
-                            break;
-                        }
-                    }
-                    // The rover's fault protection stops the drive where its wheels cannot
-                    // follow the ground (a rock it was driven against) or its tilt passes the
-                    // limit, as MER's did; the drive ends at the last good sample.
-                    let tilt_of = |s: &SuspensionState| s.roll_rad.abs().max(s.pitch_rad.abs());
-                    match moved {
-                        Ok(m) if tilt_of(&m.3) <= limit => (north, east, heading, susp) = m,
-                        Ok(m) => {
-                            halted = Some(DriveHalt {
-                                tdb_s: t0 + k as f64 * dt,
-                                command_index: index,
-                                reason: format!(
-                                    "tilt limit of {}° (roll {:.1}°, pitch {:.1}°)",
-                                    c.max_tilt_deg,
-                                    m.3.roll_rad.to_degrees(),
-                                    m.3.pitch_rad.to_degrees()
-                                ),
-                            });
-                            break 'segments;
-                        }
-                        Err(RoverError::SuspensionNotConverged { residual_m, .. }) => {
-                            halted = Some(DriveHalt {
-                                tdb_s: t0 + k as f64 * dt,
-                                command_index: index,
-                                reason: format!("wheels cannot follow the ground (contact gap {residual_m:.3} m)"),
-                            });
-                            break 'segments;
-                        }
-                        Err(e) => return Err(e),
-                    }
-                    commanded += vx_cmd.abs() * dt;
-                    self.encoders.rotate(&w.speed_m_s.map(|s| s * dt / g.wheel_radius_m));
-                }
-                k += 1;
-                let tdb_s = t0 + k as f64 * dt;
-                let r_k1 = r_site_rover(heading, susp.pitch_rad, susp.roll_rad);
-                let p_k1 = Vector3::new(north, east, susp.z_m);
-                let v_new = (p_k1 - p_k) / dt;
-                distance += (p_k1 - p_k).norm();
-                let inc = true_increments(&r_k, &r_k1, &velocity, &v_new, dt, &omega_mars_site, c.gravity_m_s2);
-                velocity = v_new;
-                imu.push(self.imu.measure(tdb_s, dt, &inc));
-                encoders.push(self.encoders.read(tdb_s, &steer));
-                let mut t = truth_at(k, north, east, heading, &susp);
-                t.velocity_site_m_s = velocity;
-                t.wheel_slip = wheel_slip;
-                t.distance_m = distance;
-                t.commanded_distance_m = commanded;
-                t.command_index = index;
-                truth.push(t);
-            }
         }
+    }
 
-        self.pose = PlanarPose { north_m: north, east_m: east, heading_deg: heading.to_degrees() };
-        self.suspension = Some(susp);
-        self.steer_rad = steer;
-        Ok(DriveRecord {
-            start_tdb_s: t0,
-            dt_s: dt,
-            truth,
-            imu,
-            encoders,
-            sun,
-            counts_per_wheel_rev: self.encoders.counts_per_rev(),
-            wheel_radius_m: g.wheel_radius_m,
-            omega_mars_site_rad_s: omega_mars_site,
-            imu_errors: *self.imu.errors(),
-            odometry_errors: *self.encoders.errors(),
-            halted,
-        })
+    fn halt(&mut self, command_index: usize, reason: String) {
+        self.halted = Some(DriveHalt { tdb_s: self.t0 + self.k as f64 * self.dt, command_index, reason });
+    }
+
+    /// Drives `(vx, ω, steps, in place)` for command `index`; `false` when the fault protection
+    /// stopped the drive.
+    fn drive(
+        &mut self,
+        rover: &mut RoverSim,
+        index: usize,
+        (vx_cmd, omega_cmd, steps, in_place): (f64, f64, usize, bool),
+    ) -> Result<bool, RoverError> {
+        let c = rover.config;
+        let g = c.geometry;
+        let dt = self.dt;
+        let limit = c.max_tilt_deg.to_radians();
+        let radius_error = rover.encoders.errors().wheel_radius_error;
+        let command = wheel_command(&g, vx_cmd, omega_cmd);
+        if let Some(w) = command {
+            self.steer = w.steer_rad;
+        }
+        for _ in 0..steps {
+            if self.k + 1 >= c.max_samples {
+                return Err(RoverError::PlanTooLong { samples: self.k + 2, max: c.max_samples });
+            }
+            let r_k = r_site_rover(self.heading, self.susp.pitch_rad, self.susp.roll_rad);
+            let p_k = Vector3::new(self.north, self.east, self.susp.z_m);
+            let mut wheel_slip = [0.0; WHEELS];
+            if let Some(w) = command {
+                // Slip from the soil under the wheels and the slope along the travel.
+                let wheel_soil = self.susp.wheel_centres_site_m.map(|p| self.ground.soil(p.x, p.y));
+                let slope_along = if in_place { 0.0 } else { self.susp.pitch_rad.to_degrees() * vx_cmd.signum() };
+                let slip = rover.slip.step(dt, &wheel_soil, slope_along, self.susp.roll_rad.to_degrees());
+                let true_speed: [f64; WHEELS] = std::array::from_fn(|i| w.speed_m_s[i] * (1.0 + radius_error[i]));
+                let mut body = rigid_fit(&g, &w.steer_rad, &true_speed);
+                let keep = 1.0 - if in_place { slip.yaw } else { slip.longitudinal };
+                body *= keep;
+                if !in_place {
+                    body.y += body.x.abs() * slip.lateral;
+                }
+                for (i, v) in wheel_point_velocities(&g, &body).iter().enumerate() {
+                    let along = v.dot(&Vector2::new(w.steer_rad[i].cos(), w.steer_rad[i].sin()));
+                    wheel_slip[i] = if true_speed[i].abs() > 1e-12 { 1.0 - along / true_speed[i] } else { 0.0 };
+                }
+                // Move in 1 sub-step; where the ground is too abrupt for the contact solver to
+                // follow in one, retry from the same state in 4, then 16 sub-steps.
+                let mut moved = Err(RoverError::SuspensionNotConverged {
+                    north_m: self.north,
+                    east_m: self.east,
+                    residual_m: f64::NAN,
+                });
+                for sub in [1usize, 4, 16] {
+                    moved = advance(
+                        &g,
+                        &self.ground,
+                        (self.north, self.east, self.heading),
+                        &self.susp,
+                        &body,
+                        dt,
+                        sub,
+                        &self.steer,
+                    );
+                    if !matches!(moved, Err(RoverError::SuspensionNotConverged { .. })) {
+                        break;
+                    }
+                }
+                // The rover's fault protection stops the drive where its wheels cannot follow
+                // the ground (a rock it was driven against) or its tilt passes the limit, as
+                // MER's did; the drive ends at the last good sample.
+                let tilt_of = |s: &SuspensionState| s.roll_rad.abs().max(s.pitch_rad.abs());
+                match moved {
+                    Ok(m) if tilt_of(&m.3) <= limit => (self.north, self.east, self.heading, self.susp) = m,
+                    Ok(m) => {
+                        self.halt(
+                            index,
+                            format!(
+                                "tilt limit of {}° (roll {:.1}°, pitch {:.1}°)",
+                                c.max_tilt_deg,
+                                m.3.roll_rad.to_degrees(),
+                                m.3.pitch_rad.to_degrees()
+                            ),
+                        );
+                        return Ok(false);
+                    }
+                    Err(RoverError::SuspensionNotConverged { residual_m, .. }) => {
+                        self.halt(index, format!("wheels cannot follow the ground (contact gap {residual_m:.3} m)"));
+                        return Ok(false);
+                    }
+                    Err(e) => return Err(e),
+                }
+                self.commanded += vx_cmd.abs() * dt;
+                rover.encoders.rotate(&w.speed_m_s.map(|s| s * dt / g.wheel_radius_m));
+            }
+            self.k += 1;
+            let tdb_s = self.t0 + self.k as f64 * dt;
+            let r_k1 = r_site_rover(self.heading, self.susp.pitch_rad, self.susp.roll_rad);
+            let p_k1 = Vector3::new(self.north, self.east, self.susp.z_m);
+            let v_new = (p_k1 - p_k) / dt;
+            self.distance += (p_k1 - p_k).norm();
+            let inc = true_increments(&r_k, &r_k1, &self.velocity, &v_new, dt, &self.omega_mars_site, c.gravity_m_s2);
+            self.velocity = v_new;
+            let measured = rover.imu.measure(tdb_s, dt, &inc);
+            // The onboard estimate: the gyros' turn less Mars' spin, about the vertical
+            // (ψ̇ = (q sin φ + r cos φ)/cos θ with the tilt the accelerometers give), and the
+            // odometry's distance along the heading, horizontal.
+            let (phi, theta) = (self.susp.roll_rad, self.susp.pitch_rad);
+            let w_body = measured.delta_angle_rad - r_k1.inverse() * self.omega_mars_site * dt;
+            let d_heading = (w_body.y * phi.sin() + w_body.z * phi.cos()) / theta.cos();
+            let mid = self.est.2 + 0.5 * d_heading;
+            let d = if command.is_some() { vx_cmd * dt * theta.cos() } else { 0.0 };
+            self.est = (self.est.0 + d * mid.cos(), self.est.1 + d * mid.sin(), self.est.2 + d_heading);
+            self.imu.push(measured);
+            self.encoders.push(rover.encoders.read(tdb_s, &self.steer));
+            let mut t = self.truth_at(self.k);
+            t.velocity_site_m_s = self.velocity;
+            t.wheel_slip = wheel_slip;
+            t.distance_m = self.distance;
+            t.commanded_distance_m = self.commanded;
+            t.command_index = index;
+            self.truth.push(t);
+        }
+        Ok(true)
     }
 }
 

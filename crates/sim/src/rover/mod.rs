@@ -42,6 +42,7 @@
 //! assert!((end.x - 1.0).abs() < 1e-9);
 //! ```
 
+pub mod autonav;
 pub mod config;
 pub mod drive;
 pub mod encoders;
@@ -64,6 +65,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use autonav::AutoNavConfig;
 pub use config::{EncoderNoiseConfig, ImuNoiseConfig, RoverConfig, RoverGeometry, RoverNoiseConfig, SunNoiseConfig};
 pub use drive::{DriveCommand, DrivePlan, PlanarPose};
 pub use encoders::{EncoderSample, OdometryErrors};

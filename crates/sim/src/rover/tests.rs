@@ -608,3 +608,52 @@ fn a_wall_halts_the_drive_in_front_of_it() {
         .unwrap();
     assert!(ok.halted.is_none());
 }
+
+/// Boulders (sheer-sided, half a metre high) on flat hard ground across the straight line to a
+/// goal 14 m away: driven blind (`GoTo`), the rover runs into the first and its fault protection
+/// halts it; under hazard avoidance (`AutoNav`), with slip and instrument errors, it sees them,
+/// drives round them with its wheels clear, and stops where its onboard estimate says the goal is —
+/// within the tolerance plus its odometry's drift of the true goal.
+#[test]
+fn autonav_drives_round_boulders_that_halt_a_blind_drive() {
+    struct Boulders;
+    const ROCKS: [(f64, f64, f64); 3] = [(5.0, 0.2, 0.4), (5.3, 1.4, 0.3), (9.5, -0.8, 0.5)];
+    impl Ground for Boulders {
+        fn elevation_m(&self, n: f64, e: f64) -> f64 {
+            if ROCKS.iter().any(|&(rn, re, r)| (n - rn).hypot(e - re) < r) { 0.5 } else { 0.0 }
+        }
+        fn soil(&self, _: f64, _: f64) -> Soil {
+            Soil::Hard
+        }
+    }
+    let goal = (14.0, 0.0);
+    let blind = RoverSim::new(RoverConfig::default(), RoverNoiseConfig::default(), 3)
+        .unwrap()
+        .drive(
+            &Boulders,
+            &DrivePlan::starting_at(start(0.0, 0.0, 0.0), vec![DriveCommand::GoTo { north_m: goal.0, east_m: goal.1 }]),
+            epoch(),
+        )
+        .unwrap();
+    assert!(blind.halted.is_some(), "the blind drive must run into the boulder");
+    assert!(position(blind.truth.last().unwrap()).x < 5.0);
+
+    let mut rover = RoverSim::new(RoverConfig::default(), RoverNoiseConfig::default(), 3).unwrap();
+    let plan =
+        DrivePlan::starting_at(start(0.0, 0.0, 0.0), vec![DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }]);
+    let record = rover.drive(&Boulders, &plan, epoch()).unwrap();
+    assert!(record.halted.is_none(), "{:?}", record.halted);
+    let last = record.truth.last().unwrap();
+    let end = position(last);
+    let tolerance = AutoNavConfig::default().goal_tolerance_m + 0.05 * last.distance_m;
+    assert!((end.x - goal.0).hypot(end.y - goal.1) < tolerance, "ended at {end} after {} m", last.distance_m);
+    // No wheel ever stood on a boulder.
+    for s in &record.truth {
+        for (i, w) in wheel_centres_rover(&rover.config().geometry, s.rocker_rad[0], s.bogie_rad).iter().enumerate() {
+            let p = s.t_site_rover.iso * Point3::from(*w);
+            assert!(Boulders.elevation_m(p.x, p.y) == 0.0, "wheel {i} on a boulder at {:.2} s", s.tdb_s);
+        }
+    }
+    // It went round, not far: a few per cent over the straight line.
+    assert!(last.distance_m < 1.25 * 14.0, "{} m driven", last.distance_m);
+}
