@@ -28,8 +28,11 @@ fn tiny() -> Scenario {
     s.scene.imaging.hazcam_spacing_m = Some(3.0);
     s.scene.traverse.truncate(1);
     s.scene.traverse[0].legs.truncate(1);
-    s.scene.traverse[0].legs[0].commands =
-        vec![sim::rover::DriveCommand::SunSighting, sim::rover::DriveCommand::GoTo { north_m: 4.0, east_m: 3.0 }];
+    s.scene.traverse[0].legs[0].commands = vec![
+        sim::rover::DriveCommand::SunSighting,
+        sim::rover::DriveCommand::GoTo { north_m: 4.0, east_m: 3.0 },
+        sim::rover::DriveCommand::AutoNav { north_m: 8.0, east_m: 5.0 },
+    ];
     s.scene.orbital.extent_m = 40.0;
     s.scene.orbital.gsd_m = 0.5;
     s.scene.orbital.context_gsd_extent_m = Some([50.0, 7000.0]);
@@ -81,9 +84,13 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_another_site() {
     assert!(!ds.imu.is_empty() && !ds.encoders.is_empty());
     let truth = ds.load_truth().unwrap().unwrap();
     assert_eq!(truth.image_poses.len(), ds.manifest.images.len());
-    // The rover arrived near the commanded waypoint (slip and odometry error allow a little).
-    let end = truth.summary.unwrap().sites[1].t_s_site.position_m;
-    assert!((end[0] - 4.0).hypot(end[1] - 3.0) < 0.5, "{end:?}");
+    // The rover arrived near its AutoNav goal: within the goal tolerance plus 5 % of the path for
+    // slip and odometry error, with no drive halted.
+    let summary = truth.summary.unwrap();
+    let end = summary.sites[1].t_s_site.position_m;
+    let tolerance = sim::rover::AutoNavConfig::default().goal_tolerance_m + 0.05 * summary.sites[1].distance_m;
+    assert!((end[0] - 8.0).hypot(end[1] - 5.0) < tolerance, "{end:?}");
+    assert!(summary.halts.is_empty(), "{:?}", summary.halts);
     std::fs::remove_dir_all(dir).unwrap();
 }
 
