@@ -188,6 +188,30 @@ fn invalid(index: usize, field: &'static str, value: f64, reason: &'static str) 
     RoverError::InvalidCommand { index, field, value, reason }
 }
 
+/// A waypoint or goal of command `index`, checked: finite and within `max_m` of the estimate
+/// `est`; its offset (north, east) and distance from it.
+fn checked_goal(
+    index: usize,
+    north_m: f64,
+    east_m: f64,
+    est: (f64, f64, f64),
+    max_m: f64,
+) -> Result<(f64, f64, f64), RoverError> {
+    if !north_m.is_finite() {
+        return Err(invalid(index, "north_m", north_m, "must be finite"));
+    }
+    if !east_m.is_finite() {
+        return Err(invalid(index, "east_m", east_m, "must be finite"));
+    }
+    let (dn, de) = (north_m - est.0, east_m - est.1);
+    let distance_m = dn.hypot(de);
+    if distance_m > max_m {
+        let reason = "farther than max_waypoint_distance_m";
+        return Err(RoverError::UnreachableWaypoint { index, north_m, east_m, distance_m, reason });
+    }
+    Ok((dn, de, distance_m))
+}
+
 impl RoverSim {
     fn expand(&self, plan: &DrivePlan, start: PlanarPose) -> Result<Vec<(usize, Segment)>, RoverError> {
         let c = &self.config;
@@ -250,19 +274,7 @@ impl RoverSim {
                     }
                 }
                 DriveCommand::GoTo { north_m, east_m } => {
-                    if !north_m.is_finite() {
-                        return Err(invalid(index, "north_m", north_m, "must be finite"));
-                    }
-                    if !east_m.is_finite() {
-                        return Err(invalid(index, "east_m", east_m, "must be finite"));
-                    }
-                    let (dn, de) = (north_m - est.0, east_m - est.1);
-                    let distance_m = dn.hypot(de);
-                    let unreachable =
-                        |reason| RoverError::UnreachableWaypoint { index, north_m, east_m, distance_m, reason };
-                    if distance_m > c.max_waypoint_distance_m {
-                        return Err(unreachable("farther than max_waypoint_distance_m"));
-                    }
+                    let (dn, de, distance_m) = checked_goal(index, north_m, east_m, est, c.max_waypoint_distance_m)?;
                     if distance_m >= MIN_WAYPOINT_DISTANCE_M {
                         // The plan's length is reckoned as if the wheels rolled as commanded;
                         // the turn and the leg are computed when the rover gets there.
@@ -284,23 +296,7 @@ impl RoverSim {
                     }
                 }
                 DriveCommand::AutoNav { north_m, east_m } => {
-                    if !north_m.is_finite() {
-                        return Err(invalid(index, "north_m", north_m, "must be finite"));
-                    }
-                    if !east_m.is_finite() {
-                        return Err(invalid(index, "east_m", east_m, "must be finite"));
-                    }
-                    let (dn, de) = (north_m - est.0, east_m - est.1);
-                    let distance_m = dn.hypot(de);
-                    if distance_m > c.max_waypoint_distance_m {
-                        return Err(RoverError::UnreachableWaypoint {
-                            index,
-                            north_m,
-                            east_m,
-                            distance_m,
-                            reason: "farther than max_waypoint_distance_m",
-                        });
-                    }
+                    let (dn, de, distance_m) = checked_goal(index, north_m, east_m, est, c.max_waypoint_distance_m)?;
                     est.2 = de.atan2(dn);
                     est.0 = north_m;
                     est.1 = east_m;
