@@ -289,68 +289,91 @@ const ROUTE_CELL_M: f64 = 0.25;
 /// Margin of the planning grid around the segment, metres.
 const ROUTE_MARGIN_M: f64 = 15.0;
 
+/// The planning grid over a leg: cells within a hazard's radius plus the clearance are blocked.
+struct RouteGrid {
+    n0: f64,
+    e0: f64,
+    rows: usize,
+    cols: usize,
+    blocked: Vec<bool>,
+}
+
+impl RouteGrid {
+    /// The grid over `from` and `to` with a margin; `None` when it would be too large.
+    fn new(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Option<Self> {
+        let n0 = from.0.min(to.0) - ROUTE_MARGIN_M;
+        let e0 = from.1.min(to.1) - ROUTE_MARGIN_M;
+        let rows = ((from.0.max(to.0) + ROUTE_MARGIN_M - n0) / ROUTE_CELL_M).ceil() as usize + 1;
+        let cols = ((from.1.max(to.1) + ROUTE_MARGIN_M - e0) / ROUTE_CELL_M).ceil() as usize + 1;
+        if rows * cols > 4_000_000 {
+            return None;
+        }
+        let mut grid = Self { n0, e0, rows, cols, blocked: vec![false; rows * cols] };
+        for h in hazards {
+            let reach = h.radius_m + HAZARD_CLEARANCE_M;
+            if h.north_m < n0 - reach
+                || h.east_m < e0 - reach
+                || h.north_m > n0 + rows as f64 * ROUTE_CELL_M + reach
+                || h.east_m > e0 + cols as f64 * ROUTE_CELL_M + reach
+            {
+                continue;
+            }
+            let (ci, cj) =
+                (((h.north_m - n0) / ROUTE_CELL_M).round() as i64, ((h.east_m - e0) / ROUTE_CELL_M).round() as i64);
+            let k = (reach / ROUTE_CELL_M).ceil() as i64;
+            for i in (ci - k).max(0)..=(ci + k).min(rows as i64 - 1) {
+                for j in (cj - k).max(0)..=(cj + k).min(cols as i64 - 1) {
+                    let c = grid.centre((i as usize, j as usize));
+                    if (c.0 - h.north_m).hypot(c.1 - h.east_m) < reach {
+                        grid.blocked[i as usize * cols + j as usize] = true;
+                    }
+                }
+            }
+        }
+        Some(grid)
+    }
+
+    fn centre(&self, (i, j): (usize, usize)) -> (f64, f64) {
+        (self.n0 + i as f64 * ROUTE_CELL_M, self.e0 + j as f64 * ROUTE_CELL_M)
+    }
+
+    /// `to`, or where it lies on a hazard the nearest free cell, as an operator would pick the end
+    /// of a drive beside the rock rather than on it.
+    fn off_hazard(&self, to: (f64, f64)) -> (f64, f64) {
+        let (rows, cols) = (self.rows, self.cols);
+        let gi = (((to.0 - self.n0) / ROUTE_CELL_M).round() as usize).min(rows - 1);
+        let gj = (((to.1 - self.e0) / ROUTE_CELL_M).round() as usize).min(cols - 1);
+        if !self.blocked[gi * cols + gj] {
+            return to;
+        }
+        let k = (ROUTE_MARGIN_M / ROUTE_CELL_M) as usize;
+        let mut nearest: Option<(f64, (usize, usize))> = None;
+        for i in gi.saturating_sub(k)..=(gi + k).min(rows - 1) {
+            for j in gj.saturating_sub(k)..=(gj + k).min(cols - 1) {
+                if !self.blocked[i * cols + j] {
+                    let c = self.centre((i, j));
+                    let d = (c.0 - to.0).hypot(c.1 - to.1);
+                    if nearest.is_none_or(|(b, _)| d < b) {
+                        nearest = Some((d, (i, j)));
+                    }
+                }
+            }
+        }
+        nearest.map_or(to, |(_, cell)| self.centre(cell))
+    }
+}
+
 /// The waypoints from `from` to `to` that keep the rover's corridor clear of hazards, as the
 /// operators (or MER's onboard hazard avoidance) would route it: A* on a grid of the hazards
 /// grown by the rover's half-width, then the path pulled taut (a waypoint only where the straight
 /// line would touch a hazard). Without a way through, the straight line.
 fn route(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Vec<(f64, f64)> {
-    let n0 = from.0.min(to.0) - ROUTE_MARGIN_M;
-    let e0 = from.1.min(to.1) - ROUTE_MARGIN_M;
-    let rows = ((from.0.max(to.0) + ROUTE_MARGIN_M - n0) / ROUTE_CELL_M).ceil() as usize + 1;
-    let cols = ((from.1.max(to.1) + ROUTE_MARGIN_M - e0) / ROUTE_CELL_M).ceil() as usize + 1;
-    if rows * cols > 4_000_000 {
-        return vec![to];
-    }
+    let Some(grid) = RouteGrid::new(from, to, hazards) else { return vec![to] };
+    let to = grid.off_hazard(to);
+    let RouteGrid { n0, e0, rows, cols, mut blocked } = grid;
     let cell_of =
         |p: (f64, f64)| (((p.0 - n0) / ROUTE_CELL_M).round() as usize, ((p.1 - e0) / ROUTE_CELL_M).round() as usize);
     let centre_of = |(i, j): (usize, usize)| (n0 + i as f64 * ROUTE_CELL_M, e0 + j as f64 * ROUTE_CELL_M);
-    let mut blocked = vec![false; rows * cols];
-    for h in hazards {
-        let reach = h.radius_m + HAZARD_CLEARANCE_M;
-        if h.north_m < n0 - reach
-            || h.east_m < e0 - reach
-            || h.north_m > n0 + rows as f64 * ROUTE_CELL_M + reach
-            || h.east_m > e0 + cols as f64 * ROUTE_CELL_M + reach
-        {
-            continue;
-        }
-        let (ci, cj) =
-            (((h.north_m - n0) / ROUTE_CELL_M).round() as i64, ((h.east_m - e0) / ROUTE_CELL_M).round() as i64);
-        let k = (reach / ROUTE_CELL_M).ceil() as i64;
-        for i in (ci - k).max(0)..=(ci + k).min(rows as i64 - 1) {
-            for j in (cj - k).max(0)..=(cj + k).min(cols as i64 - 1) {
-                let c = centre_of((i as usize, j as usize));
-                if (c.0 - h.north_m).hypot(c.1 - h.east_m) < reach {
-                    blocked[i as usize * cols + j as usize] = true;
-                }
-            }
-        }
-    }
-    // A goal on a hazard is moved to the nearest free cell, as an operator would pick the end of
-    // a drive beside the rock rather than on it.
-    let mut to = to;
-    {
-        let (gi, gj) = cell_of(to);
-        let (gi, gj) = (gi.min(rows - 1), gj.min(cols - 1));
-        if blocked[gi * cols + gj] {
-            let k = (ROUTE_MARGIN_M / ROUTE_CELL_M) as usize;
-            let mut nearest: Option<(f64, (usize, usize))> = None;
-            for i in gi.saturating_sub(k)..=(gi + k).min(rows - 1) {
-                for j in gj.saturating_sub(k)..=(gj + k).min(cols - 1) {
-                    if !blocked[i * cols + j] {
-                        let c = centre_of((i, j));
-                        let d = (c.0 - to.0).hypot(c.1 - to.1);
-                        if nearest.is_none_or(|(b, _)| d < b) {
-                            nearest = Some((d, (i, j)));
-                        }
-                    }
-                }
-            }
-            if let Some((_, cell)) = nearest {
-                to = centre_of(cell);
-            }
-        }
-    }
     // The rover stands where it stands, and a goal with no free cell near it is driven to as
     // told: free both ends.
     for p in [from, to] {
@@ -473,7 +496,8 @@ fn routed_commands(commands: &[DriveCommand], start: (f64, f64), hazards: &[Haza
             DriveCommand::AutoNav { north_m, east_m } => {
                 // The rover finds its own way; the operators only move a goal that lies on a
                 // hazard beside it.
-                let (n, e) = route(at, (north_m, east_m), hazards).last().copied().unwrap_or((north_m, east_m));
+                let goal = (north_m, east_m);
+                let (n, e) = RouteGrid::new(at, goal, hazards).map_or(goal, |g| g.off_hazard(goal));
                 out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
                 at = (north_m, east_m);
             }

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use super::RoverError;
 use super::config::RoverGeometry;
+use super::drive::{screw, wrap_pi};
 
 /// Parameters of the onboard hazard avoidance.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -285,10 +286,9 @@ fn footprint(g: &RoverGeometry, c: &AutoNavConfig) -> Footprint {
 /// The pose reached along an arc of curvature `kappa` (1/m, positive turning right) after `s`
 /// metres from `p`.
 pub fn along_arc(p: Pose2, kappa: f64, s: f64) -> Pose2 {
-    let a = kappa * s;
-    let (x, y) = if a.abs() < 1e-9 { (s, 0.5 * kappa * s * s) } else { (a.sin() / kappa, (1.0 - a.cos()) / kappa) };
+    let d = screw(1.0, 0.0, kappa, s);
     let (sh, ch) = p.2.sin_cos();
-    (p.0 + ch * x - sh * y, p.1 + sh * x + ch * y, p.2 + a)
+    (p.0 + ch * d.x - sh * d.y, p.1 + sh * d.x + ch * d.y, p.2 + kappa * s)
 }
 
 /// Hazard cells under the footprint at pose `p` (a step beyond a wheel's under a track, beyond the
@@ -360,11 +360,6 @@ fn clear_length(map: &HazardMap, fp: &Footprint, p: Pose2, kappa: f64, length: f
         }
     }
     f64::INFINITY
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI { w + std::f64::consts::TAU } else { w }
 }
 
 /// The cost of the way to the goal over a window of the hazard map: Dijkstra from the goal on a

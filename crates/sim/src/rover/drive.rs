@@ -138,7 +138,7 @@ enum Segment {
 /// Minimum length of a waypoint leg worth driving, metres.
 const MIN_WAYPOINT_DISTANCE_M: f64 = 1e-3;
 
-fn wrap_pi(a: f64) -> f64 {
+pub(super) fn wrap_pi(a: f64) -> f64 {
     let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     if w <= -std::f64::consts::PI { w + std::f64::consts::TAU } else { w }
 }
@@ -150,7 +150,7 @@ fn steps_for(duration_s: f64, dt_s: f64) -> usize {
 
 /// Planar screw motion of a body moving at `(vx, vy)` (its own axes) turning at `ω`, over `dt`:
 /// the displacement in the body axes at the start.
-fn screw(vx: f64, vy: f64, omega: f64, dt: f64) -> Vector2<f64> {
+pub(super) fn screw(vx: f64, vy: f64, omega: f64, dt: f64) -> Vector2<f64> {
     let a = omega * dt;
     let (s, c) = if a.abs() < 1e-9 { (1.0 - a * a / 6.0, a / 2.0) } else { (a.sin() / a, (1.0 - a.cos()) / a) };
     Vector2::new(s * vx - c * vy, c * vx + s * vy) * dt
@@ -279,19 +279,11 @@ impl RoverSim {
                         // The plan's length is reckoned as if the wheels rolled as commanded;
                         // the turn and the leg are computed when the rover gets there.
                         let a = wrap_pi(de.atan2(dn) - est.2);
-                        let turn_steps = if a.abs() > 1e-9 {
-                            match turn(index, a, &mut est).1 {
-                                Segment::Move { steps, .. } => steps,
-                                _ => 0,
-                            }
-                        } else {
-                            0
-                        };
-                        let leg_steps = match straight(index, distance_m, &mut est).1 {
-                            Segment::Move { steps, .. } => steps,
-                            _ => 0,
-                        };
-                        total = total.saturating_add(turn_steps + leg_steps);
+                        if a.abs() > 1e-9 {
+                            total = total.saturating_add(steps_for(a.abs() / turn_rate, dt));
+                        }
+                        total = total.saturating_add(steps_for(distance_m / v, dt));
+                        est = (north_m, east_m, est.2 + a);
                         out.push((index, Segment::GoTo { north_m, east_m }));
                     }
                 }
