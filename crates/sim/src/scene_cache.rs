@@ -1,15 +1,15 @@
 //! A multi-resolution elevation cache around a camera, for fast rendering.
 //!
-//! Casting a ray exactly against the procedural world costs ~40 µs (the terrain is ~17 octaves of
-//! noise, craters and rocks, ≈ 0.5 µs a point). Around each camera position this cache samples the
-//! exact elevation (rocks included) on nested square grids — 2 cm cells over ±5 m, then 4× coarser
-//! and 4× wider per level, out to ±5 km — with the maximum of every 16 × 16 block. A ray marches
-//! through the grids (skipping whole blocks it passes above) and, where it comes within a margin of
-//! the grid surface, the exact caster of the world takes over for that short stretch: every hit is
-//! still the exact procedural surface, with its exact normal and albedo. Shadow rays use the exact
-//! test over their first centimetres and the grids
-//! beyond.
-
+//! Casting a ray exactly against the procedural terrain costs ~40 µs (~17 octaves of noise and
+//! craters, ≈ 0.5 µs a point). Around each camera position this cache samples the exact elevation
+//! of the bare terrain on nested square grids — 2 cm cells over ±5 m, then 4× coarser and 4× wider
+//! per level, out to ±5 km — with the maximum of every 16 × 16 block. A ray marches through the
+//! grids (skipping whole blocks it passes above) and, where it comes within a margin of the grid
+//! surface, the exact terrain takes over for that short stretch: every terrain hit is still the
+//! exact procedural surface, with its exact normal and albedo. The rocks are not in the grids: rays
+//! are cast against their exact 3-D shapes (faceted ellipsoids, overhangs and all) through the
+//! world's rock grid, and the nearer of the two hits is the surface seen. Shadow rays do the same:
+//! the exact terrain over their first centimetres and the grids beyond, and the rocks exactly.
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -24,8 +24,11 @@ const HALF_CELLS: usize = 256;
 const LEVELS: usize = 6;
 /// Cells per block side of the block maxima.
 const BLOCK: usize = 16;
-/// Exact shadow test over this first stretch of a shadow ray, metres.
+/// Exact shadow test of the terrain over this first stretch of a shadow ray, metres.
 const EXACT_SHADOW_M: f64 = 0.04;
+/// A shadow ray meets rocks from this far along it (its start lies on or just off a surface,
+/// possibly a rock's own face), metres.
+const ROCK_SHADOW_BIAS_M: f64 = 1e-3;
 
 #[derive(Debug, Clone)]
 struct Level {
@@ -51,7 +54,7 @@ impl Level {
             .flat_map_iter(|i| {
                 let north = north0 + i as f64 * cell_m;
                 (0..n).map(move |j| {
-                    let v = crate::Ground::elevation_m(world, north, east0 + j as f64 * cell_m);
+                    let v = world.terrain_elevation_m(north, east0 + j as f64 * cell_m);
                     if v.is_finite() { v as f32 } else { f32::NEG_INFINITY }
                 })
             })
@@ -180,10 +183,10 @@ impl<'a> CachedScene<'a> {
         None
     }
 
-    /// `up(t) − elevation(t)` along the ray, exact.
+    /// `up(t) − elevation(t)` along the ray, exact, of the bare terrain (rocks excluded).
     fn clearance(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64) -> f64 {
         let p = origin + dir * t;
-        -p.z - crate::Ground::elevation_m(self.world, p.x, p.y)
+        -p.z - self.world.terrain_elevation_m(p.x, p.y)
     }
 }
 
@@ -202,18 +205,46 @@ const MAX_BISECTIONS: usize = 40;
 const PRIMARY_MARGIN_CELLS: f64 = 1.0;
 
 impl CachedScene<'_> {
-    /// A hit at `t` along the ray, its normal and albedo prefiltered over the footprint of a
-    /// cone of `spread_rad`: `t · spread`, widened by `1/√|d_z|` for the foreshortening of
+    /// A terrain hit at `t` along the ray, its normal and albedo prefiltered over the footprint of
+    /// a cone of `spread_rad`: `t · spread`, widened by `1/√|d_z|` for the foreshortening of
     /// near-horizontal ground seen at a grazing angle (the geometric mean of the footprint's two
     /// axes).
-    fn hit_at(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64, spread_rad: f64) -> SurfaceHit {
+    fn terrain_hit(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64, spread_rad: f64) -> SurfaceHit {
         let point = origin + dir * t;
         let footprint = t * spread_rad / dir.z.abs().max(0.05).sqrt();
-        let (normal, albedo) = self.world.surface_seen(point.x, point.y, footprint);
+        let (normal, albedo) = self.world.terrain_seen(point.x, point.y, footprint);
         SurfaceHit { point, normal, albedo, distance_m: t }
     }
 
+    /// The nearest surface along the ray: the terrain's first crossing or the first rock the ray
+    /// enters before it, whichever is nearer. A rock's face keeps its exact normal (faces are
+    /// smooth at pixel scale); its albedo texture is band-limited to the footprint `t · spread`.
     fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64, spread_rad: f64) -> Option<SurfaceHit> {
+        let terrain = self.cast_terrain(origin, dir, max_range_m);
+        let limit = terrain.unwrap_or(max_range_m);
+        if let Some((t, k)) = self.world.cast_rocks(origin, dir, 0.0, limit)
+            && let Some(hit) = self.rock_hit(origin, dir, t, k, spread_rad)
+        {
+            return Some(hit);
+        }
+        terrain.map(|t| self.terrain_hit(origin, dir, t, spread_rad))
+    }
+
+    fn rock_hit(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t: f64,
+        k: usize,
+        spread_rad: f64,
+    ) -> Option<SurfaceHit> {
+        let point = origin + dir * t;
+        let (normal, albedo) = self.world.rock_seen(k, &point, t * spread_rad)?;
+        Some(SurfaceHit { point, normal, albedo, distance_m: t })
+    }
+
+    /// Distance along the ray to its first crossing of the bare terrain.
+    fn cast_terrain(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<f64> {
         let mut t = 0.0;
         // The farthest exact sample taken so far, all of whose predecessors were clear: a ray that
         // grazes the surface over many cells re-enters stretches that overlap the last one.
@@ -229,8 +260,8 @@ impl CachedScene<'_> {
             };
             let lo0 = prev.0;
             if prev.1 <= 0.0 {
-                // Started at or below the surface (a ray from inside a rock): report it there.
-                return Some(self.hit_at(origin, dir, lo0, spread_rad));
+                // Started at or below the surface: report it there.
+                return Some(lo0);
             }
             let mut bracket = None;
             // Samples at most one cell apart over what is left of the stretch.
@@ -278,10 +309,7 @@ impl CachedScene<'_> {
                         break;
                     }
                 }
-                // The ray's own point: on the surface, or on the wall of a step in it (the side of
-                // a rock whose top overhangs the ground).
-                let t_hit = if hi - lo < resolution { hi } else { last };
-                return Some(self.hit_at(origin, dir, t_hit, spread_rad));
+                return Some(if hi - lo < resolution { hi } else { last });
             }
             t = b;
         }
@@ -305,8 +333,12 @@ impl RayScene for CachedScene<'_> {
     }
 
     fn occluded(&self, point: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> bool {
-        // Exact over the first decimetres (pebbles shadowing the ground beside them), then the
-        // grids: a clear dip of the ray below the grid surface is a shadow.
+        // The rocks exactly; the terrain exact over the first centimetres (its own small relief
+        // shadowing the ground beside it), then the grids: a clear dip of the ray below the grid
+        // surface is a shadow.
+        if self.world.cast_rocks(point, dir, ROCK_SHADOW_BIAS_M, max_range_m).is_some() {
+            return true;
+        }
         let mut t = 0.002;
         while t < EXACT_SHADOW_M.min(max_range_m) {
             if self.clearance(point, dir, t) < 0.0 {

@@ -281,14 +281,41 @@ impl World {
                     self.surface.rock_albedo_filtered(self.rocks.rocks[k].albedo, &p, footprint_m),
                 )
             }
-            None => {
-                let (gn, ge) = self.terrain.gradient_over(north_m, east_m, footprint_m);
-                let normal = Vector3::new(-gn, -ge, -1.0).normalize();
-                let albedo =
-                    self.surface.soil_albedo_filtered(north_m, east_m, self.soil_mix(north_m, east_m), footprint_m);
-                (normal, albedo)
-            }
+            None => self.terrain_seen(north_m, east_m, footprint_m),
         }
+    }
+
+    /// The bare terrain (rocks excluded) as a pixel of ground footprint `footprint_m` sees it at
+    /// `(north, east)`: upward unit normal and albedo, prefiltered as in [`World::surface_seen`].
+    /// For ground a ray reached beside or beneath a rock.
+    pub fn terrain_seen(&self, north_m: f64, east_m: f64, footprint_m: f64) -> (Vector3<f64>, f64) {
+        let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
+        let (gn, ge) = self.terrain.gradient_over(north_m, east_m, footprint_m);
+        let normal = Vector3::new(-gn, -ge, -1.0).normalize();
+        let albedo = self.surface.soil_albedo_filtered(north_m, east_m, self.soil_mix(north_m, east_m), footprint_m);
+        (normal, albedo)
+    }
+
+    /// The nearest point where `origin + t · dir` (`dir` unit) enters a rock, for
+    /// `t ∈ [t_min, t_max]` (at `t_min` when it starts inside one): `(t, rock index)`. The rocks are
+    /// the exact 3-D shapes (faceted ellipsoids, overhangs included), not a height field.
+    pub fn cast_rocks(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<(f64, usize)> {
+        self.rocks.cast(origin, dir, t_min, t_max).map(|h| (h.t, h.index))
+    }
+
+    /// Rock `index` as a pixel of footprint `footprint_m` sees it at `point` (on its surface):
+    /// the outward unit normal of the face there (exact) and the albedo (its texture band-limited
+    /// to the footprint). `None` for an index that is not a rock.
+    pub fn rock_seen(&self, index: usize, point: &Vector3<f64>, footprint_m: f64) -> Option<(Vector3<f64>, f64)> {
+        let rock = self.rocks.rocks.get(index)?;
+        let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
+        Some((self.rocks.normal(index, point), self.surface.rock_albedo_filtered(rock.albedo, point, footprint_m)))
     }
 
     /// Upward unit normal of the surface (rocks included) at `(north, east)`, world frame.

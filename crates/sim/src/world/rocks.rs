@@ -194,6 +194,8 @@ pub(crate) struct RockField {
     grid: BucketGrid,
     /// Per cell, the highest rock top (elevation, metres) of the rocks it lists.
     cell_top: Vec<f64>,
+    /// The highest rock top of all (elevation, metres).
+    max_top: f64,
 }
 
 /// A rock hit: ray parameter and rock index.
@@ -354,7 +356,8 @@ impl RockField {
                     grid.items(i, j).iter().map(|&k| -rocks[k as usize].top.z).fold(f64::NEG_INFINITY, f64::max);
             }
         }
-        Ok(Self { rocks, shapes, grid, cell_top })
+        let max_top = cell_top.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Ok(Self { rocks, shapes, grid, cell_top, max_top })
     }
 
     /// Highest rock surface above `(n, e)` (elevation, metres), if a rock covers it.
@@ -395,6 +398,17 @@ impl RockField {
                 t0 = t0.max(ta.min(tb));
                 t1 = t1.min(ta.max(tb));
             }
+        }
+        // Clip to the slab below the highest rock top: a ray above it meets no rock.
+        if d.z.abs() > 1e-300 {
+            let t_top = (-self.max_top - o.z) / d.z;
+            if d.z < 0.0 {
+                t1 = t1.min(t_top);
+            } else {
+                t0 = t0.max(t_top);
+            }
+        } else if -o.z > self.max_top {
+            return None;
         }
         if t0.is_nan() || t1.is_nan() || t0 > t1 {
             return None;

@@ -256,33 +256,85 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
     assert!(checked >= 2, "only {checked} rock points were checked");
 }
 
+/// How far `p` lies inside rock `r` (positive inside, negative outside), metres: the largest
+/// of the rock's constraints (its ellipsoid and its facets), from the rock's truth, scaled by its
+/// smallest semi-axis.
+fn depth_in_rock(r: &sim::world::Rock, p: &Vector3<f64>) -> f64 {
+    let q = (r.r_world_rock.transpose() * (p - r.center)).component_div(&r.semi_axes_m);
+    let worst = r.facets.iter().map(|f| f.normal.dot(&q) - f.offset).fold(q.norm() - 1.0, f64::max);
+    -worst * r.semi_axes_m.min()
+}
+
 #[test]
 fn the_cached_scene_hits_the_exact_surface() {
     let s = Scenario::load("quick").unwrap();
     let world = World::generate(&s.scene.world, derive_seed(s.seed, seeds::WORLD)).unwrap();
     let scene = CachedScene::new(&world, 0.0, 0.0);
-    let origin = Vector3::new(0.0, 0.0, -world.elevation_m(0.0, 0.0) - 1.5);
-    let mut hits = 0;
-    for k in 0..400 {
-        let az = k as f64 * 0.0157;
+    let origin = Vector3::new(0.0, 0.0, -world.terrain_elevation_m(0.0, 0.0) - 1.5);
+    let (mut hits, mut rock_hits, mut grazing) = (0, 0, 0);
+    for k in 0..600 {
+        let az = k as f64 * 0.0105;
         let el = -0.05 - (k % 40) as f64 * 0.02;
         let d = Vector3::new(az.cos() * el.cos(), az.sin() * el.cos(), -el.sin());
-        if let Some(h) = scene.cast_ray(&origin, &d, 3000.0) {
-            // The hit is on the ray where it crosses the surface (rocks included): above it 1 mm
-            // before, at or below it at the hit.
-            assert!((origin + d * h.distance_m - h.point).norm() < 1e-9);
-            let before = origin + d * (h.distance_m - 1e-3);
-            assert!(-before.z > world.elevation_m(before.x, before.y) - 1e-4, "{h:?}");
-            assert!(-h.point.z <= world.elevation_m(h.point.x, h.point.y) + 1e-4, "{h:?}");
-            // Nothing between the camera and the hit: the ray stays above ground before it.
-            for f in [0.25, 0.5, 0.75, 0.95] {
-                let p = origin + d * (h.distance_m * f);
-                assert!(-p.z > world.elevation_m(p.x, p.y) - 1e-3, "ray dips below ground before its hit at {f}");
-            }
-            hits += 1;
+        let Some(h) = scene.cast_ray(&origin, &d, 3000.0) else { continue };
+        assert!((origin + d * h.distance_m - h.point).norm() < 1e-9);
+        // The rocks the ray passes near, from their truth.
+        let near: Vec<&sim::world::Rock> = world
+            .rocks()
+            .iter()
+            .filter(|r| {
+                let v = r.center - origin;
+                let t = v.dot(&d).clamp(0.0, h.distance_m);
+                (origin + d * t - r.center).norm() <= r.semi_axes_m.max() + 1e-6
+            })
+            .collect();
+        // The hit is on the surface: on the bare terrain or on a rock's face (the 3-D shape, not a
+        // height field), to its stated resolution along the ray (0.1 mm or 2·10⁻⁵ of the range):
+        // the ray crosses the surface within that of the hit.
+        let delta = 1e-4 + 2e-5 * h.distance_m;
+        let (before, after) = (origin + d * (h.distance_m - delta), origin + d * (h.distance_m + delta));
+        let clear = |p: &Vector3<f64>| -p.z - world.terrain_elevation_m(p.x, p.y);
+        let on_terrain = clear(&before) > 0.0 && clear(&after) <= 0.0;
+        let on_rock = near.iter().any(|r| depth_in_rock(r, &before) < 0.0 && depth_in_rock(r, &after) >= 0.0);
+        assert!(on_terrain || on_rock, "hit off every surface: {h:?}");
+        rock_hits += usize::from(on_rock && !on_terrain);
+        // Nothing between the camera and the hit: every point before it is above the terrain and
+        // outside every rock.
+        for f in [0.1, 0.25, 0.5, 0.75, 0.9, 0.97, 0.99] {
+            let p = origin + d * (h.distance_m * f);
+            assert!(-p.z > world.terrain_elevation_m(p.x, p.y) - 1e-4, "ray dips below ground before its hit at {f}");
+            assert!(
+                near.iter().all(|r| depth_in_rock(r, &p) < 1e-4),
+                "ray passes through a rock before its hit at {f}"
+            );
         }
+        // The same hit as the world's own exact caster (another terrain march, the same rocks),
+        // or, where a grazing ray clips a bump the other caster stepped over, the ray between the
+        // two hits never deeper inside the surface than 1 mm or a quarter of a Navcam pixel
+        // (0.77 mrad) seen from the camera: a miss the image cannot show.
+        let exact = world.cast_ray(origin, d, 3000.0).unwrap();
+        if (exact.distance_m - h.distance_m).abs() > 1e-3 + 1e-4 * h.distance_m {
+            let (t0, t1) = (exact.distance_m.min(h.distance_m), exact.distance_m.max(h.distance_m));
+            let deepest = (0..=100)
+                .map(|k| {
+                    let p = origin + d * (t0 + (t1 - t0) * f64::from(k) / 100.0);
+                    let below = world.terrain_elevation_m(p.x, p.y) + p.z;
+                    near.iter().map(|r| depth_in_rock(r, &p)).fold(below, f64::max)
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(
+                deepest < 1e-3f64.max(0.25 * 0.77e-3 * t0),
+                "cached {} m against exact {} m: the ray between them goes {deepest} m inside",
+                h.distance_m,
+                exact.distance_m
+            );
+            grazing += 1;
+        }
+        hits += 1;
     }
-    assert!(hits > 350, "{hits}");
+    assert!(hits > 550, "{hits}");
+    assert!(rock_hits > 10, "only {rock_hits} rays met a rock: the test does not exercise them");
+    assert!(grazing < hits / 50, "{grazing} of {hits} hits differ from the exact caster's");
 }
 
 #[test]
