@@ -2,10 +2,11 @@
 //!
 //! The base albedo blends soil, bright dust (infilled crater floors), bright outcrop and dark
 //! sand by their smooth masks; a multi-scale texture multiplies it:
-//! `A = A_base · (1 + c · T(n, e))`, `T` an fBm of unit RMS with octaves from 64 m down to
-//! `texture_min_wavelength_m` (a slowly falling spectrum, Hurst 0.15, so every scale down to
-//! a few millimetres carries contrast for stereo matching), `c` the texture contrast (lower on
-//! sand). Rocks use their own base albedo and the same texture evaluated at a point mixed
+//! `A = A_base · (1 + c · T(n, e))`, `T` an fBm of unit RMS with octaves from 16 m down to
+//! `texture_min_wavelength_m` (a spectrum rising slowly toward fine scales, Hurst −0.1: every
+//! scale down to a few millimetres carries contrast for stereo matching, while from orbit, where
+//! a pixel averages the fine octaves away, the albedo is quiet and the relief's shading shows, as
+//! on Mars), `c` the texture contrast (lower on sand). Rocks use their own base albedo and the same texture evaluated at a point mixed
 //! with its depth, so that their sides are textured too.
 
 use nalgebra::Vector3;
@@ -18,9 +19,9 @@ use super::noise::{Fbm, ThresholdMask};
 /// Albedo is kept within this range whatever the texture draws.
 pub(crate) const ALBEDO_RANGE: (f64, f64) = (0.05, 0.5);
 /// Longest texture wavelength, metres.
-const TEXTURE_MAX_WAVELENGTH_M: f64 = 64.0;
+const TEXTURE_MAX_WAVELENGTH_M: f64 = 16.0;
 /// Hurst exponent of the texture spectrum.
-const TEXTURE_HURST: f64 = 0.15;
+const TEXTURE_HURST: f64 = -0.1;
 const CALIBRATION_SAMPLES: usize = 4096;
 
 /// Masks and texture of the surface.
@@ -146,7 +147,8 @@ mod tests {
         assert!(sd1 / m1 > 0.01, "no centimetre texture: {}", sd1 / m1);
         // Sand: darker and texture-poor.
         let (ms, sds) = stats(&s, sand, 0.7);
-        assert!(ms < m - 0.05 && sds / ms < sd / m, "sand {ms} ± {sds}");
+        let darker = 0.5 * (config.surface.soil_albedo - config.surface.sand_albedo);
+        assert!(ms < m - darker && sds / ms < sd / m, "sand {ms} ± {sds}");
         for a in [m, ms] {
             assert!((0.1..=0.35).contains(&a));
         }

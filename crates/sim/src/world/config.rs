@@ -326,7 +326,7 @@ impl Default for SurfaceConfig {
     fn default() -> Self {
         Self {
             soil_albedo: 0.24,
-            sand_albedo: 0.15,
+            sand_albedo: 0.19,
             dust_albedo: 0.29,
             outcrop_albedo: 0.30,
             rock_albedo_min: 0.18,
@@ -365,6 +365,7 @@ impl WorldConfig {
         c.sand.ripple_wavelength_m = 4.0;
         c.sand.ripple_height_m = 0.1;
         c.sand.smoothing = 0.85;
+        c.surface.sand_albedo = 0.15;
         c.surface.texture_contrast = 0.08;
         c.surface.sand_texture_contrast = 0.02;
         c.surface.outcrop_fraction = 0.03;

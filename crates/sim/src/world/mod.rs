@@ -252,6 +252,14 @@ impl World {
         (top > self.terrain.height(north_m, east_m)).then_some((k, top))
     }
 
+    /// The soil's tone at a point, for its albedo: the sand's dark tone fades out softly.
+    fn tone_mix(&self, north_m: f64, east_m: f64) -> SoilMix {
+        SoilMix {
+            sand: self.terrain.sand_tone_weight(north_m, east_m),
+            infill: self.terrain.craters.infill(north_m, east_m),
+        }
+    }
+
     fn soil_mix(&self, north_m: f64, east_m: f64) -> SoilMix {
         SoilMix {
             sand: self.terrain.sand_weight(north_m, east_m),
@@ -292,7 +300,7 @@ impl World {
         let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
         let (gn, ge) = self.terrain.gradient_over(north_m, east_m, footprint_m);
         let normal = Vector3::new(-gn, -ge, -1.0).normalize();
-        let albedo = self.surface.soil_albedo_filtered(north_m, east_m, self.soil_mix(north_m, east_m), footprint_m);
+        let albedo = self.surface.soil_albedo_filtered(north_m, east_m, self.tone_mix(north_m, east_m), footprint_m);
         (normal, albedo)
     }
 
@@ -332,7 +340,7 @@ impl World {
             Some((k, top)) => {
                 self.surface.rock_albedo(self.rocks.rocks[k].albedo, &Vector3::new(north_m, east_m, -top))
             }
-            None => self.surface.soil_albedo(north_m, east_m, self.soil_mix(north_m, east_m)),
+            None => self.surface.soil_albedo(north_m, east_m, self.tone_mix(north_m, east_m)),
         }
     }
 

@@ -267,6 +267,19 @@ impl ThresholdMask {
         }
     }
 
+    /// Weight in [0, 1] over a transition `widen` times wider than [`ThresholdMask::weight`]'s,
+    /// about the same threshold (the same 0.5 contour): a soft edge.
+    #[inline]
+    pub fn weight_soft(&self, n: f64, e: f64, widen: f64) -> f64 {
+        match self.constant {
+            Some(w) => w,
+            None => {
+                let w = self.width * widen.max(1.0);
+                smoothstep(self.threshold - w, self.threshold + w, self.fbm.eval(n, e))
+            }
+        }
+    }
+
     /// Upper bound of |∇ weight|.
     pub fn slope_bound(&self) -> f64 {
         match self.constant {

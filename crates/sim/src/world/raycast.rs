@@ -233,7 +233,7 @@ impl World {
             point,
             normal: self.terrain_normal(point.x, point.y),
             distance_m: t,
-            albedo: self.surface.soil_albedo(point.x, point.y, self.soil_mix(point.x, point.y)),
+            albedo: self.surface.soil_albedo(point.x, point.y, self.tone_mix(point.x, point.y)),
             is_rock: false,
             rock_index: None,
         })

@@ -15,6 +15,8 @@ use super::craters::CraterField;
 use super::grid::CellBox;
 use super::noise::{Fbm, ThresholdMask};
 
+/// How much softer the edge of the sand's dark tone is than the edge of its relief.
+pub const SAND_TONE_EDGE_WIDEN: f64 = 6.0;
 /// Samples used to calibrate the relief amplitude and the sand threshold.
 const CALIBRATION_SAMPLES: usize = 4096;
 /// Wavelengths at which the levels of detail cut the relief, metres (coarse to fine).
@@ -205,6 +207,14 @@ impl Terrain {
     #[inline]
     pub fn sand_weight(&self, n: f64, e: f64) -> f64 {
         self.sand.weight(n, e)
+    }
+
+    /// Weight in [0, 1] of the sand's dark tone: the sand mask with an edge
+    /// [`SAND_TONE_EDGE_WIDEN`] times softer, as wind-sorted dark sand thins out into the soil
+    /// around a patch (the patch's extent, where its relief and soil class change, is
+    /// [`Terrain::sand_weight`]'s 0.5 contour, the same as this one's).
+    pub fn sand_tone_weight(&self, n: f64, e: f64) -> f64 {
+        self.sand.weight_soft(n, e, SAND_TONE_EDGE_WIDEN)
     }
 
     /// The finest level of detail.
