@@ -246,6 +246,7 @@ fn images(compare: bool) -> Result<()> {
         max_range_m: 6000.0,
         shadow_range_m: 200.0,
         adaptive_contrast: imaging.adaptive_contrast,
+        adaptive_edges: imaging.adaptive_edges,
         prefilter: true,
     };
     let n = imaging.rays_per_pixel_side;
@@ -299,21 +300,24 @@ fn compare_antialiasing(
         ("front Hazcam", hazcam.body_model(camera::mer::Eye::Left)?),
     ];
     let methods: Vec<(String, RenderSettings)> = {
-        let s = |n: u32, adaptive: Option<f64>, prefilter: bool| RenderSettings {
+        let s = |n: u32, adaptive: Option<f64>, edges: bool, prefilter: bool| RenderSettings {
             rays_per_pixel_side: n,
             adaptive_contrast: adaptive,
+            adaptive_edges: edges,
             prefilter,
             ..*base
         };
         let mut m = vec![
-            ("1 ray, point sample".to_string(), s(1, None, false)),
-            ("1 ray, prefiltered".to_string(), s(1, None, true)),
-            ("2×2 rays, point samples".to_string(), s(2, None, false)),
-            ("2×2 rays, prefiltered".to_string(), s(2, None, true)),
+            ("1 ray, point sample".to_string(), s(1, None, false, false)),
+            ("1 ray, prefiltered".to_string(), s(1, None, false, true)),
+            ("2×2 rays, point samples".to_string(), s(2, None, false, false)),
+            ("2×2 rays, prefiltered".to_string(), s(2, None, false, true)),
         ];
         for c in [0.04, 0.08, 0.15] {
-            m.push((format!("adaptive {c} (2×2), prefiltered"), s(2, Some(c), true)));
+            m.push((format!("adaptive {c} (2×2), prefiltered"), s(2, Some(c), false, true)));
         }
+        m.push(("edges (2×2), prefiltered".to_string(), s(2, None, true, true)));
+        m.push(("edges + adaptive 0.3 (2×2), prefiltered".to_string(), s(2, Some(0.3), true, true)));
         m
     };
     println!(
@@ -328,7 +332,13 @@ fn compare_antialiasing(
             &model_s,
             image_size,
             light,
-            &RenderSettings { rays_per_pixel_side: 4, adaptive_contrast: None, prefilter: false, ..*base },
+            &RenderSettings {
+                rays_per_pixel_side: 4,
+                adaptive_contrast: None,
+                adaptive_edges: false,
+                prefilter: false,
+                ..*base
+            },
         );
         let mut sorted = reference.radiance.clone();
         sorted.sort_by(f32::total_cmp);
@@ -346,7 +356,8 @@ fn compare_antialiasing(
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
             d.sort_by(f64::total_cmp);
             let n = f64::from(settings.rays_per_pixel_side.pow(2));
-            let rays = if settings.adaptive_contrast.is_some() { 1.0 + n * img.supersampled_fraction } else { n };
+            let adaptive = settings.adaptive_contrast.is_some() || settings.adaptive_edges;
+            let rays = if adaptive { 1.0 + n * img.supersampled_fraction } else { n };
             println!("{view:<14} {name:<36} {rays:>10.2} {rms:>9.2} {:>9.1} {secs:>8.2}", d[d.len() * 99 / 100]);
         }
     }

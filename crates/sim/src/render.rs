@@ -32,6 +32,8 @@ pub struct SurfaceHit {
     pub albedo: f64,
     /// Distance along the ray, metres.
     pub distance_m: f64,
+    /// The rock hit (its index in the world), `None` for the ground.
+    pub rock: Option<usize>,
 }
 
 /// What the renderer needs of a scene.
@@ -128,6 +130,12 @@ pub struct RenderSettings {
     /// whose neighbour's ray met the sky where theirs met the ground (edges, silhouettes, shadow
     /// boundaries, the horizon and fine texture).
     pub adaptive_contrast: Option<f64>,
+    /// Adaptive anti-aliasing of geometric edges: cast one ray through every pixel centre and
+    /// supersample the pixels where a neighbour's ray met another surface (sky or ground, another
+    /// rock, ground instead of a rock) or fell on the other side of a shadow's edge. With
+    /// `adaptive_contrast` too, a pixel is supersampled when either asks for it; with neither,
+    /// every pixel is.
+    pub adaptive_edges: bool,
     /// Prefilter each ray's normal and albedo over its footprint ([`RayScene::cast_ray_seen`]);
     /// `false` takes the exact surface at the hit point (a point sample).
     pub prefilter: bool,
@@ -146,7 +154,19 @@ pub struct RadianceImage {
     pub supersampled_fraction: f64,
 }
 
-/// One ray's radiance and whether it met a surface.
+/// What one ray saw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sample {
+    radiance: f64,
+    /// It met a surface (not the sky).
+    hit: bool,
+    /// The rock it met.
+    rock: Option<usize>,
+    /// The surface it met is in direct sunlight.
+    lit: bool,
+}
+
+/// One ray's radiance and what it met.
 fn trace(
     scene: &dyn RayScene,
     model_s: &CameraModel,
@@ -154,7 +174,7 @@ fn trace(
     settings: &RenderSettings,
     px: &Point2<f64>,
     spread_rad: f64,
-) -> Option<(f64, bool)> {
+) -> Option<Sample> {
     let ray = model_s.unproject(px).ok()?;
     let spread_rad = if settings.prefilter { spread_rad } else { 0.0 };
     Some(match scene.cast_ray_seen(&ray.origin, &ray.direction, settings.max_range_m, spread_rad) {
@@ -162,9 +182,9 @@ fn trace(
             let lit = light.direct_w_m2 > 0.0
                 && hit.normal.dot(&light.sun_dir_s) > 0.0
                 && !scene.occluded(&(hit.point + hit.normal * 1e-4), &light.sun_dir_s, settings.shadow_range_m);
-            (light.surface_radiance(hit.albedo, &hit.normal, lit), true)
+            Sample { radiance: light.surface_radiance(hit.albedo, &hit.normal, lit), hit: true, rock: hit.rock, lit }
         }
-        None => (light.sky_radiance(&ray.direction), false),
+        None => Sample { radiance: light.sky_radiance(&ray.direction), hit: false, rock: None, lit: true },
     })
 }
 
@@ -186,9 +206,9 @@ fn supersample(
         for a in 0..n {
             let px =
                 Point2::new(i as f64 - 0.5 + (f64::from(a) + 0.5) * inv, j as f64 - 0.5 + (f64::from(b) + 0.5) * inv);
-            if let Some((l, hit)) = trace(scene, model_s, light, settings, &px, spread_rad * inv) {
-                sum += l;
-                hits += u32::from(hit);
+            if let Some(sample) = trace(scene, model_s, light, settings, &px, spread_rad * inv) {
+                sum += sample.radiance;
+                hits += u32::from(sample.hit);
                 rays += 1;
             }
         }
@@ -246,7 +266,7 @@ pub fn render(
     let (w, h) = (size.width, size.height);
     let spreads = SpreadMap::new(model_s, size);
     let spreads = &spreads;
-    let Some(contrast) = settings.adaptive_contrast else {
+    if settings.adaptive_contrast.is_none() && !settings.adaptive_edges {
         let rows: Vec<Vec<(f32, f32)>> = (0..h)
             .into_par_iter()
             .map(|j| {
@@ -262,9 +282,9 @@ pub fn render(
             .collect();
         let (radiance, coverage) = rows.into_iter().flatten().unzip();
         return RadianceImage { size, radiance, coverage, supersampled_fraction: 1.0 };
-    };
+    }
     // Pass 1: the pixel centres.
-    let centres: Vec<Option<(f64, bool)>> = (0..h)
+    let centres: Vec<Option<Sample>> = (0..h)
         .into_par_iter()
         .flat_map_iter(|j| {
             (0..w).map(move |i| {
@@ -272,8 +292,14 @@ pub fn render(
             })
         })
         .collect();
-    let differs = |a: Option<(f64, bool)>, b: Option<(f64, bool)>| match (a, b) {
-        (Some((la, ha)), Some((lb, hb))) => ha != hb || (la - lb).abs() > contrast * la.max(lb),
+    let differs = |a: Option<Sample>, b: Option<Sample>| match (a, b) {
+        (Some(a), Some(b)) => {
+            a.hit != b.hit
+                || (settings.adaptive_edges && (a.rock != b.rock || a.lit != b.lit))
+                || settings
+                    .adaptive_contrast
+                    .is_some_and(|c| (a.radiance - b.radiance).abs() > c * a.radiance.max(b.radiance))
+        }
         (None, None) => false,
         _ => true,
     };
@@ -300,7 +326,7 @@ pub fn render(
                             }
                         }
                     }
-                    let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |(l, hit)| (l, u32::from(hit), 1));
+                    let (c_sum, c_hits, c_rays) = c.map_or((0.0, 0, 0), |c| (c.radiance, u32::from(c.hit), 1));
                     let (sum, hits, rays) = if refine {
                         let (s, hh, r) = supersample(scene, model_s, light, settings, i, j, spreads.at(i, j));
                         (s + c_sum, hh + c_hits, r + c_rays)
@@ -391,7 +417,9 @@ mod tests {
             let p = o + d * t;
             let in_marker = (p - self.marker).norm() < self.marker_radius_m;
             let albedo = if in_marker { 0.9 } else { 0.2 };
-            Some(SurfaceHit { point: p, normal: Vector3::new(0.0, 0.0, -1.0), albedo, distance_m: t })
+            // The marker stands for a rock: another surface, for the edge refinement.
+            let rock = in_marker.then_some(0);
+            Some(SurfaceHit { point: p, normal: Vector3::new(0.0, 0.0, -1.0), albedo, distance_m: t, rock })
         }
         fn occluded(&self, _: &Vector3<f64>, _: &Vector3<f64>, _: f64) -> bool {
             false
@@ -418,6 +446,7 @@ mod tests {
             max_range_m: 100.0,
             shadow_range_m: 10.0,
             adaptive_contrast: None,
+            adaptive_edges: false,
             prefilter: true,
         };
         let img = render(&scene, &model, ImageSize::new(128, 128), &light, &settings);
@@ -439,6 +468,63 @@ mod tests {
         // The disc projects to an ellipse a few pixels wide; perspective shifts its centroid from the
         // projected centre by far less than this.
         assert!((x - expected.x).abs() < 0.1 && (y - expected.y).abs() < 0.1, "({x}, {y}) vs {expected}");
+    }
+
+    #[test]
+    fn edge_refinement_supersamples_silhouettes_only() {
+        // Looking north and 5° down from 1.5 m: the horizon crosses the image, the marker ("a
+        // rock") lies 6 m ahead.
+        let (s, c) = (5f64.to_radians().sin(), 5f64.to_radians().cos());
+        let a = Vector3::new(c, 0.0, s);
+        let down_img = Vector3::new(-s, 0.0, c);
+        let f = 60.0;
+        let (hc, vc) = (31.5, 31.5);
+        let model = CameraModel::Cahv(
+            Cahv::new(Vector3::new(0.0, 0.0, -1.5), a, Vector3::y() * f + a * hc, down_img * f + a * vc).unwrap(),
+        );
+        let scene = Plane { marker: Vector3::new(6.0, 0.0, 0.0), marker_radius_m: 0.5 };
+        let light = Illumination::mars(Vector3::new(0.3, 0.3, -0.9).normalize(), 1.5, 0.5);
+        let size = ImageSize::new(64, 64);
+        let one = RenderSettings {
+            rays_per_pixel_side: 1,
+            max_range_m: 1000.0,
+            shadow_range_m: 10.0,
+            adaptive_contrast: None,
+            adaptive_edges: false,
+            prefilter: true,
+        };
+        let single = render(&scene, &model, size, &light, &one);
+        let edges = render(&scene, &model, size, &light, &RenderSettings { rays_per_pixel_side: 4, adaptive_edges: true, ..one });
+        // What each pixel centre met in the single-ray image: sky, ground or marker.
+        let class = |k: usize| {
+            if single.coverage[k] == 0.0 {
+                0
+            } else if single.radiance[k] > 2.0 * single.radiance.iter().copied().fold(f32::INFINITY, f32::min) {
+                2
+            } else {
+                1
+            }
+        };
+        let (mut changed, mut blended) = (0, 0);
+        for j in 0..64i64 {
+            for i in 0..64i64 {
+                let k = (j * 64 + i) as usize;
+                let at_edge = (-1..=1).any(|dj: i64| {
+                    (-1..=1).any(|di: i64| {
+                        let (ni, nj) = (i + di, j + dj);
+                        (0..64).contains(&ni) && (0..64).contains(&nj) && class((nj * 64 + ni) as usize) != class(k)
+                    })
+                });
+                if edges.radiance[k] != single.radiance[k] {
+                    changed += 1;
+                    assert!(at_edge, "pixel ({i}, {j}) away from every edge was supersampled");
+                }
+                // An edge pixel's value blends the surfaces its rays met.
+                blended += usize::from(at_edge && edges.coverage[k] > 0.0 && edges.coverage[k] < 1.0);
+            }
+        }
+        assert!(changed > 64 && edges.supersampled_fraction < 0.2, "{changed}, {}", edges.supersampled_fraction);
+        assert!(blended > 32, "only {blended} horizon pixels are partly sky");
     }
 
     #[test]

@@ -129,6 +129,11 @@ pub struct ImagingConfig {
     /// absent, every pixel is supersampled.
     #[serde(default)]
     pub adaptive_contrast: Option<f64>,
+    /// Adaptive anti-aliasing of geometric edges: supersample the pixels at silhouettes (sky,
+    /// rocks) and shadow edges (see `render::RenderSettings::adaptive_edges`), alone or with
+    /// `adaptive_contrast`.
+    #[serde(default)]
+    pub adaptive_edges: bool,
     /// Navcam stereo panorama at every site.
     pub navcam_panorama: PanoramaConfig,
     /// Optional Pancam partial panorama at every site.

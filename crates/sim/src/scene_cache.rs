@@ -24,8 +24,6 @@ const HALF_CELLS: usize = 256;
 const LEVELS: usize = 6;
 /// Cells per block side of the block maxima.
 const BLOCK: usize = 16;
-/// Exact shadow test of the terrain over this first stretch of a shadow ray, metres.
-const EXACT_SHADOW_M: f64 = 0.04;
 /// A shadow ray meets rocks from this far along it (its start lies on or just off a surface,
 /// possibly a rock's own face), metres.
 const ROCK_SHADOW_BIAS_M: f64 = 1e-3;
@@ -213,7 +211,7 @@ impl CachedScene<'_> {
         let point = origin + dir * t;
         let footprint = t * spread_rad / dir.z.abs().max(0.05).sqrt();
         let (normal, albedo) = self.world.terrain_seen(point.x, point.y, footprint);
-        SurfaceHit { point, normal, albedo, distance_m: t }
+        SurfaceHit { point, normal, albedo, distance_m: t, rock: None }
     }
 
     /// The nearest surface along the ray: the terrain's first crossing or the first rock the ray
@@ -240,7 +238,7 @@ impl CachedScene<'_> {
     ) -> Option<SurfaceHit> {
         let point = origin + dir * t;
         let (normal, albedo) = self.world.rock_seen(k, &point, t * spread_rad)?;
-        Some(SurfaceHit { point, normal, albedo, distance_m: t })
+        Some(SurfaceHit { point, normal, albedo, distance_m: t, rock: Some(k) })
     }
 
     /// Distance along the ray to its first crossing of the bare terrain.
@@ -333,19 +331,9 @@ impl RayScene for CachedScene<'_> {
     }
 
     fn occluded(&self, point: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> bool {
-        // The rocks exactly; the terrain exact over the first centimetres (its own small relief
-        // shadowing the ground beside it), then the grids: a clear dip of the ray below the grid
-        // surface is a shadow.
-        if self.world.cast_rocks(point, dir, ROCK_SHADOW_BIAS_M, max_range_m).is_some() {
-            return true;
-        }
-        let mut t = 0.002;
-        while t < EXACT_SHADOW_M.min(max_range_m) {
-            if self.clearance(point, dir, t) < 0.0 {
-                return true;
-            }
-            t += 0.013;
-        }
-        self.march(point, dir, EXACT_SHADOW_M, max_range_m, -0.5).is_some()
+        // The rocks exactly (pebbles included), then the terrain's grids: a clear dip of the ray
+        // below the grid surface is a shadow.
+        self.world.cast_rocks(point, dir, ROCK_SHADOW_BIAS_M, max_range_m).is_some()
+            || self.march(point, dir, 0.0, max_range_m, -0.5).is_some()
     }
 }

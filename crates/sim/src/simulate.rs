@@ -710,6 +710,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         max_range_m: scene.imaging.max_range_m,
         shadow_range_m: 200.0,
         adaptive_contrast: scene.imaging.adaptive_contrast,
+        adaptive_edges: scene.imaging.adaptive_edges,
         prefilter: true,
     };
     let exposure = Exposure::mer(scenario.noise.camera.read_noise_dn, scenario.noise.camera.electrons_per_dn);

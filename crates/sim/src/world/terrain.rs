@@ -71,6 +71,9 @@ pub(crate) struct Level {
     pub residual_m: f64,
     /// Upper bound of the slope of the relief octaves of this level.
     pub noise_slope: f64,
+    /// Wavelength of the longest relief octave this level leaves out (0: it leaves out none),
+    /// metres.
+    pub first_left_out_m: f64,
 }
 
 /// Terrain at one point and one level of detail, with the bounds for a safe step.
@@ -182,6 +185,7 @@ impl Terrain {
                 octaves: k,
                 residual_m: relief.value_bound_from(k),
                 noise_slope: relief.slope_bound_to(k),
+                first_left_out_m: relief.octaves.get(k).map_or(0.0, |o| o.wavelength_m),
             })
             .collect();
         let mask_slope = sand.slope_bound();
@@ -228,6 +232,18 @@ impl Terrain {
         self.sample(n, e, self.finest()).height_m
     }
 
+    /// The coarsest level of detail that keeps every relief octave of wavelength `lambda_m` or
+    /// more (the finest for 0).
+    pub fn level_resolving(&self, lambda_m: f64) -> usize {
+        self.levels.iter().position(|l| l.first_left_out_m < lambda_m).unwrap_or(self.finest())
+    }
+
+    /// Terrain height (rocks excluded) at a level of detail, metres.
+    #[inline]
+    pub fn height_at_level(&self, n: f64, e: f64, level: usize) -> f64 {
+        self.sample(n, e, level).height_m
+    }
+
     /// Terrain at `level` (index into `levels`) with its step bounds.
     #[inline]
     pub fn sample(&self, n: f64, e: f64, level: usize) -> TerrainSample {
@@ -267,11 +283,15 @@ impl Terrain {
     /// Gradient averaged over a footprint of `footprint_m`: central differences over
     /// ±max(footprint/2, 0.25 mm), which is the mean gradient over that segment — the box
     /// prefilter of the slope, so that relief finer than a pixel does not alias its shading.
+    /// Relief octaves shorter than half the footprint, which that mean leaves as noise, are not
+    /// summed.
     pub fn gradient_over(&self, n: f64, e: f64, footprint_m: f64) -> (f64, f64) {
         let h_step = (0.5 * footprint_m).max(2.5e-4);
+        let level = if footprint_m > 0.0 { self.level_resolving(0.5 * footprint_m) } else { self.finest() };
+        let h = |a: f64, b: f64| self.height_at_level(a, b, level);
         let (dn, de) = (
-            (self.height(n + h_step, e) - self.height(n - h_step, e)) / (2.0 * h_step),
-            (self.height(n, e + h_step) - self.height(n, e - h_step)) / (2.0 * h_step),
+            (h(n + h_step, e) - h(n - h_step, e)) / (2.0 * h_step),
+            (h(n, e + h_step) - h(n, e - h_step)) / (2.0 * h_step),
         );
         if dn.is_finite() && de.is_finite() { (dn, de) } else { (0.0, 0.0) }
     }

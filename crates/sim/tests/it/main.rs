@@ -163,6 +163,7 @@ fn a_point_on_a_rock_appears_where_the_camera_model_projects_it() {
         max_range_m: 500.0,
         shadow_range_m: 50.0,
         adaptive_contrast: None,
+        adaptive_edges: false,
         prefilter: true,
     };
     let bounds = ImageSize::new(size, size);
