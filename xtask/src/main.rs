@@ -277,7 +277,8 @@ fn images(compare: bool) -> Result<()> {
         ortho.image.width(),
         t.elapsed().as_secs_f64()
     );
-    ortho.image.write_png_u8(&out_dir.join("gusev-orbital.png"))?;
+    // Stretched for viewing, as the Navcam and Hazcam views (the dataset keeps it linear).
+    write_browse(&ortho.image, &out_dir.join("gusev-orbital.png"))?;
     Ok(())
 }
 

@@ -494,7 +494,13 @@ mod tests {
             prefilter: true,
         };
         let single = render(&scene, &model, size, &light, &one);
-        let edges = render(&scene, &model, size, &light, &RenderSettings { rays_per_pixel_side: 4, adaptive_edges: true, ..one });
+        let edges = render(
+            &scene,
+            &model,
+            size,
+            &light,
+            &RenderSettings { rays_per_pixel_side: 4, adaptive_edges: true, ..one },
+        );
         // What each pixel centre met in the single-ray image: sky, ground or marker.
         let class = |k: usize| {
             if single.coverage[k] == 0.0 {

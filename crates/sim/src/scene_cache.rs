@@ -22,6 +22,8 @@ pub const FINEST_CELL_M: f64 = 0.02;
 const HALF_CELLS: usize = 256;
 /// Number of levels (each 4× coarser and wider).
 const LEVELS: usize = 6;
+/// The grid's interpolation error is sampled on every this many cells each way.
+const MARGIN_SAMPLE_STRIDE: usize = 8;
 /// Cells per block side of the block maxima.
 const BLOCK: usize = 16;
 /// A shadow ray meets rocks from this far along it (its start lies on or just off a surface,
@@ -40,6 +42,10 @@ struct Level {
     block_max: Vec<f32>,
     /// Half-width usable for lookups (keeps a border of two cells), metres.
     reach_m: f64,
+    /// How far above the grid's bilinear surface the exact terrain may stand, metres: twice the
+    /// largest gap between them measured at the centres of every 8th cell each way, plus 2 mm,
+    /// and never more than a cell.
+    primary_margin_m: f64,
 }
 
 impl Level {
@@ -78,6 +84,28 @@ impl Level {
                 padded[bi * nb + bj] = m;
             }
         }
+        // The grid's interpolation error, sampled where bilinear interpolation is worst (cell
+        // centres) on every 8th cell each way.
+        let gap = (0..n - 1)
+            .into_par_iter()
+            .step_by(MARGIN_SAMPLE_STRIDE)
+            .map(|i| {
+                let north = north0 + (i as f64 + 0.5) * cell_m;
+                (0..n - 1)
+                    .step_by(MARGIN_SAMPLE_STRIDE)
+                    .map(|j| {
+                        let mean = 0.25
+                            * (f64::from(h[i * n + j])
+                                + f64::from(h[i * n + j + 1])
+                                + f64::from(h[(i + 1) * n + j])
+                                + f64::from(h[(i + 1) * n + j + 1]));
+                        let exact = world.terrain_elevation_m(north, east0 + (j as f64 + 0.5) * cell_m);
+                        let d = exact - mean;
+                        if d.is_finite() { d.abs() } else { 0.0 }
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .reduce(|| 0.0, f64::max);
         Self {
             cell_m,
             north0_m: north0,
@@ -87,6 +115,7 @@ impl Level {
             nb,
             block_max: padded,
             reach_m: (HALF_CELLS as f64 - 2.0) * cell_m,
+            primary_margin_m: (2.0 * gap + 0.002).min(cell_m),
         }
     }
 
@@ -146,15 +175,16 @@ impl<'a> CachedScene<'a> {
     }
 
     /// Marches the ray from `t0` through the grids; returns the first stretch `[a, b]` of the ray
-    /// where it dips below the grid surface plus `margin·cell` (`margin` < 0 asks for a clear dip
-    /// below it).
+    /// where it dips below the grid surface plus a margin: `Some(c)`, `c` cells (`c` < 0 asks
+    /// for a clear dip below it); `None`, each level's own bound of how far the exact terrain may
+    /// stand above it.
     fn march(
         &self,
         origin: &Vector3<f64>,
         dir: &Vector3<f64>,
         t0: f64,
         max_range_m: f64,
-        margin: f64,
+        margin: Option<f64>,
     ) -> Option<(f64, f64)> {
         let mut t = t0;
         let mut guard = 0;
@@ -164,7 +194,7 @@ impl<'a> CachedScene<'a> {
             let level = self.level_at(&p)?;
             let up = -p.z;
             let (block_max, block_exit) = level.block(p.x, p.y, &p, dir);
-            let m = margin * level.cell_m;
+            let m = margin.map_or(level.primary_margin_m, |c| c * level.cell_m);
             // Above the whole block, and still above it where the ray leaves the block?
             let up_at_exit = up - dir.z * block_exit;
             if up.min(up_at_exit) > block_max + m.max(0.0) + level.cell_m {
@@ -197,10 +227,10 @@ const CLEARANCE_RESOLUTION_M: f64 = 2e-6;
 /// footprint there).
 const HIT_RESOLUTION_M: f64 = 1e-4;
 const HIT_RESOLUTION_OF_RANGE: f64 = 2e-5;
+/// ... or to this fraction of the footprint of the cone a ray stands for, when that is larger.
+const HIT_RESOLUTION_OF_FOOTPRINT: f64 = 0.025;
 /// Bisection steps at most (a 20 m stretch of the coarsest level needs 18).
 const MAX_BISECTIONS: usize = 40;
-/// Grid margin of the primary rays, cells (the exact surface can stand this far above the grid).
-const PRIMARY_MARGIN_CELLS: f64 = 1.0;
 
 impl CachedScene<'_> {
     /// A terrain hit at `t` along the ray, its normal and albedo prefiltered over the footprint of
@@ -218,7 +248,7 @@ impl CachedScene<'_> {
     /// enters before it, whichever is nearer. A rock's face keeps its exact normal (faces are
     /// smooth at pixel scale); its albedo texture is band-limited to the footprint `t · spread`.
     fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64, spread_rad: f64) -> Option<SurfaceHit> {
-        let terrain = self.cast_terrain(origin, dir, max_range_m);
+        let terrain = self.cast_terrain(origin, dir, max_range_m, spread_rad);
         let limit = terrain.unwrap_or(max_range_m);
         if let Some((t, k)) = self.world.cast_rocks(origin, dir, 0.0, limit)
             && let Some(hit) = self.rock_hit(origin, dir, t, k, spread_rad)
@@ -241,14 +271,23 @@ impl CachedScene<'_> {
         Some(SurfaceHit { point, normal, albedo, distance_m: t, rock: Some(k) })
     }
 
-    /// Distance along the ray to its first crossing of the bare terrain.
-    fn cast_terrain(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<f64> {
+    /// Distance along the ray to its first crossing of the bare terrain, located to
+    /// [`HIT_RESOLUTION_M`], [`HIT_RESOLUTION_OF_RANGE`] of the range or
+    /// [`HIT_RESOLUTION_OF_FOOTPRINT`] of the footprint of a cone of `spread_rad`, whichever is
+    /// largest.
+    fn cast_terrain(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+        spread_rad: f64,
+    ) -> Option<f64> {
         let mut t = 0.0;
         // The farthest exact sample taken so far, all of whose predecessors were clear: a ray that
         // grazes the surface over many cells re-enters stretches that overlap the last one.
         let mut last_clear: Option<(f64, f64)> = None;
         while t < max_range_m {
-            let (a, b) = self.march(origin, dir, t, max_range_m, PRIMARY_MARGIN_CELLS)?;
+            let (a, b) = self.march(origin, dir, t, max_range_m, None)?;
             // The exact surface near the grid: find its first crossing in [a − cell, b].
             let cell = b - a;
             let lo0 = (a - cell).max(0.0);
@@ -275,7 +314,9 @@ impl CachedScene<'_> {
             }
             last_clear = Some(prev);
             if let Some(((mut lo, mut f_lo), (mut hi, mut f_hi))) = bracket {
-                let resolution = HIT_RESOLUTION_M.max(HIT_RESOLUTION_OF_RANGE * lo);
+                let resolution = HIT_RESOLUTION_M
+                    .max(HIT_RESOLUTION_OF_RANGE * lo)
+                    .max(HIT_RESOLUTION_OF_FOOTPRINT * spread_rad * lo);
                 // Illinois regula falsi: a few evaluations on smooth ground, and never worse than
                 // bisection at a step (a rock's flank), which it falls back to.
                 let mut side = 0i8;
@@ -334,6 +375,6 @@ impl RayScene for CachedScene<'_> {
         // The rocks exactly (pebbles included), then the terrain's grids: a clear dip of the ray
         // below the grid surface is a shadow.
         self.world.cast_rocks(point, dir, ROCK_SHADOW_BIAS_M, max_range_m).is_some()
-            || self.march(point, dir, 0.0, max_range_m, -0.5).is_some()
+            || self.march(point, dir, 0.0, max_range_m, Some(-0.5)).is_some()
     }
 }
