@@ -41,6 +41,8 @@ use crate::scene_cache::CachedScene;
 use crate::world::{LandmarkKind, World, WorldError};
 use crate::{Ground, Soil};
 
+mod slopes;
+
 /// Seconds in a mean Mars solar day (Allison & McEwen 2000).
 pub const SOL_S: f64 = 88_775.244_147;
 /// Dust optical depth of the simulated atmosphere (Gusev, early 2004: ~0.9 in visible; a clearer 0.6 here).
@@ -480,26 +482,42 @@ impl Ord for OrderedF64 {
     }
 }
 
-/// The leg's commands with every `GoTo` routed around hazards, and every `AutoNav` goal moved off
-/// a hazard.
-fn routed_commands(commands: &[DriveCommand], start: (f64, f64), hazards: &[Hazard]) -> Vec<DriveCommand> {
+/// The terrain's elevation as the operators know it (the orbital DEM): north, east → metres up.
+type Elevation<'a> = &'a (dyn Fn(f64, f64) -> f64 + Sync);
+
+/// The leg's commands as the operators route them. Each `GoTo` and `AutoNav` goal is planned on
+/// the slope map of the terrain ([`slopes::SlopeMap`]): a goal on steep ground is moved to the
+/// nearest gentle ground the rover can reach, and the leg is broken where its route bends round
+/// steep ground into intermediate goals of the same kind. Then every `GoTo` piece is routed around
+/// hazards, and every `AutoNav` goal moved off a hazard (the rover finds its own way round rocks).
+fn routed_commands(
+    commands: &[DriveCommand],
+    start: (f64, f64),
+    hazards: &[Hazard],
+    elevation: Elevation<'_>,
+) -> Vec<DriveCommand> {
     let mut out = Vec::with_capacity(commands.len());
     let mut at = start;
     for c in commands {
         match *c {
             DriveCommand::GoTo { north_m, east_m } => {
-                for (n, e) in route(at, (north_m, east_m), hazards) {
-                    out.push(DriveCommand::GoTo { north_m: n, east_m: e });
+                let goal = (north_m, east_m);
+                let pieces = slopes::SlopeMap::new(at, goal, elevation).map_or(vec![goal], |m| m.route(at, goal));
+                for piece in pieces {
+                    for (n, e) in route(at, piece, hazards) {
+                        out.push(DriveCommand::GoTo { north_m: n, east_m: e });
+                        at = (n, e);
+                    }
                 }
-                at = (north_m, east_m);
             }
             DriveCommand::AutoNav { north_m, east_m } => {
-                // The rover finds its own way; the operators only move a goal that lies on a
-                // hazard beside it.
                 let goal = (north_m, east_m);
-                let (n, e) = RouteGrid::new(at, goal, hazards).map_or(goal, |g| g.off_hazard(goal));
-                out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
-                at = (north_m, east_m);
+                let pieces = slopes::SlopeMap::new(at, goal, elevation).map_or(vec![goal], |m| m.route(at, goal));
+                for piece in pieces {
+                    let (n, e) = RouteGrid::new(at, piece, hazards).map_or(piece, |g| g.off_hazard(piece));
+                    out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
+                    at = (n, e);
+                }
             }
             other => out.push(other),
         }
@@ -622,7 +640,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
                 mission.mast_pair(false, az, link_el, &pose, t, sol_plan.sol, site, 0, ImagePurpose::SiteLink)?;
                 t += seconds_per_pair;
             }
-            let mut commands = routed_commands(&leg.commands, (from.x, from.y), &hazards);
+            let mut commands =
+                routed_commands(&leg.commands, (from.x, from.y), &hazards, &|n, e| world.terrain_elevation_m(n, e));
             if halts.last().is_some_and(|h| h.site == site.wrapping_sub(1)) {
                 // The last drive was halted against something: the operators back away from it
                 // first.
@@ -1073,5 +1092,119 @@ mod tests {
         assert!(length < 25.0, "{length} m via {path:?}");
         // A clear line stays a single waypoint.
         assert_eq!(route((0.0, 0.0), (5.0, 5.0), &hazards), vec![(5.0, 5.0)]);
+    }
+
+    /// A fresh bowl crater 40 m across centred at (50, 0) m on flat ground (the profile of
+    /// `world::craters`: 8 m deep, a 1.6 m rim, walls to 39° at the rim, the ejecta 13.5° at most).
+    fn crater_ground(n: f64, e: f64) -> f64 {
+        let x = (n - 50.0).hypot(e) / 20.0;
+        if x < 1.0 { 1.6 - 8.0 * (1.0 - x * x) } else { 1.6 * x.powi(-3) }
+    }
+
+    /// The slope of `crater_ground` at a point, degrees.
+    fn crater_slope_deg(p: (f64, f64)) -> f64 {
+        let d = 1e-3;
+        let dn = (crater_ground(p.0 + d, p.1) - crater_ground(p.0 - d, p.1)) / (2.0 * d);
+        let de = (crater_ground(p.0, p.1 + d) - crater_ground(p.0, p.1 - d)) / (2.0 * d);
+        dn.hypot(de).atan().to_degrees()
+    }
+
+    /// The goals of the routed commands, each checked to be of the kind `autonav` says, and the
+    /// largest slope along the straight lines from `start` through them.
+    fn goals_and_worst_slope(commands: &[DriveCommand], start: (f64, f64), autonav: bool) -> (Vec<(f64, f64)>, f64) {
+        let goals: Vec<(f64, f64)> = commands
+            .iter()
+            .map(|c| match (*c, autonav) {
+                (DriveCommand::AutoNav { north_m, east_m }, true) | (DriveCommand::GoTo { north_m, east_m }, false) => {
+                    (north_m, east_m)
+                }
+                other => panic!("unexpected command {other:?}"),
+            })
+            .collect();
+        let mut worst = 0.0f64;
+        let mut at = start;
+        for &g in &goals {
+            for s in 0..=1000 {
+                let f = f64::from(s) / 1000.0;
+                worst = worst.max(crater_slope_deg((at.0 + f * (g.0 - at.0), at.1 + f * (g.1 - at.1))));
+            }
+            at = g;
+        }
+        (goals, worst)
+    }
+
+    fn length(start: (f64, f64), goals: &[(f64, f64)]) -> f64 {
+        let mut at = start;
+        goals
+            .iter()
+            .map(|&g| {
+                let d = (g.0 - at.0).hypot(g.1 - at.1);
+                at = g;
+                d
+            })
+            .sum()
+    }
+
+    #[test]
+    fn autonav_legs_are_routed_round_a_steep_crater() {
+        let start = (0.0, 0.0);
+        // The straight line crosses the crater's floor and both walls.
+        assert!(crater_slope_deg((35.0, 0.0)) > 30.0);
+        let commands = routed_commands(
+            &[DriveCommand::SunSighting, DriveCommand::AutoNav { north_m: 100.0, east_m: 0.0 }],
+            start,
+            &[],
+            &crater_ground,
+        );
+        assert!(matches!(commands[0], DriveCommand::SunSighting));
+        let (goals, worst) = goals_and_worst_slope(&commands[1..], start, true);
+        assert!(goals.len() >= 2, "{goals:?}");
+        assert_eq!(goals.last().copied(), Some((100.0, 0.0)));
+        assert!(worst <= slopes::SLOPE_LIMIT_DEG, "{worst}° via {goals:?}");
+        // Round the rim, not far out: the straight 100 m plus a few.
+        let l = length(start, &goals);
+        assert!(l < 115.0, "{l} m via {goals:?}");
+        // Waypoints only where the route bends: none closer together than a few metres.
+        let mut at = start;
+        for &g in &goals {
+            assert!((g.0 - at.0).hypot(g.1 - at.1) > 3.0, "{goals:?}");
+            at = g;
+        }
+
+        // The same leg driven blind is routed the same way.
+        let blind = routed_commands(&[DriveCommand::GoTo { north_m: 100.0, east_m: 0.0 }], start, &[], &crater_ground);
+        let (blind_goals, worst) = goals_and_worst_slope(&blind, start, false);
+        assert!(worst <= slopes::SLOPE_LIMIT_DEG, "{worst}° via {blind_goals:?}");
+        assert_eq!(blind_goals, goals);
+    }
+
+    #[test]
+    fn a_goal_inside_a_crater_is_moved_out_to_its_rim() {
+        let start = (0.0, 0.0);
+        // The floor at the centre is gentle but ringed by steep walls.
+        assert!(crater_slope_deg((50.0, 1.0)) < 3.0);
+        let commands =
+            routed_commands(&[DriveCommand::AutoNav { north_m: 50.0, east_m: 1.0 }], start, &[], &crater_ground);
+        let (goals, worst) = goals_and_worst_slope(&commands, start, true);
+        assert!(worst <= slopes::SLOPE_LIMIT_DEG, "{worst}° via {goals:?}");
+        let Some(&goal) = goals.last() else { panic!("no goal") };
+        let r = (goal.0 - 50.0).hypot(goal.1);
+        // Just outside the rim (radius 20 m), on the near side.
+        assert!(r > 20.0 && r < 24.0, "goal {goal:?} at {r} m from the centre");
+        assert!(goal.0 < 50.0, "{goal:?}");
+    }
+
+    #[test]
+    fn gentle_ground_leaves_a_leg_as_planned() {
+        // A plane of 12° and gentle waves: one goal, where it was.
+        let ground = |n: f64, e: f64| n * 12f64.to_radians().tan() + 0.3 * (0.2 * e).sin();
+        for goal in [(80.0, 30.0), (-40.0, 5.0)] {
+            let commands =
+                routed_commands(&[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }], (0.0, 0.0), &[], &ground);
+            assert!(
+                matches!(commands[..], [DriveCommand::AutoNav { north_m, east_m }] if (north_m, east_m) == goal),
+                "{commands:?}"
+            );
+        }
     }
 }
