@@ -486,7 +486,7 @@ impl Ord for OrderedF64 {
 type Elevation<'a> = &'a (dyn Fn(f64, f64) -> f64 + Sync);
 
 /// The leg's commands as the operators route them. Each `GoTo` and `AutoNav` goal is planned on
-/// the slope map of the terrain ([`slopes::SlopeMap`]): a goal on steep ground is moved to the
+/// the slope map of the terrain ([`slopes::plan`]): a goal on steep ground is moved to the
 /// nearest gentle ground the rover can reach, and the leg is broken where its route bends round
 /// steep ground into intermediate goals of the same kind. Then every `GoTo` piece is routed around
 /// hazards, and every `AutoNav` goal moved off a hazard (the rover finds its own way round rocks).
@@ -502,7 +502,7 @@ fn routed_commands(
         match *c {
             DriveCommand::GoTo { north_m, east_m } => {
                 let goal = (north_m, east_m);
-                let pieces = slopes::SlopeMap::new(at, goal, elevation).map_or(vec![goal], |m| m.route(at, goal));
+                let pieces = slopes::plan(at, goal, elevation);
                 for piece in pieces {
                     for (n, e) in route(at, piece, hazards) {
                         out.push(DriveCommand::GoTo { north_m: n, east_m: e });
@@ -512,7 +512,7 @@ fn routed_commands(
             }
             DriveCommand::AutoNav { north_m, east_m } => {
                 let goal = (north_m, east_m);
-                let pieces = slopes::SlopeMap::new(at, goal, elevation).map_or(vec![goal], |m| m.route(at, goal));
+                let pieces = slopes::plan(at, goal, elevation);
                 for piece in pieces {
                     let (n, e) = RouteGrid::new(at, piece, hazards).map_or(piece, |g| g.off_hazard(piece));
                     out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
@@ -1206,5 +1206,25 @@ mod tests {
                 "{commands:?}"
             );
         }
+    }
+
+    #[test]
+    fn a_goal_deep_in_a_wide_crater_is_moved_to_the_rim_nearest_it() {
+        // A degraded crater 200 m across (20 m deep, walls to 27° near the rim) centred at the
+        // origin; the rover on the plain to the west, the goal on the floor 70 m short of the
+        // northern rim. The rim nearest the goal is off the leg's first map (40 m round it), whose
+        // nearest reachable place is 83 m from the goal, to the north-west.
+        let ground = |n: f64, e: f64| {
+            let x = n.hypot(e) / 100.0;
+            if x < 1.0 { -20.0 * (1.0 - ((x - 0.2).max(0.0) / 0.8).powi(2)) } else { 0.0 }
+        };
+        let start = (0.0, -150.0);
+        let goal = (30.0, 0.0);
+        let commands =
+            routed_commands(&[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }], start, &[], &ground);
+        let Some(DriveCommand::AutoNav { north_m, east_m }) = commands.last().copied() else { panic!("{commands:?}") };
+        let r = north_m.hypot(east_m);
+        let moved = (north_m - goal.0).hypot(east_m - goal.1);
+        assert!(r > 100.0 && north_m > 90.0 && moved < 78.0, "goal moved to ({north_m}, {east_m}), {moved} m");
     }
 }

@@ -1,10 +1,11 @@
 //! The operators' slope map of a leg and the route they plan on it, as MER's planners did with the
 //! orbital DEM (HiRISE: about 1 m posting).
 //!
-//! The terrain's elevation is sampled on a 1 m grid over the leg with a margin; each cell's slope
-//! is Horn's 3×3 gradient. A cell steeper than [`SLOPE_LIMIT_DEG`], or next to one, is *steep*;
-//! the others cost their length times `1 + w (s / limit)⁴`, so that plains cost about their length
-//! and a route keeps off the lower walls of craters too. The route: the goal, moved (when it lies on
+//! The terrain's elevation is sampled on a 1 m grid over the leg with a margin (wider where the goal
+//! had to be moved far, see [`plan`]); each cell's slope is Horn's 3×3 gradient. A cell steeper
+//! than [`SLOPE_LIMIT_DEG`], or next to one, is *steep*; the others cost their length times
+//! `1 + w (s / limit)⁴`, so that plains cost about their length and a route keeps off the lower
+//! walls of craters too. The route: the goal, moved (when it lies on
 //! steep ground or where gentle ground does not lead) to the nearest cell that the rover can reach
 //! from where it stands over gentle ground; A* (8-connected) to it; the path pulled taut, a
 //! waypoint kept only where the straight line would cost more than the path it replaces.
@@ -15,8 +16,10 @@ use super::OrderedF64;
 
 /// Cell of the slope map (the DEM's posting), metres.
 const SLOPE_CELL_M: f64 = 1.0;
-/// Margin of the slope map round the leg's ends, metres: room for a detour round a crater.
-const SLOPE_MARGIN_M: f64 = 40.0;
+/// Margins of the slope map round the leg's ends, metres, tried in turn: room for a detour round a
+/// crater, and, where the goal had to be moved farther than half the margin (it lies in a crater
+/// larger than the map), room to look farther afield for ground the rover can reach near it.
+const SLOPE_MARGINS_M: [f64; 3] = [40.0, 80.0, 160.0];
 /// Ground steeper than this is kept off, degrees (a little under AutoNav's 25°: the DEM smooths
 /// the ground the rover grades at 1 m, and the rover drifts off the line).
 pub(super) const SLOPE_LIMIT_DEG: f64 = 18.0;
@@ -35,8 +38,25 @@ const LINE_STEP_M: f64 = 0.25;
 /// Largest map, cells (a 1 km leg); a larger leg is not planned.
 const MAX_CELLS: usize = 1_000_000;
 
+/// The operators' route from `from` to `to` on the terrain's `elevation` (north, east → metres
+/// up): the waypoints after `from`, the last being the goal as they place it (see the module docs),
+/// planned on the narrowest map of [`SLOPE_MARGINS_M`] where the goal did not have to be moved
+/// farther than half the margin. `[to]` when even the first map would be too large.
+pub(super) fn plan(from: (f64, f64), to: (f64, f64), elevation: &(dyn Fn(f64, f64) -> f64 + Sync)) -> Vec<(f64, f64)> {
+    let mut best = vec![to];
+    for margin_m in SLOPE_MARGINS_M {
+        let Some(map) = SlopeMap::new(from, to, margin_m, elevation) else { break };
+        best = map.route(from, to);
+        let moved_m = best.last().map_or(0.0, |g| (g.0 - to.0).hypot(g.1 - to.1));
+        if moved_m <= 0.5 * margin_m {
+            break;
+        }
+    }
+    best
+}
+
 /// The slope map over a leg: per cell the cost of a metre across it, and whether it is steep.
-pub(super) struct SlopeMap {
+struct SlopeMap {
     n0: f64,
     e0: f64,
     rows: usize,
@@ -46,12 +66,17 @@ pub(super) struct SlopeMap {
 }
 
 impl SlopeMap {
-    /// The map over `from` and `to` with the margin, from the terrain's `elevation` (north, east →
-    /// metres up); `None` when it would be too large.
-    pub(super) fn new(from: (f64, f64), to: (f64, f64), elevation: &(dyn Fn(f64, f64) -> f64 + Sync)) -> Option<Self> {
-        let n0 = (from.0.min(to.0) - SLOPE_MARGIN_M).floor();
-        let e0 = (from.1.min(to.1) - SLOPE_MARGIN_M).floor();
-        let span = |a: f64, b: f64| (a.max(b) + SLOPE_MARGIN_M - a.min(b) + SLOPE_MARGIN_M) / SLOPE_CELL_M;
+    /// The map over `from` and `to` with `margin_m` round them, from the terrain's `elevation`
+    /// (north, east → metres up); `None` when it would be too large.
+    fn new(
+        from: (f64, f64),
+        to: (f64, f64),
+        margin_m: f64,
+        elevation: &(dyn Fn(f64, f64) -> f64 + Sync),
+    ) -> Option<Self> {
+        let n0 = (from.0.min(to.0) - margin_m).floor();
+        let e0 = (from.1.min(to.1) - margin_m).floor();
+        let span = |a: f64, b: f64| (a.max(b) - a.min(b) + 2.0 * margin_m) / SLOPE_CELL_M;
         let (rows_f, cols_f) = (span(from.0, to.0).ceil() + 1.0, span(from.1, to.1).ceil() + 1.0);
         if !(rows_f.is_finite() && cols_f.is_finite()) || rows_f * cols_f > MAX_CELLS as f64 {
             return None;
@@ -173,7 +198,7 @@ impl SlopeMap {
 
     /// The route from `from` to `to`: the waypoints after `from`, the last being the goal as the
     /// operators place it (see the module docs). Without any gentle ground on the map, `[to]`.
-    pub(super) fn route(&self, from: (f64, f64), to: (f64, f64)) -> Vec<(f64, f64)> {
+    fn route(&self, from: (f64, f64), to: (f64, f64)) -> Vec<(f64, f64)> {
         // Where the rover gets onto gentle ground, and what that ground leads to.
         let Some(start) = self.cell_of(from) else { return vec![to] };
         let seed = if self.steep[start] { self.nearest(from, |k| !self.steep[k]) } else { Some(start) };
