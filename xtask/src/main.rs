@@ -277,8 +277,9 @@ fn images(compare: bool) -> Result<()> {
         ortho.image.width(),
         t.elapsed().as_secs_f64()
     );
-    // Stretched for viewing, as the Navcam and Hazcam views (the dataset keeps it linear).
-    write_browse(&ortho.image, &out_dir.join("gusev-orbital.png"))?;
+    // Linear, as the dataset keeps it (twice the median is full scale): a percentile stretch
+    // would turn its metre-scale texture into grain.
+    ortho.image.write_png_u8(&out_dir.join("gusev-orbital.png"))?;
     Ok(())
 }
 
