@@ -20,6 +20,8 @@ use crate::world::World;
 pub const FINEST_CELL_M: f64 = 0.02;
 /// Cells from the centre to the edge of each level.
 const HALF_CELLS: usize = 256;
+/// A level is kept for a camera that moved at most this fraction of its reach from its centre.
+const REUSE_FRACTION: f64 = 1.0 / 16.0;
 /// Number of levels (each 4× coarser and wider).
 const LEVELS: usize = 6;
 /// The grid's interpolation error is sampled on every this many cells each way.
@@ -46,6 +48,8 @@ struct Level {
     /// largest gap between them measured at the centres of every 8th cell each way, plus 2 mm,
     /// and never more than a cell.
     primary_margin_m: f64,
+    /// The point the level is centred on (north, east), metres.
+    centre: (f64, f64),
 }
 
 impl Level {
@@ -116,6 +120,7 @@ impl Level {
             block_max: padded,
             reach_m: (HALF_CELLS as f64 - 2.0) * cell_m,
             primary_margin_m: (2.0 * gap + 0.002).min(cell_m),
+            centre,
         }
     }
 
@@ -157,7 +162,6 @@ impl Level {
 /// The world seen from one place, for rendering.
 pub struct CachedScene<'a> {
     world: &'a World,
-    centre: (f64, f64),
     levels: Vec<Level>,
 }
 
@@ -166,12 +170,29 @@ impl<'a> CachedScene<'a> {
     pub fn new(world: &'a World, north_m: f64, east_m: f64) -> Self {
         let levels =
             (0..LEVELS).map(|k| Level::build(world, (north_m, east_m), FINEST_CELL_M * 4f64.powi(k as i32))).collect();
-        Self { world, centre: (north_m, east_m), levels }
+        Self { world, levels }
+    }
+
+    /// The grids around (north, east), keeping those of `self` whose centre is within
+    /// [`REUSE_FRACTION`] of their reach of it (the coarse levels, for a camera that moved a few
+    /// metres) and building the others anew. Each level is still the exact terrain sampled on its
+    /// own grid; only which grid serves a point far out changes.
+    #[must_use]
+    pub fn moved_to(self, north_m: f64, east_m: f64) -> Self {
+        let world = self.world;
+        let levels = self
+            .levels
+            .into_iter()
+            .map(|l| {
+                let moved = (l.centre.0 - north_m).abs().max((l.centre.1 - east_m).abs());
+                if moved <= REUSE_FRACTION * l.reach_m { l } else { Level::build(world, (north_m, east_m), l.cell_m) }
+            })
+            .collect();
+        Self { world, levels }
     }
 
     fn level_at(&self, p: &Vector3<f64>) -> Option<&Level> {
-        let r = (p.x - self.centre.0).abs().max((p.y - self.centre.1).abs());
-        self.levels.iter().find(|l| r < l.reach_m)
+        self.levels.iter().find(|l| (p.x - l.centre.0).abs().max((p.y - l.centre.1).abs()) < l.reach_m)
     }
 
     /// Marches the ray from `t0` through the grids; returns the first stretch `[a, b]` of the ray

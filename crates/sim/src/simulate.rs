@@ -744,7 +744,12 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         // One cache per camera position (all the images of a panorama share it).
         let at = (job.t_s_rover.translation.vector.x, job.t_s_rover.translation.vector.y);
         if cache.as_ref().is_none_or(|(c, _)| *c != at) {
-            cache = Some((at, CachedScene::new(&world, at.0, at.1)));
+            // The coarse grids of the last position serve this one too when it is near.
+            let scene_here = match cache.take() {
+                Some((_, last)) => last.moved_to(at.0, at.1),
+                None => CachedScene::new(&world, at.0, at.1),
+            };
+            cache = Some((at, scene_here));
         }
         let Some((_, scene_view)) = cache.as_ref() else { continue };
         let solar = MarsSolarTime::at(epoch(job.tdb_s));

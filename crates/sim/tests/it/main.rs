@@ -270,7 +270,13 @@ fn depth_in_rock(r: &sim::world::Rock, p: &Vector3<f64>) -> f64 {
 fn the_cached_scene_hits_the_exact_surface() {
     let s = Scenario::load("quick").unwrap();
     let world = World::generate(&s.scene.world, derive_seed(s.seed, seeds::WORLD)).unwrap();
-    let scene = CachedScene::new(&world, 0.0, 0.0);
+    // A cache built here, and one moved here from 6 m away (keeping its coarse grids).
+    for scene in [CachedScene::new(&world, 0.0, 0.0), CachedScene::new(&world, 4.0, -4.5).moved_to(0.0, 0.0)] {
+        hits_are_on_the_exact_surface(&world, &scene);
+    }
+}
+
+fn hits_are_on_the_exact_surface(world: &World, scene: &CachedScene<'_>) {
     let origin = Vector3::new(0.0, 0.0, -world.terrain_elevation_m(0.0, 0.0) - 1.5);
     let (mut hits, mut rock_hits, mut grazing) = (0, 0, 0);
     for k in 0..600 {
