@@ -493,19 +493,48 @@ type Elevation<'a> = &'a (dyn Fn(f64, f64) -> f64 + Sync);
 fn routed_commands(
     commands: &[DriveCommand],
     start: (f64, f64),
+    heading_rad: f64,
     hazards: &[Hazard],
     elevation: Elevation<'_>,
 ) -> Vec<DriveCommand> {
     let mut out = Vec::with_capacity(commands.len());
     let mut at = start;
+    let mut heading = heading_rad;
     for c in commands {
         match *c {
+            DriveCommand::Arc { radius_m, turn_deg } => {
+                // A blind arc whose corridor meets a rock is driven to its end under AutoNav.
+                let path = arc_points(at, heading, radius_m, turn_deg.to_radians());
+                let end = path.last().copied().unwrap_or(at);
+                let blocked = path.iter().any(|p| {
+                    hazards.iter().any(|h| (p.0 - h.north_m).hypot(p.1 - h.east_m) < h.radius_m + HAZARD_CLEARANCE_M)
+                });
+                if blocked {
+                    let (n, e) = RouteGrid::new(at, end, hazards).map_or(end, |g| g.off_hazard(end));
+                    out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
+                    heading = (e - at.1).atan2(n - at.0);
+                    at = (n, e);
+                } else {
+                    out.push(*c);
+                    heading += turn_deg.to_radians();
+                    at = end;
+                }
+            }
+            DriveCommand::TurnInPlace { turn_deg } => {
+                out.push(*c);
+                heading += turn_deg.to_radians();
+            }
+            DriveCommand::Straight { distance_m } => {
+                out.push(*c);
+                at = (at.0 + distance_m * heading.cos(), at.1 + distance_m * heading.sin());
+            }
             DriveCommand::GoTo { north_m, east_m } => {
                 let goal = (north_m, east_m);
                 let pieces = slopes::plan(at, goal, elevation);
                 for piece in pieces {
                     for (n, e) in route(at, piece, hazards) {
                         out.push(DriveCommand::GoTo { north_m: n, east_m: e });
+                        heading = (e - at.1).atan2(n - at.0);
                         at = (n, e);
                     }
                 }
@@ -516,6 +545,7 @@ fn routed_commands(
                 for piece in pieces {
                     let (n, e) = RouteGrid::new(at, piece, hazards).map_or(piece, |g| g.off_hazard(piece));
                     out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
+                    heading = (e - at.1).atan2(n - at.0);
                     at = (n, e);
                 }
             }
@@ -524,6 +554,28 @@ fn routed_commands(
     }
     out
 }
+
+/// Points every [`ARC_CHECK_STEP_M`] along an arc from `at` with `heading` (from north toward
+/// east), as the rover drives it (`DriveCommand::Arc`: positive turns right), its end last.
+fn arc_points(at: (f64, f64), heading: f64, radius_m: f64, turn_rad: f64) -> Vec<(f64, f64)> {
+    let length = radius_m * turn_rad.abs();
+    if !(length.is_finite() && length > 0.0) {
+        return vec![at];
+    }
+    let steps = ((length / ARC_CHECK_STEP_M).ceil() as usize).clamp(1, 10_000);
+    let (s, c) = heading.sin_cos();
+    (1..=steps)
+        .map(|k| {
+            let a = turn_rad * k as f64 / steps as f64;
+            // Body frame: x forward, y right.
+            let (x, y) = (radius_m * a.abs().sin(), radius_m * (1.0 - a.cos()) * a.signum());
+            (at.0 + c * x - s * y, at.1 + s * x + c * y)
+        })
+        .collect()
+}
+
+/// Spacing of the points at which a blind arc is checked against the rocks, metres.
+const ARC_CHECK_STEP_M: f64 = 0.25;
 
 /// The last `GoTo` or `AutoNav` goal of a leg, if any.
 fn leg_target(commands: &[DriveCommand]) -> Option<(f64, f64)> {
@@ -641,7 +693,9 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
                 t += seconds_per_pair;
             }
             let mut commands =
-                routed_commands(&leg.commands, (from.x, from.y), &hazards, &|n, e| world.terrain_elevation_m(n, e));
+                routed_commands(&leg.commands, (from.x, from.y), heading_of(&pose), &hazards, &|n, e| {
+                    world.terrain_elevation_m(n, e)
+                });
             if halts.last().is_some_and(|h| h.site == site.wrapping_sub(1)) {
                 // The last drive was halted against something: the operators back away from it
                 // first.
@@ -1152,6 +1206,31 @@ mod tests {
     }
 
     #[test]
+    fn a_blind_arc_into_a_rock_is_driven_under_autonav() {
+        let flat = |_: f64, _: f64| 0.0;
+        // Heading north, a 20 m arc turning right by 30°: its end is (10.0, 2.68) m.
+        let arc = DriveCommand::Arc { radius_m: 20.0, turn_deg: 30.0 };
+        let end = arc_points((0.0, 0.0), 0.0, 20.0, 30f64.to_radians());
+        let last = end.last().copied().unwrap();
+        assert!((last.0 - 10.0).abs() < 1e-9 && (last.1 - 20.0 * (1.0 - 30f64.to_radians().cos())).abs() < 1e-9);
+        // A rock beside the arc's corridor leaves it as it is ...
+        let aside = [Hazard { north_m: 5.0, east_m: -3.0, radius_m: 0.3 }];
+        assert_eq!(routed_commands(&[arc], (0.0, 0.0), 0.0, &aside, &flat), vec![arc]);
+        // ... a rock on it (the arc passes (5.04, 0.64) m) makes it an AutoNav drive to its end.
+        let on = [Hazard { north_m: 5.0, east_m: 0.7, radius_m: 0.3 }];
+        match routed_commands(&[arc], (0.0, 0.0), 0.0, &on, &flat).as_slice() {
+            [DriveCommand::AutoNav { north_m, east_m }] => {
+                assert!((north_m - last.0).abs() < 0.3 && (east_m - last.1).abs() < 0.3, "({north_m}, {east_m})");
+            }
+            other => panic!("{other:?}"),
+        }
+        // Facing east, the same arc ends to the south-east.
+        let east = arc_points((0.0, 0.0), std::f64::consts::FRAC_PI_2, 20.0, 30f64.to_radians());
+        let e = east.last().copied().unwrap();
+        assert!((e.0 + last.1).abs() < 1e-9 && (e.1 - last.0).abs() < 1e-9, "{e:?}");
+    }
+
+    #[test]
     fn autonav_legs_are_routed_round_a_steep_crater() {
         let start = (0.0, 0.0);
         // The straight line crosses the crater's floor and both walls.
@@ -1159,6 +1238,7 @@ mod tests {
         let commands = routed_commands(
             &[DriveCommand::SunSighting, DriveCommand::AutoNav { north_m: 100.0, east_m: 0.0 }],
             start,
+            0.0,
             &[],
             &crater_ground,
         );
@@ -1178,7 +1258,8 @@ mod tests {
         }
 
         // The same leg driven blind is routed the same way.
-        let blind = routed_commands(&[DriveCommand::GoTo { north_m: 100.0, east_m: 0.0 }], start, &[], &crater_ground);
+        let blind =
+            routed_commands(&[DriveCommand::GoTo { north_m: 100.0, east_m: 0.0 }], start, 0.0, &[], &crater_ground);
         let (blind_goals, worst) = goals_and_worst_slope(&blind, start, false);
         assert!(worst <= slopes::SLOPE_LIMIT_DEG, "{worst}° via {blind_goals:?}");
         assert_eq!(blind_goals, goals);
@@ -1190,7 +1271,7 @@ mod tests {
         // The floor at the centre is gentle but ringed by steep walls.
         assert!(crater_slope_deg((50.0, 1.0)) < 3.0);
         let commands =
-            routed_commands(&[DriveCommand::AutoNav { north_m: 50.0, east_m: 1.0 }], start, &[], &crater_ground);
+            routed_commands(&[DriveCommand::AutoNav { north_m: 50.0, east_m: 1.0 }], start, 0.0, &[], &crater_ground);
         let (goals, worst) = goals_and_worst_slope(&commands, start, true);
         assert!(worst <= slopes::SLOPE_LIMIT_DEG, "{worst}° via {goals:?}");
         let Some(&goal) = goals.last() else { panic!("no goal") };
@@ -1205,8 +1286,13 @@ mod tests {
         // A plane of 12° and gentle waves: one goal, where it was.
         let ground = |n: f64, e: f64| n * 12f64.to_radians().tan() + 0.3 * (0.2 * e).sin();
         for goal in [(80.0, 30.0), (-40.0, 5.0)] {
-            let commands =
-                routed_commands(&[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }], (0.0, 0.0), &[], &ground);
+            let commands = routed_commands(
+                &[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }],
+                (0.0, 0.0),
+                0.0,
+                &[],
+                &ground,
+            );
             assert!(
                 matches!(commands[..], [DriveCommand::AutoNav { north_m, east_m }] if (north_m, east_m) == goal),
                 "{commands:?}"
@@ -1227,7 +1313,7 @@ mod tests {
         let start = (0.0, -150.0);
         let goal = (30.0, 0.0);
         let commands =
-            routed_commands(&[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }], start, &[], &ground);
+            routed_commands(&[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }], start, 0.0, &[], &ground);
         let Some(DriveCommand::AutoNav { north_m, east_m }) = commands.last().copied() else { panic!("{commands:?}") };
         let r = north_m.hypot(east_m);
         let moved = (north_m - goal.0).hypot(east_m - goal.1);
