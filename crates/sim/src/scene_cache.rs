@@ -8,8 +8,8 @@
 //! surface, the exact terrain takes over for that short stretch: every terrain hit is still the
 //! exact procedural surface, with its exact normal and albedo. The rocks are not in the grids: rays
 //! are cast against their exact 3-D shapes (faceted ellipsoids, overhangs and all) through the
-//! world's rock grid, and the nearer of the two hits is the surface seen. Shadow rays do the same:
-//! the exact terrain over their first centimetres and the grids beyond, and the rocks exactly.
+//! world's rock grid, and the nearer of the two hits is the surface seen. Shadow rays meet the
+//! rocks exactly and the terrain by its grids.
 use nalgebra::Vector3;
 use rayon::prelude::*;
 

@@ -403,47 +403,15 @@ fn route(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Vec<(f64, f64)
     // A* (8-connected).
     let (start, goal) = (cell_of(from), cell_of(to));
     let index = |(i, j): (usize, usize)| i * cols + j;
-    let h = |(i, j): (usize, usize)| ((i as f64 - goal.0 as f64).hypot(j as f64 - goal.1 as f64)) * ROUTE_CELL_M;
-    let mut cost = vec![f64::INFINITY; rows * cols];
-    let mut parent = vec![usize::MAX; rows * cols];
-    let mut open = std::collections::BinaryHeap::new();
-    cost[index(start)] = 0.0;
-    open.push((std::cmp::Reverse(OrderedF64(h(start))), index(start)));
-    let mut found = false;
-    while let Some((_, k)) = open.pop() {
-        if k == index(goal) {
-            found = true;
-            break;
-        }
+    let step = |k: usize, nk: usize| {
+        let (di, dj) = ((nk / cols) as i64 - (k / cols) as i64, (nk % cols) as i64 - (k % cols) as i64);
+        (!blocked[nk]).then(|| ROUTE_CELL_M * ((di * di + dj * dj) as f64).sqrt())
+    };
+    let h = |k: usize| {
         let (i, j) = (k / cols, k % cols);
-        for (di, dj) in [(-1i64, -1i64), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] {
-            let (ni, nj) = (i as i64 + di, j as i64 + dj);
-            if ni < 0 || nj < 0 || ni >= rows as i64 || nj >= cols as i64 {
-                continue;
-            }
-            let nk = ni as usize * cols + nj as usize;
-            if blocked[nk] {
-                continue;
-            }
-            let c = cost[k] + ROUTE_CELL_M * ((di * di + dj * dj) as f64).sqrt();
-            if c < cost[nk] {
-                cost[nk] = c;
-                parent[nk] = k;
-                open.push((std::cmp::Reverse(OrderedF64(c + h((ni as usize, nj as usize)))), nk));
-            }
-        }
-    }
-    if !found {
-        return vec![to];
-    }
-    let mut cells = vec![index(goal)];
-    while let Some(&k) = cells.last() {
-        if k == index(start) || parent[k] == usize::MAX {
-            break;
-        }
-        cells.push(parent[k]);
-    }
-    cells.reverse();
+        ((i as f64 - goal.0 as f64).hypot(j as f64 - goal.1 as f64)) * ROUTE_CELL_M
+    };
+    let Some(cells) = grid_astar(rows, cols, index(start), index(goal), step, h) else { return vec![to] };
     let mut path: Vec<(f64, f64)> = cells.iter().map(|&k| centre_of((k / cols, k % cols))).collect();
     if let Some(last) = path.last_mut() {
         *last = to;
@@ -465,6 +433,65 @@ fn route(from: (f64, f64), to: (f64, f64), hazards: &[Hazard]) -> Vec<(f64, f64)
         k = far + 1;
     }
     out
+}
+
+/// The 8 neighbours of cell `k` of a `rows × cols` grid (row-major), in a fixed order.
+fn grid_neighbours(rows: usize, cols: usize, k: usize) -> impl Iterator<Item = usize> {
+    let (i, j) = ((k / cols) as i64, (k % cols) as i64);
+    [(-1i64, -1i64), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)].into_iter().filter_map(
+        move |(di, dj)| {
+            let (ni, nj) = (i + di, j + dj);
+            (ni >= 0 && nj >= 0 && ni < rows as i64 && nj < cols as i64).then(|| ni as usize * cols + nj as usize)
+        },
+    )
+}
+
+/// A* from cell `start` to cell `goal` of a `rows × cols` grid, 8-connected: `step(k, nk)` is the
+/// cost of the move from `k` to its neighbour `nk` (`None`: not allowed), `h` a consistent
+/// heuristic to `goal`. The cells from `start` to `goal`, or `None` when `goal` cannot be reached.
+fn grid_astar(
+    rows: usize,
+    cols: usize,
+    start: usize,
+    goal: usize,
+    step: impl Fn(usize, usize) -> Option<f64>,
+    h: impl Fn(usize) -> f64,
+) -> Option<Vec<usize>> {
+    let n = rows * cols;
+    let mut cost = vec![f64::INFINITY; n];
+    let mut parent = vec![usize::MAX; n];
+    let mut open = std::collections::BinaryHeap::new();
+    cost[start] = 0.0;
+    open.push((std::cmp::Reverse(OrderedF64(h(start))), start));
+    while let Some((std::cmp::Reverse(OrderedF64(f)), k)) = open.pop() {
+        if k == goal {
+            break;
+        }
+        if f > cost[k] + h(k) {
+            continue;
+        }
+        for nk in grid_neighbours(rows, cols, k) {
+            let Some(s) = step(k, nk) else { continue };
+            let c = cost[k] + s;
+            if c < cost[nk] {
+                cost[nk] = c;
+                parent[nk] = k;
+                open.push((std::cmp::Reverse(OrderedF64(c + h(nk))), nk));
+            }
+        }
+    }
+    if !cost[goal].is_finite() {
+        return None;
+    }
+    let mut cells = vec![goal];
+    while let Some(&k) = cells.last() {
+        if k == start || parent[k] == usize::MAX {
+            break;
+        }
+        cells.push(parent[k]);
+    }
+    cells.reverse();
+    Some(cells)
 }
 
 /// An f64 ordered for the planner's heap (costs are finite).
@@ -500,6 +527,14 @@ fn routed_commands(
     let mut out = Vec::with_capacity(commands.len());
     let mut at = start;
     let mut heading = heading_rad;
+    // Where a drive to `to` leaves the rover, and its heading there.
+    let drive_to = |at: &mut (f64, f64), heading: &mut f64, to: (f64, f64)| {
+        *heading = (to.1 - at.1).atan2(to.0 - at.0);
+        *at = to;
+    };
+    // An AutoNav goal moved off a hazard beside it (the rover finds its own way round rocks).
+    let off_hazard =
+        |at: (f64, f64), goal: (f64, f64)| RouteGrid::new(at, goal, hazards).map_or(goal, |g| g.off_hazard(goal));
     for c in commands {
         match *c {
             DriveCommand::Arc { radius_m, turn_deg } => {
@@ -510,10 +545,9 @@ fn routed_commands(
                     hazards.iter().any(|h| (p.0 - h.north_m).hypot(p.1 - h.east_m) < h.radius_m + HAZARD_CLEARANCE_M)
                 });
                 if blocked {
-                    let (n, e) = RouteGrid::new(at, end, hazards).map_or(end, |g| g.off_hazard(end));
+                    let (n, e) = off_hazard(at, end);
                     out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
-                    heading = (e - at.1).atan2(n - at.0);
-                    at = (n, e);
+                    drive_to(&mut at, &mut heading, (n, e));
                 } else {
                     out.push(*c);
                     heading += turn_deg.to_radians();
@@ -534,8 +568,7 @@ fn routed_commands(
                 for piece in pieces {
                     for (n, e) in route(at, piece, hazards) {
                         out.push(DriveCommand::GoTo { north_m: n, east_m: e });
-                        heading = (e - at.1).atan2(n - at.0);
-                        at = (n, e);
+                        drive_to(&mut at, &mut heading, (n, e));
                     }
                 }
             }
@@ -543,10 +576,9 @@ fn routed_commands(
                 let goal = (north_m, east_m);
                 let pieces = slopes::plan(at, goal, elevation);
                 for piece in pieces {
-                    let (n, e) = RouteGrid::new(at, piece, hazards).map_or(piece, |g| g.off_hazard(piece));
+                    let (n, e) = off_hazard(at, piece);
                     out.push(DriveCommand::AutoNav { north_m: n, east_m: e });
-                    heading = (e - at.1).atan2(n - at.0);
-                    at = (n, e);
+                    drive_to(&mut at, &mut heading, (n, e));
                 }
             }
             other => out.push(other),

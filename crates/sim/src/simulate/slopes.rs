@@ -12,7 +12,7 @@
 
 use rayon::prelude::*;
 
-use super::OrderedF64;
+use super::{grid_astar, grid_neighbours};
 
 /// Cell of the slope map (the DEM's posting), metres.
 const SLOPE_CELL_M: f64 = 1.0;
@@ -186,14 +186,7 @@ impl SlopeMap {
 
     /// The 8 neighbours of cell `k` on the map.
     fn neighbours(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
-        let (i, j) = ((k / self.cols) as i64, (k % self.cols) as i64);
-        [(-1i64, -1i64), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)].into_iter().filter_map(
-            move |(di, dj)| {
-                let (ni, nj) = (i + di, j + dj);
-                (ni >= 0 && nj >= 0 && ni < self.rows as i64 && nj < self.cols as i64)
-                    .then(|| ni as usize * self.cols + nj as usize)
-            },
-        )
+        grid_neighbours(self.rows, self.cols, k)
     }
 
     /// The route from `from` to `to`: the waypoints after `from`, the last being the goal as the
@@ -223,41 +216,11 @@ impl SlopeMap {
             let c = self.centre(k);
             (c.0 - goal.0).hypot(c.1 - goal.1)
         };
-        let n = self.rows * self.cols;
-        let mut cost = vec![f64::INFINITY; n];
-        let mut parent = vec![usize::MAX; n];
-        let mut open = std::collections::BinaryHeap::new();
-        cost[start] = 0.0;
-        open.push((std::cmp::Reverse(OrderedF64(h(start))), start));
-        while let Some((std::cmp::Reverse(OrderedF64(f)), k)) = open.pop() {
-            if k == goal_cell {
-                break;
-            }
-            if f > cost[k] + h(k) {
-                continue;
-            }
-            let a = self.centre(k);
-            for nk in self.neighbours(k) {
-                let b = self.centre(nk);
-                let c = cost[k] + (b.0 - a.0).hypot(b.1 - a.1) * 0.5 * (self.factor[k] + self.factor[nk]);
-                if c < cost[nk] {
-                    cost[nk] = c;
-                    parent[nk] = k;
-                    open.push((std::cmp::Reverse(OrderedF64(c + h(nk))), nk));
-                }
-            }
-        }
-        if !cost[goal_cell].is_finite() {
-            return vec![goal];
-        }
-        let mut cells = vec![goal_cell];
-        while let Some(&k) = cells.last() {
-            if k == start || parent[k] == usize::MAX {
-                break;
-            }
-            cells.push(parent[k]);
-        }
-        cells.reverse();
+        let step = |k: usize, nk: usize| {
+            let (a, b) = (self.centre(k), self.centre(nk));
+            Some((b.0 - a.0).hypot(b.1 - a.1) * 0.5 * (self.factor[k] + self.factor[nk]))
+        };
+        let Some(cells) = grid_astar(self.rows, self.cols, start, goal_cell, step, h) else { return vec![goal] };
         let mut path: Vec<(f64, f64)> = cells.iter().map(|&k| self.centre(k)).collect();
         path[0] = from;
         if let Some(last) = path.last_mut() {

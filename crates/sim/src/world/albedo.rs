@@ -6,8 +6,8 @@
 //! `texture_min_wavelength_m` (a spectrum rising slowly toward fine scales, Hurst −0.1: every
 //! scale down to a few millimetres carries contrast for stereo matching, while from orbit, where
 //! a pixel averages the fine octaves away, the albedo is quiet and the relief's shading shows, as
-//! on Mars), `c` the texture contrast (lower on sand). Rocks use their own base albedo and the same texture evaluated at a point mixed
-//! with its depth, so that their sides are textured too.
+//! on Mars), `c` the texture contrast (lower on sand). Rocks use their own base albedo and the
+//! same texture evaluated at a point mixed with its depth, so that their sides are textured too.
 
 use nalgebra::Vector3;
 use rand::Rng;

@@ -282,13 +282,7 @@ impl World {
     pub fn surface_seen(&self, north_m: f64, east_m: f64, footprint_m: f64) -> (Vector3<f64>, f64) {
         let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
         match self.rock_above(north_m, east_m) {
-            Some((k, top)) => {
-                let p = Vector3::new(north_m, east_m, -top);
-                (
-                    self.rocks.normal(k, &p),
-                    self.surface.rock_albedo_filtered(self.rocks.rocks[k].albedo, &p, footprint_m),
-                )
-            }
+            Some((k, top)) => self.rock_face(k, &Vector3::new(north_m, east_m, -top), footprint_m),
             None => self.terrain_seen(north_m, east_m, footprint_m),
         }
     }
@@ -321,9 +315,16 @@ impl World {
     /// the outward unit normal of the face there (exact) and the albedo (its texture band-limited
     /// to the footprint). `None` for an index that is not a rock.
     pub fn rock_seen(&self, index: usize, point: &Vector3<f64>, footprint_m: f64) -> Option<(Vector3<f64>, f64)> {
-        let rock = self.rocks.rocks.get(index)?;
-        let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
-        Some((self.rocks.normal(index, point), self.surface.rock_albedo_filtered(rock.albedo, point, footprint_m)))
+        (index < self.rocks.rocks.len()).then(|| {
+            let footprint_m = if footprint_m.is_finite() { footprint_m.max(0.0) } else { 0.0 };
+            self.rock_face(index, point, footprint_m)
+        })
+    }
+
+    /// Normal and albedo of rock `k` (an index of a rock) at `point` on its face, seen over
+    /// `footprint_m` (finite, non-negative).
+    fn rock_face(&self, k: usize, point: &Vector3<f64>, footprint_m: f64) -> (Vector3<f64>, f64) {
+        (self.rocks.normal(k, point), self.surface.rock_albedo_filtered(self.rocks.rocks[k].albedo, point, footprint_m))
     }
 
     /// Upward unit normal of the surface (rocks included) at `(north, east)`, world frame.

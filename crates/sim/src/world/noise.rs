@@ -261,10 +261,7 @@ impl ThresholdMask {
     /// Weight in [0, 1].
     #[inline]
     pub fn weight(&self, n: f64, e: f64) -> f64 {
-        match self.constant {
-            Some(w) => w,
-            None => smoothstep(self.threshold - self.width, self.threshold + self.width, self.fbm.eval(n, e)),
-        }
+        self.weight_soft(n, e, 1.0)
     }
 
     /// Weight in [0, 1] over a transition `widen` times wider than [`ThresholdMask::weight`]'s,

@@ -229,7 +229,7 @@ impl Terrain {
     /// Terrain height (rocks excluded) at full detail, metres.
     #[inline]
     pub fn height(&self, n: f64, e: f64) -> f64 {
-        self.sample(n, e, self.finest()).height_m
+        self.height_at_level(n, e, self.finest())
     }
 
     /// The coarsest level of detail that keeps every relief octave of wavelength `lambda_m` or
@@ -287,7 +287,7 @@ impl Terrain {
     /// summed.
     pub fn gradient_over(&self, n: f64, e: f64, footprint_m: f64) -> (f64, f64) {
         let h_step = (0.5 * footprint_m).max(2.5e-4);
-        let level = if footprint_m > 0.0 { self.level_resolving(0.5 * footprint_m) } else { self.finest() };
+        let level = self.level_resolving(0.5 * footprint_m);
         let h = |a: f64, b: f64| self.height_at_level(a, b, level);
         let (dn, de) = (
             (h(n + h_step, e) - h(n - h_step, e)) / (2.0 * h_step),
