@@ -76,7 +76,7 @@ pub fn reference_checks() -> Vec<ReferenceCheck> {
     ];
     for (label, utc, lon_west, v, source) in examples {
         let Ok(epoch) = parse_utc(utc) else { continue };
-        let s = MarsSolarTime::at(epoch);
+        let s = MarsSolarTime::mars24(epoch);
         let lon_east = 360.0 - lon_west;
         let names = [
             "ΔtJ2000 (A-6)",

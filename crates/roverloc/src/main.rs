@@ -150,7 +150,7 @@ enum FramesCommand {
         #[arg(long)]
         inverse: bool,
     },
-    /// Print the sun's geometry at a site and epoch as JSON (Mars24 algorithm).
+    /// Print the sun's geometry at a site and epoch as JSON (VSOP87 orbit with aberration, li2004 rotation; mean solar time from Mars24).
     ///
     /// Example: roverloc frames sun --utc 2004-01-04T04:35:00 --lat -14.5692 --lon 175.4729
     Sun {

@@ -188,3 +188,110 @@ fn rotation_models_serialise_and_read_back() {
     assert_eq!(m, back);
     assert!(RotationModel::by_name("iau1900").is_err());
 }
+
+/// One line of `tests/reference/sun_de421.txt` (made by `sun_de421.py` from JPL DE421 and the
+/// IAU 2015 or li2004 rotation; see the script's docstring).
+struct De421Sun {
+    name: String,
+    utc: String,
+    rotation: String,
+    values: [f64; 9],
+}
+
+fn de421_suns() -> Vec<De421Sun> {
+    let text = include_str!("../reference/sun_de421.txt");
+    text.lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            let v: Vec<f64> = f[3..12].iter().map(|x| x.parse().unwrap()).collect();
+            De421Sun {
+                name: f[0].to_owned(),
+                utc: f[1].to_owned(),
+                rotation: f[2].to_owned(),
+                values: v.try_into().unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn site_of(name: &str) -> (f64, f64) {
+    // The planetocentric sites of the script's CASES.
+    match name.split('-').next().unwrap() {
+        "jezero" => (18.4447, 77.4508),
+        "meridiani" => (-1.9462, 354.4734),
+        "gusev" => (-14.5718, 175.4785),
+        "gale" => (-4.5895, 137.4417),
+        "north" => (68.2188, 234.2508),
+        "south" => (-76.0, 195.0),
+        other => panic!("{other}"),
+    }
+}
+
+/// The errors (Ls, sub-solar ographic lat, ocentric lat, lon: deg; LTST: h; az, el: deg; distance:
+/// AU) of a solar time against a DE421 line, angles wrapped.
+fn sun_errors(solar: &mars_frames::solar::MarsSolarTime, case: &De421Sun) -> [f64; 8] {
+    let e = Ellipsoid::mars_iau();
+    let (lat, lon) = site_of(&case.name);
+    let r = e.radius_at_planetocentric_lat(lat.to_radians());
+    let site = Planetocentric::from_degrees(lat, lon, r).unwrap().to_xyz();
+    let sun = mars_frames::solar::sun_at(solar, &LocalFrame::at(site).unwrap());
+    let wrap = |d: f64, period: f64| (d + period / 2.0).rem_euclid(period) - period / 2.0;
+    let v = &case.values;
+    [
+        wrap(solar.ls_deg - v[0], 360.0),
+        solar.declination_deg - v[1],
+        solar.subsolar_planetocentric_lat_deg() - v[2],
+        wrap(solar.subsolar_lon_east_deg - v[3], 360.0),
+        wrap(solar.ltst_hours(lon) - v[4], 24.0),
+        wrap(sun.azimuth_deg - v[5], 360.0),
+        sun.elevation_deg - v[6],
+        solar.heliocentric_distance_au - v[7],
+    ]
+}
+
+#[test]
+fn the_sun_agrees_with_de421_to_a_hundredth_of_a_degree() {
+    // Truth: JPL DE421 (LT+S Sun) with the IAU 2015 or the li2004 rotation, computed
+    // independently by tests/reference/sun_de421.py (printed to 1e-6°). Tolerances: 1e-4° on Ls,
+    // the sub-solar point and elevation, 1e-5 h on LTST (a hundredth of the 0.01° and
+    // 0.001 h; measured worst 1.1e-5° and 7e-7 h), 1e-3° on azimuth (its error is the direction's
+    // over cos el: 6e-5° at the 83.6° of Jezero 2021-09-15), and 1e-6 AU on the distance.
+    use mars_frames::solar::MarsSolarTime;
+    let tol = [1e-4, 1e-4, 1e-4, 1e-4, 1e-5, 1e-3, 1e-4, 1e-6];
+    let names = [
+        "Ls",
+        "sub-solar lat (ographic)",
+        "sub-solar lat (ocentric)",
+        "sub-solar lon",
+        "LTST",
+        "azimuth",
+        "elevation",
+        "distance",
+    ];
+    let mut worst = [0.0f64; 8];
+    let mut worst_mars24 = [0.0f64; 8];
+    let mut failures = Vec::new();
+    let cases = de421_suns();
+    assert!(cases.len() >= 20);
+    for case in &cases {
+        let epoch = mars_frames::time::parse_utc(&case.utc).unwrap();
+        let model = RotationModel::by_name(&case.rotation).unwrap();
+        let err = sun_errors(&MarsSolarTime::at_with(epoch, &model), case);
+        for k in 0..8 {
+            worst[k] = worst[k].max(err[k].abs());
+            if err[k].abs() >= tol[k] {
+                failures.push(format!("{} ({}): {} off by {:.2e}", case.name, case.rotation, names[k], err[k]));
+            }
+        }
+        let err = sun_errors(&MarsSolarTime::mars24(epoch), case);
+        for k in 0..8 {
+            worst_mars24[k] = worst_mars24[k].max(err[k].abs());
+        }
+    }
+    println!("worst |error| against DE421, ephemeris Sun: {worst:?}");
+    println!("worst |error| against DE421, Mars24: {worst_mars24:?}");
+    assert!(failures.is_empty(), "{failures:#?}");
+    // The test can fail: Mars24 itself misses the goal in sub-solar latitude and elevation.
+    assert!(worst_mars24[1] > 0.05 && worst_mars24[6] > 0.05, "{worst_mars24:?}");
+}

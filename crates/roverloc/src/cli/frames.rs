@@ -162,7 +162,7 @@ pub struct SunReport {
     pub ls_deg: f64,
     /// Planetocentric latitude of the subsolar point (on the IAU ellipsoid), degrees.
     pub subsolar_lat_deg: f64,
-    /// Planetographic latitude of the subsolar point = solar declination (Mars24 D-1), degrees.
+    /// Planetographic latitude of the subsolar point = the Sun's declination in the body frame, degrees.
     pub subsolar_lat_ographic_deg: f64,
     /// East longitude of the subsolar point, degrees 0–360.
     pub subsolar_lon_deg: f64,

@@ -108,9 +108,13 @@ fn local_frames_from_the_command_line() {
 }
 
 #[test]
-fn sun_at_the_spirit_landing_matches_mars24_example_b() {
-    // Mars24 worked example B: 2004-01-03T13:46:31 UTC at 184.702°W: Ls 327.32416°, LMST 0.85190 h,
-    // LTST 0.00020 h (published to 5 decimals).
+fn sun_at_the_spirit_landing_matches_de421() {
+    // The epoch of Mars24 worked example B (2004-01-03T13:46:31 UTC) at 184.702°W. Truth: JPL DE421
+    // with the li2004 rotation (mars-frames/tests/reference/sun_de421.txt, line
+    // gusev-2004-01-03T134631 li2004): Ls 327.322557°, sub-solar longitude 355.295737°E, so
+    // LTST = 12 h + (175.298 − 355.295737)/15 = 0.000151 h; LMST is Mars24's mean time, 0.85190 h.
+    // Tolerances 1e-4° and 2e-5 h (the fixture is printed to 1e-6°; Mars24's own Ls, 327.32416°,
+    // is 0.0016° off and would fail).
     let out = roverloc(&["frames", "sun", "--utc", "2004-01-03T13:46:31", "--lat", "-14.640", "--lon", "175.298"], "");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
@@ -119,9 +123,11 @@ fn sun_at_the_spirit_landing_matches_mars24_example_b() {
     {
         assert!(v[key].is_f64(), "missing {key}");
     }
-    assert!((v["ls_deg"].as_f64().unwrap() - 327.32416).abs() < 2e-5);
+    assert!((v["ls_deg"].as_f64().unwrap() - 327.322557).abs() < 1e-4);
+    assert!((v["subsolar_lon_deg"].as_f64().unwrap() - 355.295737).abs() < 1e-4);
+    assert!((v["subsolar_lat_ographic_deg"].as_f64().unwrap() + 13.286355).abs() < 1e-4);
     assert!((v["lmst_hours"].as_f64().unwrap() - 0.85190).abs() < 2e-5);
-    assert!((v["ltst_hours"].as_f64().unwrap() - 0.00020).abs() < 2e-5);
+    assert!((v["ltst_hours"].as_f64().unwrap() - 0.000151).abs() < 2e-5);
     // Local true midnight: the sun is far below the horizon, roughly due north or south.
     assert!(v["elevation_deg"].as_f64().unwrap() < -60.0);
 }
