@@ -43,6 +43,7 @@ pub mod import;
 pub mod load;
 pub mod manifest;
 pub mod png;
+pub mod radio;
 pub mod telemetry;
 pub mod truth;
 pub mod write;

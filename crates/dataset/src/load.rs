@@ -27,6 +27,8 @@ pub struct Dataset {
     pub encoders: Vec<EncoderSample>,
     /// Sun observations.
     pub sun: Vec<SunObservation>,
+    /// Radio tracking (observables and ephemerides), when the dataset has it.
+    pub radio: Option<crate::radio::RadioData>,
 }
 
 /// The truth of a synthetic dataset, loaded only for scoring.
@@ -40,6 +42,8 @@ pub struct Truth {
     pub image_poses: Vec<ImagePoseTruth>,
     /// The terrain DEM.
     pub dem: Option<Dem>,
+    /// The radio-tracking truth.
+    pub radio: Option<crate::radio::RadioTruth>,
 }
 
 struct Ctx<'a> {
@@ -137,7 +141,8 @@ impl Dataset {
             .transpose()?
             .unwrap_or_default();
         let sun = read(&manifest.telemetry.sun)?.map(|(f, t)| sun_from_csv(&t, &f)).transpose()?.unwrap_or_default();
-        Ok(Self { root: root.to_path_buf(), manifest, imu, encoders, sun })
+        let radio = manifest.radio.as_ref().map(|r| crate::radio::load_radio(root, r)).transpose()?;
+        Ok(Self { root: root.to_path_buf(), manifest, imu, encoders, sun, radio })
     }
 
     /// Whether the dataset carries truth.
@@ -168,7 +173,14 @@ impl Dataset {
             None => Vec::new(),
         };
         let dem = files.dem.as_ref().map(|rel| Dem::read(&root.join(rel))).transpose()?;
-        Ok(Some(Truth { summary, rover_poses, image_poses, dem }))
+        let radio = match &files.radio {
+            Some(rel) => Some(
+                ron::from_str::<crate::radio::RadioTruth>(&read_text(&root.join(rel))?)
+                    .map_err(|e| DatasetError::Ron { file: rel.clone(), message: e.to_string() })?,
+            ),
+            None => None,
+        };
+        Ok(Some(Truth { summary, rover_poses, image_poses, dem, radio }))
     }
 
     /// The absolute path of a file named in the manifest.
@@ -377,6 +389,13 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
     for (name, file) in [("imu", &m.telemetry.imu), ("encoders", &m.telemetry.encoders), ("sun", &m.telemetry.sun)] {
         if let Some(rel) = file {
             cx.exists(&format!("telemetry.{name}"), rel)?;
+        }
+    }
+    if let Some(radio) = &m.radio {
+        crate::radio::validate_section(MANIFEST_FILE, radio)?;
+        let files = [&radio.tracking, &radio.earth_ephemeris, &radio.mars_ephemeris];
+        for rel in files.into_iter().chain(radio.orbiters.iter().map(|o| &o.ephemeris)) {
+            cx.exists("radio", rel)?;
         }
     }
     if let Some(r) = &m.rover {

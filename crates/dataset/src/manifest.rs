@@ -285,6 +285,9 @@ pub struct TruthFiles {
     pub summary: Option<String>,
     /// Terrain DEM (raw little-endian f32 with an ENVI `.hdr` beside it).
     pub dem: Option<String>,
+    /// The radio-tracking truth (RON, [`crate::radio::RadioTruth`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<String>,
 }
 
 /// The whole manifest.
@@ -320,4 +323,7 @@ pub struct Manifest {
     pub landmarks: Vec<Landmark>,
     /// Truth, for synthetic data.
     pub truth: Option<TruthFiles>,
+    /// Radio tracking (`docs/dataset.md`, [`crate::radio`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<crate::radio::RadioTracking>,
 }

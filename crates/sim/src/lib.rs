@@ -19,6 +19,7 @@
 
 pub mod ground_cache;
 pub mod orbital;
+pub mod radio;
 pub mod render;
 pub mod rover;
 pub mod scenario;

@@ -239,6 +239,9 @@ pub struct Scenario {
     pub scene: SceneConfig,
     /// The noise.
     pub noise: NoiseConfig,
+    /// Radio tracking (plan and error model), if any (`crate::radio`).
+    #[serde(default)]
+    pub radio: Option<crate::radio::RadioPlan>,
 }
 
 /// Derived seeds: one per purpose, so that one part does not shift when another draws more.
@@ -251,6 +254,8 @@ pub mod seeds {
     pub const CAMERA: u64 = 3;
     /// Orbital products.
     pub const ORBITAL: u64 = 4;
+    /// Radio tracking.
+    pub const RADIO: u64 = 5;
 }
 
 /// A seed for `purpose` derived from the scenario seed (SplitMix64 of both).

@@ -1011,6 +1011,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     writer.write_file("telemetry/imu.csv", tel::imu_to_csv(&imu).as_bytes())?;
     writer.write_file("telemetry/encoders.csv", tel::encoders_to_csv(&encoders).as_bytes())?;
     writer.write_file("telemetry/sun.csv", tel::sun_to_csv(&sun).as_bytes())?;
+    let radio = radio_tracking(scenario, &lander, landing_s, &drives, &rover_poses)?;
+    let radio_truth = radio.as_ref().map(|r| r.write(&writer)).transpose()?;
 
     // The a-priori lander position the estimators get: truth plus its stated error.
     let prior_error = gaussian2(&mut orbital_rng, scene.site.lander_prior_sigma_m);
@@ -1093,7 +1095,9 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             image_poses: Some("truth/image_poses.csv".into()),
             summary: Some("truth/summary.ron".into()),
             dem: Some("truth/dem.f32".into()),
+            radio: radio_truth,
         }),
+        radio: radio.map(|r| r.section),
     };
     let sites_count = manifest.sites.len();
     let mut images_per_camera = BTreeMap::new();
@@ -1115,6 +1119,34 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         halted_drives: halts.len(),
         halts,
     })
+}
+
+/// The radio tracking of the scenario's plan: the rover's antenna at its truth position, silent
+/// while it drives (and a minute either side).
+fn radio_tracking(
+    scenario: &Scenario,
+    lander: &LocalFrame,
+    landing_s: f64,
+    drives: &[DriveEntry],
+    rover_poses: &[RoverPoseTruth],
+) -> Result<Option<crate::radio::RadioOutput>, SimError> {
+    let Some(plan) = &scenario.radio else { return Ok(None) };
+    let model = mars_frames::rotation::RotationModel::by_name(&scenario.scene.site.rotation_model)?;
+    let antenna = |t: f64| -> Option<Vector3<f64>> {
+        if drives.iter().any(|d| t >= d.start_tdb_s - 60.0 && t <= d.end_tdb_s + 60.0) {
+            return None;
+        }
+        let k = rover_poses.partition_point(|p| p.tdb_s <= t).saturating_sub(1);
+        let p_s = rover_poses.get(k).map_or([0.0; 3], |p| p.t_s_rover.position_m);
+        Some(lander.s_to_mbf(&Vector3::from(p_s)))
+    };
+    let input = crate::radio::RadioInput {
+        landing_tdb_s: landing_s,
+        model: &model,
+        antenna_mbf: &antenna,
+        seed: derive_seed(scenario.seed, seeds::RADIO),
+    };
+    Ok(Some(crate::radio::simulate_radio(plan, &input)))
 }
 
 fn lander_ocentric(lander: &LocalFrame) -> [f64; 3] {

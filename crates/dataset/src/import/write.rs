@@ -257,6 +257,7 @@ pub fn import_products(files: &[PathBuf], out: &Path, config: &ImportConfig) -> 
         orbital_images: Vec::new(),
         landmarks: Vec::new(),
         truth: None,
+        radio: None,
     };
     let dataset = writer.finish(&manifest)?;
     Ok(ImportReport {

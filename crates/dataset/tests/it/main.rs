@@ -100,7 +100,9 @@ fn manifest() -> Manifest {
             image_poses: None,
             summary: Some("truth/summary.ron".into()),
             dem: Some("truth/dem.f32".into()),
+            radio: None,
         }),
+        radio: None,
     }
 }
 

@@ -1,0 +1,207 @@
+//! Resection of the first rover position from orbital landmarks: the landmarks' sightings in the
+//! first panorama (pixels → rays through each image's camera model, in the rover frame), the rover
+//! tilt from the accelerometers at rest, and the landmarks' orbital-map coordinates give the rover
+//! position and heading by Gauss–Newton on the ray directions, in the orbital map's frame and, through
+//! the georeference, absolutely.
+
+use dataset::Dataset;
+use mars_frames::local::LocalFrame;
+use mars_frames::shape::Planetocentric;
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Point2, Rotation3, Vector3};
+
+use crate::error::{RadioNavError, Result};
+use crate::solve::Fix;
+
+/// The fewest landmarks of a resection.
+pub const MIN_LANDMARKS: usize = 3;
+/// Stated pixel precision of a surface sighting, px.
+pub const SIGHTING_SIGMA_PX: f64 = 1.0;
+/// Relative precision of an orbital landmark position, in orbital pixels.
+pub const ORBITAL_PICK_SIGMA_PX: f64 = 1.5;
+/// Precision of a landmark elevation from the orbital DTM, m.
+pub const ELEVATION_SIGMA_M: f64 = 2.0;
+/// Vertical accuracy of the map's tie to Mars (MOLA radius), m.
+pub const TIE_VERTICAL_SIGMA_M: f64 = 10.0;
+
+/// The resection result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resection {
+    /// Rover position in the map frame: easting, northing, up (m).
+    pub position_map_enu_m: Vector3<f64>,
+    /// Heading of rover +X, radians from north toward east.
+    pub heading_rad: f64,
+    /// Covariance of (easting, northing, up, heading), m² and rad².
+    pub covariance: Matrix4<f64>,
+    /// The absolute fix (map tie included in its covariance).
+    pub absolute: Fix,
+    /// Landmarks used.
+    pub landmarks: Vec<String>,
+}
+
+struct Sight {
+    landmark: String,
+    image: String,
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
+    target_ned: Vector3<f64>,
+    sigma_rad: f64,
+    range_sigma_m: f64,
+}
+
+/// Tilt (rover → level) from the mean specific force of IMU samples before `t`.
+fn tilt(ds: &Dataset, t: f64) -> Result<Rotation3<f64>> {
+    let first_drive = ds.manifest.drives.first().map_or(f64::INFINITY, |d| d.start_tdb_s);
+    let end = t.min(first_drive);
+    let (mut f, mut dt) = (Vector3::zeros(), 0.0);
+    for s in ds.imu.iter().filter(|s| s.tdb_s <= end + 600.0 && s.tdb_s < first_drive) {
+        f += Vector3::from(s.delta_velocity_m_s);
+        dt += s.dt_s;
+    }
+    if dt <= 0.0 || f.norm() <= 0.0 {
+        return Err(RadioNavError::NoTilt { tdb_s: t });
+    }
+    let d = -f.normalize(); // gravity (down) in rover axes
+    let pitch = (-d.x).clamp(-1.0, 1.0).asin();
+    let roll = d.y.atan2(d.z);
+    Ok(Rotation3::from_euler_angles(roll, pitch, 0.0))
+}
+
+/// Resects the rover at the first site (site of the first panorama image).
+pub fn resect(ds: &Dataset) -> Result<Resection> {
+    let m = &ds.manifest;
+    let first = m.images.iter().find(|i| i.purpose == dataset::manifest::ImagePurpose::Panorama);
+    let Some(first) = first else { return Err(RadioNavError::TooFewLandmarks { found: 0, needed: MIN_LANDMARKS }) };
+    let site = first.site;
+    let mut sights = Vec::new();
+    let mut names = Vec::new();
+    let mut georef = None;
+    for l in &m.landmarks {
+        let Some(elev) = l.elevation_m else { continue };
+        let Some(orb) = m.orbital_images.iter().find(|o| o.id == l.orbital_image) else { continue };
+        let g = &orb.georeference;
+        georef.get_or_insert_with(|| g.clone());
+        for s in &l.surface {
+            let Some(img) = m.images.iter().find(|i| i.id == s.image && i.site == site) else { continue };
+            let ray = img
+                .model_rover
+                .unproject(&Point2::new(s.pixel[0], s.pixel[1]))
+                .map_err(|source| RadioNavError::Camera { image: img.id.clone(), source })?;
+            let ifov = img.model_rover.cahv_info().map_or(1.0e-3, |c| 1.0 / c.hs.max(1.0));
+            sights.push(Sight {
+                landmark: l.id.clone(),
+                image: img.id.clone(),
+                origin: ray.origin,
+                dir: ray.direction,
+                target_ned: Vector3::new(l.map_en_m[1], l.map_en_m[0], -elev),
+                sigma_rad: SIGHTING_SIGMA_PX * ifov,
+                range_sigma_m: (ORBITAL_PICK_SIGMA_PX * g.gsd_m).hypot(ELEVATION_SIGMA_M),
+            });
+            if !names.contains(&l.id) {
+                names.push(l.id.clone());
+            }
+        }
+    }
+    if names.len() < MIN_LANDMARKS {
+        return Err(RadioNavError::TooFewLandmarks { found: names.len(), needed: MIN_LANDMARKS });
+    }
+    let Some(georef) = georef else { return Err(RadioNavError::TooFewLandmarks { found: 0, needed: MIN_LANDMARKS }) };
+    let r_tilt = tilt(ds, first.tdb_s)?;
+    // Unknowns: north, east, down of the rover in the map's NED, heading. Start from the map
+    // position of the a-priori lander, every 30° of heading; keep the best.
+    let [mlat, mlon, mrad] = georef.map_origin_ocentric_deg_deg_m;
+    let map_frame = LocalFrame::at_planetocentric(&Planetocentric::from_degrees(mlat, mlon, mrad)?)?;
+    let [plat, plon, prad] = m.landing_site.lander_ocentric_deg_deg_m;
+    let prior_lsc = map_frame.mbf_to_lsc(&Planetocentric::from_degrees(plat, plon, prad)?.to_xyz());
+    let residuals = |x: &[f64; 4]| -> (DVector<f64>, DMatrix<f64>) {
+        let n = sights.len();
+        let (mut r, mut h) = (DVector::zeros(2 * n), DMatrix::zeros(2 * n, 4));
+        let f = |x: &[f64; 4], s: &Sight| -> [f64; 2] {
+            let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), x[3]) * r_tilt;
+            let c = Vector3::new(x[0], x[1], x[2]) + rot * s.origin;
+            let d = rot * s.dir;
+            let to = (s.target_ned - c).normalize();
+            let u = d.cross(&Vector3::z()).try_normalize(1e-9).unwrap_or_else(Vector3::x);
+            let v = d.cross(&u);
+            [to.dot(&u), to.dot(&v)]
+        };
+        for (k, s) in sights.iter().enumerate() {
+            let dist = (s.target_ned - Vector3::new(x[0], x[1], x[2])).norm().max(1.0);
+            let w = 1.0 / s.sigma_rad.hypot(s.range_sigma_m / dist);
+            let f0 = f(x, s);
+            r[2 * k] = -f0[0] * w;
+            r[2 * k + 1] = -f0[1] * w;
+            for j in 0..4 {
+                let step = if j == 3 { 1e-6 } else { 1e-3 };
+                let mut xp = *x;
+                xp[j] += step;
+                let fp = f(&xp, s);
+                h[(2 * k, j)] = (fp[0] - f0[0]) / step * w;
+                h[(2 * k + 1, j)] = (fp[1] - f0[1]) / step * w;
+            }
+        }
+        (r, h)
+    };
+    let mut best: Option<([f64; 4], f64, DMatrix<f64>)> = None;
+    for start in 0..12 {
+        let mut x = [prior_lsc.y, prior_lsc.x, -prior_lsc.z, f64::from(start) * 30f64.to_radians()];
+        let mut ok = false;
+        for _ in 0..30 {
+            let (r, h) = residuals(&x);
+            let normal = h.transpose() * &h;
+            let Some(chol) = normal.clone().cholesky() else { break };
+            let dx = chol.solve(&(h.transpose() * &r));
+            if !dx.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            for j in 0..4 {
+                x[j] += dx[j].clamp(-500.0, 500.0);
+            }
+            if dx.norm() < 1e-6 {
+                ok = true;
+                break;
+            }
+        }
+        if !ok {
+            continue;
+        }
+        let (r, h) = residuals(&x);
+        let cost = r.norm_squared();
+        if best.as_ref().is_none_or(|b| cost < b.1) {
+            best = Some((x, cost, h.transpose() * &h));
+        }
+    }
+    let Some((x, _, normal)) = best else {
+        return Err(RadioNavError::NotConverged { what: "resection", iterations: 30, step_m: f64::NAN });
+    };
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), x[3]) * r_tilt;
+    for s in &sights {
+        let c = Vector3::new(x[0], x[1], x[2]) + rot * s.origin;
+        if (s.target_ned - c).dot(&(rot * s.dir)) <= 0.0 {
+            return Err(RadioNavError::LandmarkBehindCamera { landmark: s.landmark.clone(), image: s.image.clone() });
+        }
+    }
+    let cov_ned = normal.try_inverse().ok_or(RadioNavError::Singular { what: "resection" })?;
+    // NED → ENU for the map-frame result.
+    let p = Matrix4::new(0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let cov4 = Matrix4::from_fn(|i, j| cov_ned[(i, j)]);
+    let covariance = p * cov4 * p.transpose();
+    let enu = Vector3::new(x[1], x[0], -x[2]);
+    let p_mbf = map_frame.lsc_to_mbf(&enu);
+    let r_lsc = map_frame.t_mbf_lsc().rotation_matrix();
+    let cov_enu = Matrix3::from_fn(|i, j| covariance[(i, j)]);
+    let tie = Matrix3::from_diagonal(&Vector3::new(
+        georef.sigma_m.powi(2),
+        georef.sigma_m.powi(2),
+        TIE_VERTICAL_SIGMA_M.powi(2),
+    ));
+    let noise = r_lsc * cov_enu * r_lsc.transpose();
+    let total = r_lsc * (cov_enu + tie) * r_lsc.transpose();
+    let absolute = Fix::from_position(p_mbf, total, noise, Vec::new(), first.tdb_s)?;
+    Ok(Resection {
+        position_map_enu_m: enu,
+        heading_rad: x[3].rem_euclid(std::f64::consts::TAU),
+        covariance,
+        absolute,
+        landmarks: names,
+    })
+}

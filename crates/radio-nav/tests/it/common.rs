@@ -1,0 +1,84 @@
+//! Simulated tracking from `sim::radio` alone (no rendering): a lander on Gusev's plains.
+#![allow(dead_code)]
+
+use dataset::radio::{LinkKind, RadioData, TrackingRecord};
+use mars_frames::rotation::RotationModel;
+use nalgebra::Vector3;
+use radio_nav::{Fix, Geometry, SolveConfig, solve};
+use sim::radio::{RadioInput, RadioOutput, RadioPlan, RadioSol, simulate_radio};
+
+pub const LANDING_UTC: &str = "2004-01-04T04:35:00Z";
+
+pub fn lander_mbf() -> Vector3<f64> {
+    mars_frames::shape::Planetocentric::from_degrees(-14.5692, 175.4729, 3_394_100.0).unwrap().to_xyz()
+}
+
+pub fn simulate(seed: u64, xband_passes: u32, uhf_passes: u32) -> RadioOutput {
+    let plan =
+        RadioPlan { sols: vec![RadioSol { sol: 1, xband_passes, range: true, uhf_passes }], noise: Default::default() };
+    let model = RotationModel::li2004();
+    let p = lander_mbf();
+    let antenna = move |_t: f64| Some(p);
+    let landing = mars_frames::time::parse_utc(LANDING_UTC).unwrap().to_tdb_seconds();
+    simulate_radio(&plan, &RadioInput { landing_tdb_s: landing, model: &model, antenna_mbf: &antenna, seed })
+}
+
+pub fn data(out: &RadioOutput) -> RadioData {
+    RadioData {
+        section: out.section.clone(),
+        tracking: out.tracking.clone(),
+        earth: out.earth.clone(),
+        mars: out.mars.clone(),
+        orbiters: vec![out.orbiter.clone()],
+    }
+}
+
+/// The a-priori position: truth displaced by 300 m east and 200 m north-ish.
+pub fn prior() -> Vector3<f64> {
+    lander_mbf() + Vector3::new(150.0, -250.0, 200.0)
+}
+
+pub struct Fixes {
+    pub xband_doppler: Fix,
+    pub xband_doppler_range: Fix,
+    pub uhf_doppler: Fix,
+}
+
+pub fn select<'a>(d: &'a RadioData, pred: impl Fn(&TrackingRecord) -> bool) -> Vec<TrackingRecord> {
+    d.tracking.iter().copied().filter(|t| pred(t)).collect()
+}
+
+pub fn fixes(d: &RadioData) -> Fixes {
+    let geo = Geometry::new(d, RotationModel::li2004());
+    let cfg = SolveConfig::default();
+    let first_x = d.section.passes.iter().find(|p| p.band == "xband").unwrap().id;
+    let uhf: Vec<u32> = d.section.passes.iter().filter(|p| p.band == "uhf").map(|p| p.id).take(2).collect();
+    let one = select(d, |t| t.pass == first_x && t.kind == LinkKind::XbandDoppler);
+    let with_range = select(d, |t| t.kind != LinkKind::UhfDoppler);
+    let u = select(d, |t| uhf.contains(&t.pass));
+    Fixes {
+        xband_doppler: solve(&geo, &one, &prior(), &cfg).unwrap(),
+        xband_doppler_range: solve(&geo, &with_range, &prior(), &cfg).unwrap(),
+        uhf_doppler: solve(&geo, &u, &prior(), &cfg).unwrap(),
+    }
+}
+
+/// Squared Mahalanobis distance of a fix from the truth.
+pub fn mahalanobis2(f: &Fix, truth: &Vector3<f64>) -> f64 {
+    let d = f.position_mbf_m - truth;
+    (d.transpose() * f.covariance_mbf_m2.try_inverse().unwrap() * d)[(0, 0)]
+}
+
+/// The truth in the model's frame at the fix's mid time (what the data fix without the rotation
+/// error): M_model · M_trueᵀ · p.
+pub fn truth_in_model_frame(out: &RadioOutput, t: f64) -> Vector3<f64> {
+    let model = RotationModel::li2004();
+    let mut truth = model.clone();
+    let e = out.truth.rotation_error;
+    truth.pole_ra_deg[0] += e[0];
+    truth.pole_dec_deg[0] += e[1];
+    truth.prime_meridian_deg[0] += e[2];
+    truth.prime_meridian_deg[1] += e[3];
+    let ep = mars_frames::time::epoch_from_tdb_seconds(t).unwrap();
+    model.m_mbf_icrf(ep) * truth.m_mbf_icrf(ep).transpose() * lander_mbf()
+}
