@@ -20,6 +20,11 @@ pub const SIGHTING_SIGMA_PX: f64 = 1.0;
 pub const ORBITAL_PICK_SIGMA_PX: f64 = 1.5;
 /// Precision of a landmark elevation from the orbital DTM, m.
 pub const ELEVATION_SIGMA_M: f64 = 2.0;
+/// Elevation uncertainty of a landmark the map gives no elevation for (taken at the map origin's
+/// height: flat MER landing sites), m.
+pub const NO_ELEVATION_SIGMA_M: f64 = 30.0;
+/// Prior on the rover's height in the map frame (0: the map origin's height), m.
+pub const ROVER_HEIGHT_PRIOR_SIGMA_M: f64 = 50.0;
 /// Vertical accuracy of the map's tie to Mars (MOLA radius), m.
 pub const TIE_VERTICAL_SIGMA_M: f64 = 10.0;
 
@@ -45,7 +50,8 @@ struct Sight {
     dir: Vector3<f64>,
     target_ned: Vector3<f64>,
     sigma_rad: f64,
-    range_sigma_m: f64,
+    sigma_h_m: f64,
+    sigma_v_m: f64,
 }
 
 /// Tilt (rover → level) from the mean specific force of IMU samples before `t`.
@@ -76,7 +82,7 @@ pub fn resect(ds: &Dataset) -> Result<Resection> {
     let mut names = Vec::new();
     let mut georef = None;
     for l in &m.landmarks {
-        let Some(elev) = l.elevation_m else { continue };
+        let (elev, elev_sigma) = l.elevation_m.map_or((0.0, NO_ELEVATION_SIGMA_M), |e| (e, ELEVATION_SIGMA_M));
         let Some(orb) = m.orbital_images.iter().find(|o| o.id == l.orbital_image) else { continue };
         let g = &orb.georeference;
         georef.get_or_insert_with(|| g.clone());
@@ -94,7 +100,8 @@ pub fn resect(ds: &Dataset) -> Result<Resection> {
                 dir: ray.direction,
                 target_ned: Vector3::new(l.map_en_m[1], l.map_en_m[0], -elev),
                 sigma_rad: SIGHTING_SIGMA_PX * ifov,
-                range_sigma_m: (ORBITAL_PICK_SIGMA_PX * g.gsd_m).hypot(ELEVATION_SIGMA_M),
+                sigma_h_m: ORBITAL_PICK_SIGMA_PX * g.gsd_m,
+                sigma_v_m: (ORBITAL_PICK_SIGMA_PX * g.gsd_m).hypot(elev_sigma),
             });
             if !names.contains(&l.id) {
                 names.push(l.id.clone());
@@ -114,7 +121,9 @@ pub fn resect(ds: &Dataset) -> Result<Resection> {
     let prior_lsc = map_frame.mbf_to_lsc(&Planetocentric::from_degrees(plat, plon, prad)?.to_xyz());
     let residuals = |x: &[f64; 4]| -> (DVector<f64>, DMatrix<f64>) {
         let n = sights.len();
-        let (mut r, mut h) = (DVector::zeros(2 * n), DMatrix::zeros(2 * n, 4));
+        let (mut r, mut h) = (DVector::zeros(2 * n + 1), DMatrix::zeros(2 * n + 1, 4));
+        r[2 * n] = -x[2] / ROVER_HEIGHT_PRIOR_SIGMA_M;
+        h[(2 * n, 2)] = 1.0 / ROVER_HEIGHT_PRIOR_SIGMA_M;
         let f = |x: &[f64; 4], s: &Sight| -> [f64; 2] {
             let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), x[3]) * r_tilt;
             let c = Vector3::new(x[0], x[1], x[2]) + rot * s.origin;
@@ -126,17 +135,19 @@ pub fn resect(ds: &Dataset) -> Result<Resection> {
         };
         for (k, s) in sights.iter().enumerate() {
             let dist = (s.target_ned - Vector3::new(x[0], x[1], x[2])).norm().max(1.0);
-            let w = 1.0 / s.sigma_rad.hypot(s.range_sigma_m / dist);
+            // u is horizontal (azimuth), v mostly vertical (elevation).
+            let wu = 1.0 / s.sigma_rad.hypot(s.sigma_h_m / dist);
+            let wv = 1.0 / s.sigma_rad.hypot(s.sigma_v_m / dist);
             let f0 = f(x, s);
-            r[2 * k] = -f0[0] * w;
-            r[2 * k + 1] = -f0[1] * w;
+            r[2 * k] = -f0[0] * wu;
+            r[2 * k + 1] = -f0[1] * wv;
             for j in 0..4 {
                 let step = if j == 3 { 1e-6 } else { 1e-3 };
                 let mut xp = *x;
                 xp[j] += step;
                 let fp = f(&xp, s);
-                h[(2 * k, j)] = (fp[0] - f0[0]) / step * w;
-                h[(2 * k + 1, j)] = (fp[1] - f0[1]) / step * w;
+                h[(2 * k, j)] = (fp[0] - f0[0]) / step * wu;
+                h[(2 * k + 1, j)] = (fp[1] - f0[1]) / step * wv;
             }
         }
         (r, h)
@@ -204,4 +215,149 @@ pub fn resect(ds: &Dataset) -> Result<Resection> {
         absolute,
         landmarks: names,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::panic)]
+    use camera::{Cahv, CameraModel};
+    use dataset::manifest::*;
+    use dataset::telemetry::ImuSample;
+
+    use super::*;
+
+    const ORIGIN: [f64; 3] = [-14.5692, 175.4729, 3_394_100.0];
+
+    fn rotation(heading: f64) -> Rotation3<f64> {
+        Rotation3::from_axis_angle(&Vector3::z_axis(), heading) * Rotation3::from_euler_angles(0.03, -0.05, 0.0)
+    }
+
+    /// A rover at `p` (map NED) with heading 40°, tilted, sighting `landmarks` (map NED) exactly.
+    fn dataset(p: Vector3<f64>, landmarks: &[Vector3<f64>]) -> Dataset {
+        let rot = rotation(40f64.to_radians());
+        let c = Vector3::new(0.5, 0.3, -1.5);
+        let mut images = Vec::new();
+        let mut lms = Vec::new();
+        for (k, l) in landmarks.iter().enumerate() {
+            let in_rover = rot.inverse() * (l - p);
+            let az = (in_rover - c).y.atan2((in_rover - c).x);
+            let a = Vector3::new(az.cos(), az.sin(), 0.0);
+            let (hp, vp) = (Vector3::new(-az.sin(), az.cos(), 0.0), Vector3::z());
+            let model = CameraModel::Cahv(Cahv { c, a, h: hp * 300.0 + a * 128.0, v: vp * 300.0 + a * 128.0 });
+            let px = model.project(&in_rover).unwrap();
+            let id = format!("pano_{k}");
+            images.push(ImageRecord {
+                id: id.clone(),
+                file: String::new(),
+                camera: "navcam_left".into(),
+                model_rover: model,
+                sol: 1,
+                tdb_s: 1000.0 + k as f64,
+                site: 0,
+                drive: 0,
+                purpose: ImagePurpose::Panorama,
+                telemetry_pose: None,
+                stereo_partner: None,
+                mast_az_el_deg: None,
+            });
+            lms.push(Landmark {
+                id: format!("lm{k}"),
+                kind: "hill top".into(),
+                orbital_image: "ctx".into(),
+                orbital_pixel: [0.0, 0.0],
+                map_en_m: [l.y, l.x],
+                elevation_m: Some(-l.z),
+                surface: vec![LandmarkSighting { image: id, pixel: [px.x, px.y] }],
+            });
+        }
+        let f = rot.inverse() * Vector3::new(0.0, 0.0, -3.71 * 0.125);
+        let imu = (0..10)
+            .map(|k| ImuSample {
+                tdb_s: 900.0 + f64::from(k),
+                dt_s: 0.125,
+                delta_angle_rad: [0.0; 3],
+                delta_velocity_m_s: f.into(),
+            })
+            .collect();
+        let manifest = Manifest {
+            format_version: FORMAT_VERSION,
+            name: "resection".into(),
+            mission: "synthetic".into(),
+            scenario: None,
+            seed: None,
+            landing_site: LandingSite {
+                name: "t".into(),
+                lander_ocentric_deg_deg_m: ORIGIN,
+                lander_sigma_m: 100.0,
+                rotation_model: "li2004".into(),
+                landing_utc: "2004-01-04T04:35:00Z".into(),
+            },
+            cameras: vec![],
+            rover: None,
+            sites: vec![],
+            drives: vec![],
+            images,
+            telemetry: TelemetryFiles::default(),
+            orbital_images: vec![OrbitalImage {
+                id: "ctx".into(),
+                file: String::new(),
+                width: 100,
+                height: 100,
+                georeference: Georeference {
+                    map_origin_ocentric_deg_deg_m: ORIGIN,
+                    easting_of_first_pixel_m: 0.0,
+                    northing_of_first_pixel_m: 0.0,
+                    gsd_m: 0.5,
+                    sigma_m: 100.0,
+                },
+            }],
+            landmarks: lms,
+            truth: None,
+            radio: None,
+        };
+        Dataset { root: ".".into(), manifest, imu, encoders: vec![], sun: vec![], radio: None }
+    }
+
+    fn landmarks() -> Vec<Vector3<f64>> {
+        vec![
+            Vector3::new(300.0, 50.0, -12.0),
+            Vector3::new(-120.0, 220.0, -4.0),
+            Vector3::new(-60.0, -350.0, -20.0),
+            Vector3::new(150.0, -200.0, -2.0),
+            Vector3::new(40.0, 500.0, -30.0),
+        ]
+    }
+
+    #[test]
+    fn exact_sightings_give_the_rover_position_and_heading() {
+        let p = Vector3::new(12.0, -7.0, 0.4);
+        let r = resect(&dataset(p, &landmarks())).unwrap();
+        // Exact pixels: the only errors are the iteration's, far below a millimetre.
+        let want = Vector3::new(p.y, p.x, -p.z);
+        assert!((r.position_map_enu_m - want).norm() < 1e-3, "{:?}", r.position_map_enu_m);
+        assert!((r.heading_rad - 40f64.to_radians()).abs() < 1e-5, "{}", r.heading_rad.to_degrees());
+        // Absolute: σ carries the 100 m map tie.
+        assert!(r.absolute.sigma_m() > 100.0 && r.absolute.sigma_m() < 200.0);
+        assert!(r.covariance[(0, 0)] > 0.0 && r.covariance[(3, 3)] > 0.0);
+    }
+
+    #[test]
+    fn too_few_landmarks_and_a_landmark_behind_the_camera_are_named() {
+        let p = Vector3::new(12.0, -7.0, 0.4);
+        match resect(&dataset(p, &landmarks()[..2])) {
+            Err(RadioNavError::TooFewLandmarks { found: 2, needed: 3 }) => {}
+            other => panic!("{other:?}"),
+        }
+        let mut ds = dataset(p, &landmarks());
+        // Landmark 1's map position moved to the other side of the rover: its sighting now looks away.
+        let l = &mut ds.manifest.landmarks[1];
+        l.map_en_m = [2.0 * p.y - l.map_en_m[0], 2.0 * p.x - l.map_en_m[1]];
+        match resect(&ds) {
+            Err(RadioNavError::LandmarkBehindCamera { landmark, .. }) => assert_eq!(landmark, "lm1"),
+            other => panic!("{other:?}"),
+        }
+        let mut ds = dataset(p, &landmarks());
+        ds.imu.clear();
+        assert!(matches!(resect(&ds), Err(RadioNavError::NoTilt { .. })));
+    }
 }

@@ -20,6 +20,9 @@ pub const MIN_PASS_POINTS: usize = 20;
 /// A component whose posterior σ exceeds this fraction of its prior σ is not determined.
 pub const UNOBSERVED_FRACTION: f64 = 0.1;
 
+/// An orbiter and a sol: the orbiter ephemeris error is one RTN offset per group.
+type OrbitGroup = (String, u32);
+
 /// Convergence: the Mahalanobis length² of the last step.
 pub const CONVERGED_STEP_SIGMA2: f64 = 0.1;
 
@@ -196,7 +199,7 @@ pub fn solve(
     let range_col = n - 1;
     // Consider parameters: rotation (4) and the orbiter RTN offset per (orbiter, sol) (3 each).
     let ru = section.rotation_uncertainty;
-    let mut consider: Vec<(Perturbation, f64, Option<(String, u32)>)> = Vec::new();
+    let mut consider: Vec<(Perturbation, f64, Option<OrbitGroup>)> = Vec::new();
     for (k, s) in [ru.pole_ra_deg, ru.pole_dec_deg, ru.prime_meridian_deg, ru.rate_deg_per_day].into_iter().enumerate()
     {
         if s > 0.0 {
@@ -205,7 +208,7 @@ pub fn solve(
             consider.push((p, s, None));
         }
     }
-    let mut orbit_groups: Vec<(String, u32)> = Vec::new();
+    let mut orbit_groups: Vec<OrbitGroup> = Vec::new();
     for &p in &passes {
         if let Some(rec) = section.passes.iter().find(|r| r.id == p && r.band == "uhf")
             && !orbit_groups.contains(&(rec.station.clone(), rec.sol))
@@ -221,7 +224,7 @@ pub fn solve(
             consider.push((p, sigma, Some(g.clone())));
         }
     }
-    let group_of = |o: &TrackingRecord| -> Option<(String, u32)> {
+    let group_of = |o: &TrackingRecord| -> Option<OrbitGroup> {
         section.passes.iter().find(|r| r.id == o.pass && r.band == "uhf").map(|r| (r.station.clone(), r.sol))
     };
     let sigma_of = |o: &TrackingRecord| {

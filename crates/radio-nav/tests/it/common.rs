@@ -44,7 +44,7 @@ pub struct Fixes {
     pub uhf_doppler: Fix,
 }
 
-pub fn select<'a>(d: &'a RadioData, pred: impl Fn(&TrackingRecord) -> bool) -> Vec<TrackingRecord> {
+pub fn select(d: &RadioData, pred: impl Fn(&TrackingRecord) -> bool) -> Vec<TrackingRecord> {
     d.tracking.iter().copied().filter(|t| pred(t)).collect()
 }
 
