@@ -66,6 +66,16 @@ enum Command {
     /// Camera models: figures, projection, back-projection, linearized images.
     #[command(subcommand)]
     Camera(CameraCommand),
+    /// The lander position from the dataset's radio tracking (and orbital landmarks); no truth read.
+    ///
+    /// Example: roverloc radio target/validate/quick/dataset --json
+    Radio {
+        /// The dataset directory (holding dataset.ron).
+        dataset: std::path::PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -241,6 +251,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     100.0 * st.mean_slip,
                     100.0 * st.max_slip
                 );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Radio { dataset, json } => {
+            let (report, what) = roverloc::cli::radio::radio_fixes(&dataset)?;
+            if json {
+                print_json(&report)?;
+            } else {
+                write!(io::stdout().lock(), "{}", roverloc::cli::radio::radio_text(&report, &what))?;
             }
             Ok(ExitCode::SUCCESS)
         }

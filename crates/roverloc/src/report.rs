@@ -66,4 +66,7 @@ pub struct Report {
     pub timings_s: BTreeMap<String, f64>,
     /// The dataset.
     pub dataset: DatasetSummary,
+    /// Global localization: radio and orbital-landmark fixes, scored (`stages::radio`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radio: Option<crate::stages::radio::RadioReport>,
 }

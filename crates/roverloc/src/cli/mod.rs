@@ -3,3 +3,4 @@
 pub mod camera;
 pub mod frames;
 pub mod import;
+pub mod radio;

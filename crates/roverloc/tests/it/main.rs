@@ -168,6 +168,30 @@ fn simulate_then_run_writes_the_report_contract() {
     assert_eq!(d["sites"], 2);
     assert!(d["has_truth"].as_bool().unwrap() && d["images_per_camera"]["navcam_left"].as_u64().unwrap() >= 2);
     assert!(d["slip"].as_array().is_some_and(|s| !s.is_empty()));
+    // The radio section (the scenario keeps quick's radio plan): sol-1 fixes scored against truth.
+    let fixes = report["radio"]["fixes"].as_array().unwrap();
+    let get = |m: &str| {
+        fixes.iter().find(|f| f["method"] == m && f["sol"] == 1).unwrap_or_else(|| panic!("{m}: {}", report["radio"]))
+    };
+    // Tolerances: about 3σ of the predicted σ (xband+range ≈ 35 m, two UHF passes ≈ 40 m).
+    for (m, tol) in [("xband_doppler_range", 120.0), ("uhf_doppler", 150.0), ("combined", 120.0)] {
+        let f = get(m);
+        let e = f["error_m"].as_f64().unwrap();
+        assert!(e < tol && f["sigma_m"].as_f64().unwrap() > 0.0, "{m}: {f}");
+        assert!(f["error_neu_m"].as_array().unwrap().len() == 3 && f["sigma_neu_m"].as_array().unwrap().len() == 3);
+        assert!(!f["passes"].as_array().unwrap().is_empty());
+    }
+    // One X-band Doppler pass: spin-axis distance and longitude ≈ 1 m in the model's frame; accept 3 m.
+    let c = get("xband_doppler")["error_model_frame_cylindrical_m"].as_array().unwrap().clone();
+    assert!(c[0].as_f64().unwrap().abs() < 3.0 && c[1].as_f64().unwrap().abs() < 3.0, "{c:?}");
+    // `roverloc radio` gives the fixes without truth.
+    let out = roverloc(&["radio", ds.to_str().unwrap(), "--json"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = r["fixes"].as_array().unwrap().iter().find(|f| f["method"] == "xband_doppler_range").unwrap();
+    assert!(f.get("error_m").is_none() && f["sigma_m"].as_f64().unwrap() > 0.0, "{f}");
+    let text = roverloc(&["radio", ds.to_str().unwrap()], "");
+    assert!(String::from_utf8_lossy(&text.stdout).contains("uhf_doppler"));
     // A missing dataset is named.
     let bad = roverloc(&["run", dir.join("nope").to_str().unwrap(), "--out", run.to_str().unwrap()], "");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("nope"));
