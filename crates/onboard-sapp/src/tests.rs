@@ -1,0 +1,403 @@
+//! The estimator on hand-constructed telemetry: a straight line, an arc and a turn in place on a
+//! plane (level, and tilted), whose exact poses follow from plane geometry alone.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use dataset::manifest::{DriveRecord, LandingSite, RoverConstants, SiteRecord};
+use dataset::telemetry::{EncoderSample, ImuSample, SunObservation};
+use mars_frames::local::LocalFrame;
+use mars_frames::rotation::RotationModel;
+use mars_frames::shape::Planetocentric;
+use mars_frames::time::{epoch_from_tdb_seconds, parse_utc};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+
+use crate::attitude::{Tilt, attitude, heading_of, mars_rate_s, sun_direction_s, tilt_of};
+use crate::estimate::{ImageEpoch, SappConfig, SappInput, estimate};
+use crate::{HeadingSource, SappError};
+
+const DT: f64 = 0.125;
+const G: f64 = 3.71;
+const R_WHEEL: f64 = 0.125;
+const COUNTS: f64 = 96_000.0;
+const WHEELS: [[f64; 2]; 6] = [[0.7, -0.58], [0.0, -0.58], [-0.65, -0.58], [0.7, 0.58], [0.0, 0.58], [-0.65, 0.58]];
+
+fn landing() -> LandingSite {
+    LandingSite {
+        name: "test".into(),
+        lander_ocentric_deg_deg_m: [-14.5692, 175.4729, 3_394_000.0],
+        lander_sigma_m: 100.0,
+        rotation_model: "li2004".into(),
+        landing_utc: "2004-01-04T04:35:00Z".into(),
+    }
+}
+
+fn rover() -> RoverConstants {
+    RoverConstants {
+        wheel_radius_m: R_WHEEL,
+        encoder_counts_per_rev: COUNTS,
+        wheel_positions_rover_m: WHEELS.map(|[x, y]| [x, y, 0.0]),
+        imu_interval_s: DT,
+    }
+}
+
+/// A motion in the rover's plane: forward speed and yaw rate, held for `steps` samples.
+#[derive(Clone, Copy)]
+struct Segment {
+    v_m_s: f64,
+    omega_rad_s: f64,
+    steps: usize,
+}
+
+/// Telemetry and the exact planar truth of one drive on a plane, starting at rest with attitude
+/// `r0` at the S-frame origin at `t0`.
+struct Stream {
+    imu: Vec<ImuSample>,
+    encoders: Vec<EncoderSample>,
+    sun: Vec<SunObservation>,
+    end_tdb_s: f64,
+    /// Truth at every sample end: position (S) and attitude.
+    truth: Vec<(f64, Vector3<f64>, UnitQuaternion<f64>)>,
+}
+
+fn frame() -> LocalFrame {
+    let [lat, lon, r] = landing().lander_ocentric_deg_deg_m;
+    LocalFrame::at(Planetocentric::from_degrees(lat, lon, r).unwrap().to_xyz()).unwrap()
+}
+
+/// The wheel steering (corner wheels; middle 0) and rolled arc for a body velocity `(v, 0)` with
+/// yaw rate `ω` over `dt`: each wheel point moves at `(v − ω y, ω x)`.
+fn wheel_arcs(v: f64, omega: f64, dt: f64) -> ([f64; 6], [f64; 6]) {
+    let mut steer = [0.0; 6];
+    let mut arc = [0.0; 6];
+    for (i, [x, y]) in WHEELS.iter().enumerate() {
+        let (vx, vy) = (v - omega * y, omega * x);
+        let (mut d, mut sign) = (vy.atan2(vx), 1.0);
+        if d > std::f64::consts::FRAC_PI_2 + 1e-12 {
+            d -= std::f64::consts::PI;
+            sign = -1.0;
+        } else if d < -std::f64::consts::FRAC_PI_2 - 1e-12 {
+            d += std::f64::consts::PI;
+            sign = -1.0;
+        }
+        steer[i] = d;
+        arc[i] = sign * vx.hypot(vy) * dt;
+    }
+    (steer, arc)
+}
+
+/// The exact planar path: position in the start's rover axes and the turn, after `t` seconds of
+/// constant `(v, ω)` from `(p, α)`.
+fn planar_step(p: Vector2<f64>, alpha: f64, v: f64, omega: f64, t: f64) -> (Vector2<f64>, f64) {
+    if omega.abs() < 1e-15 {
+        return (p + Vector2::new(alpha.cos(), alpha.sin()) * v * t, alpha);
+    }
+    // Circle of radius v/ω about the centre to the right (+y of the heading) for ω > 0.
+    let r = v / omega;
+    let c = p + Vector2::new(-alpha.sin(), alpha.cos()) * r;
+    let a1 = alpha + omega * t;
+    (c + Vector2::new(a1.sin(), -a1.cos()) * r, a1)
+}
+
+fn make_stream(t0: f64, r0: UnitQuaternion<f64>, segments: &[Segment], sun_sigma: f64) -> Stream {
+    let f = frame();
+    let omega_s = mars_rate_s(&RotationModel::li2004(), epoch_from_tdb_seconds(t0).unwrap(), &f);
+    let sun_s = sun_direction_s(epoch_from_tdb_seconds(t0).unwrap(), &f);
+    let sun = vec![SunObservation { tdb_s: t0, direction_rover: (r0.inverse() * sun_s).into(), sigma_rad: sun_sigma }];
+    let (mut p2, mut alpha) = (Vector2::zeros(), 0.0);
+    let mut rotation = [0.0f64; 6];
+    let mut encoders = vec![EncoderSample { tdb_s: t0, wheel_counts: [0; 6], steer_rad: [0.0; 4] }];
+    let mut imu = Vec::new();
+    let mut truth = Vec::new();
+    let mut t = t0;
+    let mut v_prev = Vector3::zeros();
+    for seg in segments {
+        let (steer, arc) = wheel_arcs(seg.v_m_s, seg.omega_rad_s, DT);
+        for _ in 0..seg.steps {
+            let r_k = r0 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), alpha);
+            let (p_new, a_new) = planar_step(p2, alpha, seg.v_m_s, seg.omega_rad_s, DT);
+            let r_k1 = r0 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a_new);
+            let r_mid = r0 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5 * (alpha + a_new));
+            // Velocity at the end of the step (S axes), constant through a segment.
+            let v_new = r_k1 * Vector3::new(seg.v_m_s, 0.0, 0.0);
+            let dtheta = Vector3::new(0.0, 0.0, a_new - alpha) + r_mid.inverse() * omega_s * DT;
+            let dv = r_mid.inverse() * ((v_new - v_prev) - Vector3::new(0.0, 0.0, G) * DT);
+            let _ = r_k;
+            v_prev = v_new;
+            t += DT;
+            imu.push(ImuSample { tdb_s: t, dt_s: DT, delta_angle_rad: dtheta.into(), delta_velocity_m_s: dv.into() });
+            for (total, a) in rotation.iter_mut().zip(arc) {
+                *total += a / R_WHEEL;
+            }
+            let counts = rotation.map(|r| (r / std::f64::consts::TAU * COUNTS).floor() as i64);
+            encoders.push(EncoderSample {
+                tdb_s: t,
+                wheel_counts: counts,
+                steer_rad: [steer[0], steer[2], steer[3], steer[5]],
+            });
+            p2 = p_new;
+            alpha = a_new;
+            truth.push((t, r0 * Vector3::new(p2.x, p2.y, 0.0), r_k1));
+        }
+    }
+    Stream { imu, encoders, sun, end_tdb_s: t, truth }
+}
+
+/// A time of the first sols when the sun stands 30°–60° high over the site.
+fn sunny_time() -> f64 {
+    let f = frame();
+    let t_land = parse_utc("2004-01-04T04:35:00Z").unwrap().to_tdb_seconds();
+    (0..200)
+        .map(|k| t_land + 86_400.0 + f64::from(k) * 600.0)
+        .find(|&t| {
+            let el = (-sun_direction_s(epoch_from_tdb_seconds(t).unwrap(), &f).z).asin().to_degrees();
+            (30.0..60.0).contains(&el)
+        })
+        .unwrap()
+}
+
+struct Fixture {
+    sites: Vec<SiteRecord>,
+    drives: Vec<DriveRecord>,
+    images: Vec<ImageEpoch>,
+}
+
+fn fixture(t0: f64, end: f64) -> Fixture {
+    Fixture {
+        sites: vec![
+            SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
+            SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
+        ],
+        drives: vec![DriveRecord { id: 1, site: 0, sol: 2, start_tdb_s: t0, end_tdb_s: end, commanded_length_m: 5.0 }],
+        images: vec![
+            ImageEpoch { id: "pano0".into(), tdb_s: t0 - 100.0, site: 0 },
+            ImageEpoch { id: "pano1".into(), tdb_s: end + 10.0, site: 1 },
+        ],
+    }
+}
+
+fn segments() -> Vec<Segment> {
+    vec![
+        // 2 m straight at 5 cm/s.
+        Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 320 },
+        // An arc of radius 5 m to the right, 20°: 1.745 m.
+        Segment { v_m_s: 0.05, omega_rad_s: 0.01, steps: 279 },
+        // A turn in place, 90° to the left at 2°/s.
+        Segment { v_m_s: 0.0, omega_rad_s: -2f64.to_radians(), steps: 360 },
+        // 1 m straight.
+        Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 160 },
+    ]
+}
+
+fn run(r0: UnitQuaternion<f64>) -> (Stream, crate::OnboardSolution, Fixture) {
+    let t0 = sunny_time();
+    let s = make_stream(t0, r0, &segments(), 1e-6);
+    let fx = fixture(t0, s.end_tdb_s);
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &fx.sites,
+        drives: &fx.drives,
+        images: &fx.images,
+        imu: &s.imu,
+        encoders: &s.encoders,
+        sun: &s.sun,
+    };
+    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    (s, sol, fx)
+}
+
+#[test]
+fn straight_arc_and_turn_in_place_on_level_ground_are_exact() {
+    let psi0 = 30f64.to_radians();
+    let r0 = attitude(psi0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let (s, sol, _) = run(r0);
+    assert!(sol.warnings.is_empty(), "{:?}", sol.warnings);
+    assert_eq!(sol.samples.len(), s.truth.len());
+    // Independent expectation, plane geometry: 2 m along 30°; then the arc of radius 5 m through
+    // 20° to the right; the turn in place leaves the position; then 1 m along 30° + 20° − 90°.
+    let dir = |a: f64| Vector3::new(a.cos(), a.sin(), 0.0);
+    let p1 = dir(psi0) * 2.0;
+    let centre = p1 + dir(psi0 + std::f64::consts::FRAC_PI_2) * 5.0;
+    let psi2 = psi0 + 279.0 * 0.01 * DT;
+    let p2 = centre + dir(psi2 - std::f64::consts::FRAC_PI_2) * 5.0;
+    let psi3 = psi2 - 90f64.to_radians();
+    let p4 = p2 + dir(psi3) * 1.0;
+    let checks = [(319, p1, psi0), (598, p2, psi2), (958, p2, psi3), (1118, p4, psi3)];
+    for (k, p, psi) in checks {
+        let e = &sol.samples[k];
+        assert!((e.tdb_s - s.truth[k].0).abs() < 1e-9);
+        let got = e.pose.t_s_rover.translation();
+        // Tolerance: whole encoder counts (8 µm each) and the chord/blend approximations.
+        assert!((got - p).norm() < 2e-4, "sample {k}: {got} vs {p}");
+        let dpsi = crate::attitude::wrap_pi(heading_of(&e.pose.t_s_rover.rotation()) - psi);
+        assert!(dpsi.abs() < 1e-6, "sample {k}: heading error {dpsi}");
+    }
+    // The heading came from the sun (1 µrad sightings), the tilt is level.
+    let fix = &sol.attitude_fixes[0];
+    assert_eq!(fix.source, HeadingSource::Sun { sightings: 1 });
+    assert!((fix.heading_rad - psi0).abs() < 1e-5, "{}", fix.heading_rad);
+    // Tilt: the velocity taken out of the levelling is the odometry's, good to one count per
+    // sample (8 µm in 0.125 s), ≤ 9·10⁻⁶ rad of the 2 s window's g·T.
+    assert!(fix.tilt.roll_rad.abs() < 1e-5 && fix.tilt.pitch_rad.abs() < 1e-5, "{:?}", fix.tilt);
+    // Site 1 begins where the drive ended; its panorama sits at its origin.
+    let site1 = sol.sites[&1].t_s_site.translation();
+    assert!((site1 - p4).norm() < 2e-4);
+    let pano1 = sol.image_poses["pano1"];
+    assert!(pano1.t_site_rover.translation().norm() < 1e-9);
+    // The panorama before the drive has the attitude acquired at the drive's start.
+    let pano0 = sol.image_poses["pano0"];
+    assert!(pano0.t_s_rover.translation().norm() < 1e-12);
+    assert!((heading_of(&pano0.t_s_rover.rotation()) - psi0).abs() < 1e-5);
+    // The covariance grows with distance.
+    let sig: Vec<f64> = checks.iter().map(|(k, _, _)| sol.samples[*k].pose.sigma_m()).collect();
+    assert!(sig.windows(2).all(|w| w[1] >= w[0]) && sig[0] > 0.0, "{sig:?}");
+}
+
+#[test]
+fn a_tilted_plane_is_followed_in_three_dimensions() {
+    let tilt = Tilt { roll_rad: 5f64.to_radians(), pitch_rad: 10f64.to_radians() };
+    let psi0 = 100f64.to_radians();
+    let r0 = attitude(psi0, tilt);
+    let (s, sol, _) = run(r0);
+    let fix = &sol.attitude_fixes[0];
+    assert!((fix.tilt.roll_rad - tilt.roll_rad).abs() < 1e-5 && (fix.tilt.pitch_rad - tilt.pitch_rad).abs() < 1e-5);
+    for k in [319, 598, 958, 1118] {
+        let e = &sol.samples[k];
+        let (_, p, r) = s.truth[k];
+        let dp = (e.pose.t_s_rover.translation() - p).norm();
+        let da = e.pose.t_s_rover.rotation().angle_to(&r);
+        assert!(dp < 2e-4 && da < 2e-5, "sample {k}: {dp} m, {da} rad");
+    }
+    // Climbing: the rover went up the plane (−Z), as the plane geometry says.
+    let end = sol.samples.last().unwrap().pose.t_s_rover.translation();
+    assert!((end.z - s.truth.last().unwrap().1.z).abs() < 1e-4 && end.z.abs() > 0.1);
+    let t = tilt_of(&sol.samples[0].pose.t_s_rover.rotation());
+    assert!((t.pitch_rad - tilt.pitch_rad).abs() < 1e-5);
+}
+
+#[test]
+fn degenerate_inputs_give_named_errors_or_flagged_fallbacks() {
+    let r0 = attitude(0.5, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let t0 = sunny_time();
+    let s = make_stream(t0, r0, &segments(), 1e-6);
+    let fx = fixture(t0, s.end_tdb_s);
+    let (ls, rv) = (landing(), rover());
+    let base = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &fx.sites,
+        drives: &fx.drives,
+        images: &fx.images,
+        imu: &s.imu,
+        encoders: &s.encoders,
+        sun: &s.sun,
+    };
+    let cfg = SappConfig::default();
+
+    // A NaN in the IMU stream.
+    let mut imu = s.imu.clone();
+    imu[77].delta_angle_rad[2] = f64::NAN;
+    let e = estimate(&SappInput { imu: &imu, ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::BadSample { stream: "imu", index: 77, field: "dtheta_z_rad", .. }), "{e}");
+
+    // No sun sighting and nothing to carry: no heading at all.
+    let e = estimate(&SappInput { sun: &[], ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::NoHeading { drive: 1, site: 0, .. }), "{e}");
+    // … unless an initial heading is configured: then the solution says so.
+    let sol = estimate(&SappInput { sun: &[], ..base }, &SappConfig { initial_heading_rad: Some(0.5), ..cfg }).unwrap();
+    assert_eq!(sol.attitude_fixes[0].source, HeadingSource::Configured);
+    assert!(sol.warnings.iter().any(|w| w.contains("configured initial heading")), "{:?}", sol.warnings);
+
+    // No encoders at all.
+    let e = estimate(&SappInput { encoders: &[], ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::NoEncoders { drive: 1, .. }), "{e}");
+    // A gap in the encoders: the cumulative counts cover it, and a warning says so.
+    let mut enc = s.encoders.clone();
+    enc.drain(100..140);
+    let sol = estimate(&SappInput { encoders: &enc, ..base }, &cfg).unwrap();
+    assert!(sol.warnings.iter().any(|w| w.contains("no encoder samples")), "{:?}", sol.warnings);
+    let full = estimate(&base, &cfg).unwrap();
+    let d = (sol.samples.last().unwrap().pose.t_s_rover.translation()
+        - full.samples.last().unwrap().pose.t_s_rover.translation())
+    .norm();
+    assert!(d < 1e-4, "{d}");
+
+    // A gap in the IMU stream.
+    let mut imu = s.imu.clone();
+    imu.remove(500);
+    let e = estimate(&SappInput { imu: &imu, ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::ImuGap { drive: 1, .. }), "{e}");
+    // No IMU for the drive.
+    let e = estimate(&SappInput { imu: &[], ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::NoImu { drive: 1, .. }), "{e}");
+    // No rover constants.
+    let e = estimate(&SappInput { rover: None, ..base }, &cfg).unwrap_err();
+    assert_eq!(e, SappError::NoRoverConstants);
+    // A sun direction that is not a unit vector.
+    let mut sun = s.sun.clone();
+    sun[0].direction_rover = [0.0, 0.0, 0.0];
+    let e = estimate(&SappInput { sun: &sun, ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::BadSample { stream: "sun", .. }), "{e}");
+    // A sun sighting below the usable elevation is skipped with a warning (then no heading).
+    let low = SappConfig { min_sun_elevation_rad: 89f64.to_radians(), max_sun_elevation_rad: 1.56, ..cfg };
+    let e = estimate(&base, &low).unwrap_err();
+    assert!(matches!(e, SappError::NoHeading { .. }), "{e}");
+}
+
+#[test]
+fn a_second_drive_without_sun_keeps_the_gyro_heading_and_says_so() {
+    let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let t0 = sunny_time();
+    let a = make_stream(t0, r0, &segments()[..2], 1e-6);
+    // The second drive starts an hour later where the first ended, with its attitude.
+    let t1 = a.end_tdb_s + 3600.0;
+    let (_, p_end, r_end) = *a.truth.last().unwrap();
+    let b = make_stream(t1, r_end, &segments()[2..], 1e-6);
+    let mut imu = a.imu.clone();
+    imu.extend(b.imu.iter().copied());
+    let mut encoders = a.encoders.clone();
+    let last = *a.encoders.last().unwrap();
+    // The second stream counts from zero: carry the first's totals.
+    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
+        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
+        ..*e
+    }));
+    let fx = Fixture {
+        sites: vec![
+            SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
+            SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
+            SiteRecord { id: 2, sol: 2, parent: Some(1), telemetry_pose: None },
+        ],
+        drives: vec![
+            DriveRecord { id: 1, site: 0, sol: 2, start_tdb_s: t0, end_tdb_s: a.end_tdb_s, commanded_length_m: 3.7 },
+            DriveRecord { id: 1, site: 1, sol: 2, start_tdb_s: t1, end_tdb_s: b.end_tdb_s, commanded_length_m: 1.0 },
+        ],
+        images: vec![
+            ImageEpoch { id: "pano1".into(), tdb_s: a.end_tdb_s + 10.0, site: 1 },
+            ImageEpoch { id: "pano2".into(), tdb_s: b.end_tdb_s + 10.0, site: 2 },
+        ],
+    };
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &fx.sites,
+        drives: &fx.drives,
+        images: &fx.images,
+        imu: &imu,
+        encoders: &encoders,
+        sun: &a.sun,
+    };
+    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    assert_eq!(sol.attitude_fixes[1].source, HeadingSource::Gyro);
+    assert!(sol.warnings.iter().any(|w| w.contains("site 1") && w.contains("gyros")), "{:?}", sol.warnings);
+    let end = sol.samples.last().unwrap().pose.t_s_rover;
+    let (_, p_b, r_b) = *b.truth.last().unwrap();
+    assert!((end.translation() - (p_end + p_b)).norm() < 3e-4, "{}", end.translation());
+    assert!(end.rotation().angle_to(&r_b) < 1e-5);
+    // Site 2's frame in site 1's: the second drive's displacement.
+    let s2 = sol.sites[&2];
+    assert!((s2.t_parent_site.translation() - p_b).norm() < 3e-4);
+    // Heading uncertainty grew along the drives and was not reset without the sun.
+    assert!(sol.attitude_fixes[1].heading_sigma_rad > sol.attitude_fixes[0].heading_sigma_rad);
+}
