@@ -26,6 +26,14 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let truth = ds.load_truth().with_context(|| format!("loading truth of {}", dataset_dir.display()))?;
     timings.insert("load_truth".to_string(), t1.elapsed().as_secs_f64());
 
+    let t2 = Instant::now();
+    let onboard = crate::stages::onboard::run(&ds, truth.as_ref()).context("onboard (SAPP) estimate")?;
+    timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
+    let mut localization = BTreeMap::new();
+    if let Some(score) = onboard.localization.clone() {
+        localization.insert("onboard".to_string(), score);
+    }
+
     let m = &ds.manifest;
     let mut images_per_camera = BTreeMap::new();
     for img in &m.images {
@@ -51,7 +59,9 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
-        localization: BTreeMap::new(),
+        localization,
+        attitude: onboard.attitude.clone(),
+        onboard_warnings: onboard.solution.warnings.clone(),
         timings_s: timings,
         dataset: DatasetSummary {
             name: m.name.clone(),

@@ -62,6 +62,12 @@ pub struct Report {
     pub traverse_length_m: f64,
     /// Scored solutions, by name (`onboard`, `vo`, `ba_incremental`, `ba_integrated`).
     pub localization: BTreeMap<String, LocalizationScore>,
+    /// The onboard solution's S-frame attitude against truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attitude: Option<crate::stages::onboard::AttitudeScore>,
+    /// Fallbacks the onboard estimator took (a site without a sun sighting, encoder gaps…).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub onboard_warnings: Vec<String>,
     /// Wall time per stage, seconds.
     pub timings_s: BTreeMap<String, f64>,
     /// The dataset.
