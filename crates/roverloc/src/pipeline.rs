@@ -27,12 +27,19 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     timings.insert("load_truth".to_string(), t1.elapsed().as_secs_f64());
 
     let t2 = Instant::now();
-    let onboard = crate::stages::onboard::run(&ds, truth.as_ref()).context("onboard (SAPP) estimate")?;
-    timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
+    // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
+    // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
-    if let Some(score) = onboard.localization.clone() {
-        localization.insert("onboard".to_string(), score);
-    }
+    let (attitude, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
+        Ok(onboard) => {
+            if let Some(score) = onboard.localization {
+                localization.insert("onboard".to_string(), score);
+            }
+            (onboard.attitude, onboard.solution.warnings)
+        }
+        Err(e) => (None, vec![format!("no onboard solution: {e}")]),
+    };
+    timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
 
     let m = &ds.manifest;
     let mut images_per_camera = BTreeMap::new();
@@ -60,8 +67,8 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         scenario: m.scenario.clone(),
         traverse_length_m,
         localization,
-        attitude: onboard.attitude.clone(),
-        onboard_warnings: onboard.solution.warnings.clone(),
+        attitude,
+        onboard_warnings,
         timings_s: timings,
         dataset: DatasetSummary {
             name: m.name.clone(),
