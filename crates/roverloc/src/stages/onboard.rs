@@ -147,3 +147,58 @@ pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_
     let attitude = truth.and_then(|t| score_attitude(&solution, t));
     Ok(OnboardStage { solution, localization, attitude })
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use std::collections::BTreeMap;
+
+    use dataset::PoseRecord;
+    use dataset::telemetry::RoverPoseTruth;
+    use nalgebra::{Isometry3, Translation3};
+    use onboard_sapp::AttitudeFix;
+    use onboard_sapp::attitude::{Tilt, attitude};
+
+    use super::*;
+
+    #[test]
+    fn attitude_errors_are_estimate_minus_truth() {
+        let tilt = Tilt { roll_rad: 0.02, pitch_rad: -0.03 };
+        let truth_q = attitude(1.0, tilt);
+        let truth = Truth {
+            summary: None,
+            rover_poses: vec![RoverPoseTruth {
+                tdb_s: 100.0,
+                t_s_rover: PoseRecord::from_isometry(&Isometry3::from_parts(Translation3::identity(), truth_q)),
+            }],
+            image_poses: Vec::new(),
+            dem: None,
+        };
+        let fix = |t: f64, heading: f64| AttitudeFix {
+            drive_index: 0,
+            site: 0,
+            tdb_s: t,
+            tilt: Tilt { roll_rad: 0.02 + 0.001, pitch_rad: -0.03 },
+            heading_rad: heading,
+            heading_sigma_rad: 0.01,
+            source: HeadingSource::Sun { sightings: 1 },
+            sun_heading_rad: Some(heading),
+            gyro_heading_rad: None,
+            sun_tdb_s: vec![t],
+        };
+        let solution = OnboardSolution {
+            samples: Vec::new(),
+            image_poses: BTreeMap::new(),
+            sites: BTreeMap::new(),
+            // The second fix has no truth sample at its time and is left out.
+            attitude_fixes: vec![fix(100.0, 1.0 + 0.5f64.to_radians()), fix(500.0, 0.0)],
+            warnings: Vec::new(),
+        };
+        let s = score_attitude(&solution, &truth).unwrap();
+        assert_eq!(s.per_site.len(), 1);
+        assert!((s.heading_error_deg_max - 0.5).abs() < 1e-9 && (s.heading_error_deg_rms - 0.5).abs() < 1e-9);
+        // A 1 mrad roll error at pitch θ tilts the down direction by 1 mrad · cos θ.
+        assert!((s.tilt_error_deg_rms - (0.001 * 0.03f64.cos()).to_degrees()).abs() < 1e-7, "{}", s.tilt_error_deg_rms);
+        assert_eq!(s.per_site[0].source, "sun");
+    }
+}
