@@ -26,6 +26,21 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let truth = ds.load_truth().with_context(|| format!("loading truth of {}", dataset_dir.display()))?;
     timings.insert("load_truth".to_string(), t1.elapsed().as_secs_f64());
 
+    let t2 = Instant::now();
+    // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
+    // summarised: the report says why there is no onboard solution.
+    let mut localization = BTreeMap::new();
+    let (attitude, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
+        Ok(onboard) => {
+            if let Some(score) = onboard.localization {
+                localization.insert("onboard".to_string(), score);
+            }
+            (onboard.attitude, onboard.solution.warnings)
+        }
+        Err(e) => (None, vec![format!("no onboard solution: {e}")]),
+    };
+    timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
+
     let m = &ds.manifest;
     let mut images_per_camera = BTreeMap::new();
     for img in &m.images {
@@ -54,7 +69,9 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
-        localization: BTreeMap::new(),
+        localization,
+        attitude,
+        onboard_warnings,
         timings_s: timings,
         dataset: DatasetSummary {
             name: m.name.clone(),
