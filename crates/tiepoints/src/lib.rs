@@ -12,6 +12,11 @@
 //!   and the band width from the orientation's uncertainty.
 //! - [`matching`]: a point's correlation + LSM match over a search region ([`match_point`]), and a
 //!   whole pair along epipolar segments with the left–right check ([`match_epipolar`]).
+//! - [`network`]: pair planning ([`plan_pairs`]), cross-site matching by view synthesis
+//!   ([`match_cross_site`]), and the network of tracks ([`build_network`] → [`Network`]: one
+//!   [`Observation`] `(image, point, sample, line, sigma_px)` per image a point is seen in, plus
+//!   every [`Tie`] and a [`PairReport`] per pair with candidates, matches, rejections, precision).
+//! - [`score`]: error statistics of ties per kind against a truth the caller supplies.
 //!
 //! Derivations (Förstner operator, LSM precision): `docs/notes/tiepoints.md`.
 //!
@@ -52,6 +57,8 @@ pub mod interest;
 pub mod lsm;
 pub mod matching;
 pub mod ncc;
+pub mod network;
+pub mod score;
 
 pub use epipolar::{DepthRange, EpipolarSegment, OrientationUncertainty, epipolar_segment};
 pub use error::{Result, TiepointError};
@@ -62,3 +69,8 @@ pub use matching::{
     MatchConfig, PairMatches, PointMatch, Rejection, RejectionCounts, SearchRegion, View, match_epipolar, match_point,
 };
 pub use ncc::{NccPeak, Template};
+pub use network::{
+    CrossSiteConfig, ImagePair, Network, NetworkConfig, NetworkImage, Observation, PairReport, PlanConfig, Tie,
+    TieKind, build_network, match_cross_site, plan_pairs, triangulate,
+};
+pub use score::{KindScore, OUTLIER_PX, TruthOfTie, score_ties};
