@@ -173,6 +173,7 @@ mod tests {
             }],
             image_poses: Vec::new(),
             dem: None,
+            radio: None,
         };
         let fix = |t: f64, heading: f64| AttitudeFix {
             drive_index: 0,
