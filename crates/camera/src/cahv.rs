@@ -7,8 +7,14 @@
 //! y = (P − C)·V / (P − C)·A        (line)
 //! ```
 //!
-//! with `C` the centre of projection, `A` the unit optical axis, and `H = hs·H' + hc·A`,
+//! with `C` the centre of projection, `A` the optical axis, and `H = hs·H' + hc·A`,
 //! `V = vs·V' + vc·A` (see [`CahvInfo`]). Derivations: `docs/notes/camera-models.md` §1.
+//!
+//! `A` (and CAHVOR's and CAHVORE's `O`) are used **as given**, as JPL's cmod does: labels print it to six or seven digits, so
+//! `|A| − 1` is up to ~1e-5, and normalising it would move a pixel `x` by `x·(|A| − 1)` (0.01 px at
+//! the edge of a 1024² image). Every formula here holds for any `A` (`|A| = 1` to
+//! [`AXIS_NORM_TOLERANCE`] is checked only to catch a wrong component); the derived quantities
+//! `hc = A·H`, `hs = |A × H|`, … are JPL's, which take `|A| = 1`.
 
 use nalgebra::{Isometry3, Matrix2x3, Matrix3, Point2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -16,18 +22,20 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CameraError, Result, check_finite3};
 use crate::model::{Projection, Ray, pose_jacobian};
 
-/// Tolerance on `|A| = 1` (and `|O| = 1`) when validating a model.
-pub(crate) const UNIT_TOLERANCE: f64 = 1e-6;
+/// How far `|A|` (and CAHVOR's and CAHVORE's `|O|`) may be from 1 in a valid model: both are
+/// kept as given (module docs); a larger deviation is a wrong component, not rounding.
+pub const AXIS_NORM_TOLERANCE: f64 = 1e-3;
 /// Smallest accepted `hs`, `vs` (pixels per unit tangent) and `|H' × V'|`.
 pub(crate) const MIN_SCALE: f64 = 1e-9;
 
 /// The CAHV linear camera model. Vectors are in the model's frame (for MER: the rover frame);
-/// `c` in metres, `a` a unit vector, `h`, `v` in pixels (per unit tangent).
+/// `c` in metres, `a` the axis as given (unit to [`AXIS_NORM_TOLERANCE`]), `h`, `v` in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Cahv {
     /// Centre of projection `C`, metres.
     pub c: Vector3<f64>,
-    /// Unit optical axis `A` (the normal of the image plane).
+    /// Optical axis `A` (the normal of the image plane), as given: `|A| = 1` to
+    /// [`AXIS_NORM_TOLERANCE`].
     pub a: Vector3<f64>,
     /// Horizontal vector `H`, pixels.
     pub h: Vector3<f64>,
@@ -109,7 +117,8 @@ impl Cahv {
         Self::new(c, a, focal_h_px * x + principal_point.x * a, focal_v_px * y + principal_point.y * a)
     }
 
-    /// Checks the model: finite vectors, `|A| = 1` (to 1e-6), `hs`, `vs` > 0 and `H' ∦ V'`.
+    /// Checks the model: finite vectors, `|A| = 1` (to [`AXIS_NORM_TOLERANCE`]), `hs`, `vs` > 0
+    /// and `H' ∦ V'`.
     pub fn validate(&self) -> Result<()> {
         validate_cahv(&self.c, &self.a, &self.h, &self.v, "CAHV")
     }
@@ -190,8 +199,8 @@ pub(crate) fn validate_cahv(
     check_finite3(a, "A")?;
     check_finite3(h, "H")?;
     check_finite3(v, "V")?;
-    if (a.norm() - 1.0).abs() > UNIT_TOLERANCE {
-        return Err(CameraError::DegenerateModel { model, reason: "A is not a unit vector" });
+    if (a.norm() - 1.0).abs() > AXIS_NORM_TOLERANCE {
+        return Err(CameraError::DegenerateModel { model, reason: "A is not a unit vector (to 1e-3)" });
     }
     let ah = a.cross(h);
     let av = a.cross(v);

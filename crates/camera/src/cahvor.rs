@@ -16,9 +16,9 @@
 use nalgebra::{Isometry3, Matrix3, Point2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::cahv::{Cahv, UNIT_TOLERANCE, linear_ray, project_relative, rescale_hv, validate_cahv};
+use crate::cahv::{AXIS_NORM_TOLERANCE, Cahv, linear_ray, project_relative, rescale_hv, validate_cahv};
 use crate::error::{CameraError, Result, check_finite3};
-use crate::model::{ImageSize, Projection, Ray, pose_jacobian};
+use crate::model::{ImageSize, Projection, Ray, pose_jacobian, refine_ray};
 
 /// Largest number of Newton steps of an inversion.
 pub(crate) const MAX_NEWTON: usize = 100;
@@ -31,13 +31,13 @@ pub(crate) const NEWTON_TOLERANCE: f64 = 1e-15;
 pub struct Cahvor {
     /// Centre of projection `C`, metres.
     pub c: Vector3<f64>,
-    /// Unit optical axis `A`.
+    /// Optical axis `A`, as given (unit to [`crate::cahv::AXIS_NORM_TOLERANCE`]; see [`crate::cahv`]).
     pub a: Vector3<f64>,
     /// Horizontal vector `H`, pixels.
     pub h: Vector3<f64>,
     /// Vertical vector `V`, pixels.
     pub v: Vector3<f64>,
-    /// Unit optical axis of the distortion, `O`.
+    /// Optical axis of the distortion, `O`, as given (unit to [`AXIS_NORM_TOLERANCE`]).
     pub o: Vector3<f64>,
     /// Radial distortion `R = (r0, r1, r2)`.
     pub r: Vector3<f64>,
@@ -83,10 +83,11 @@ impl Cahvor {
         let (r0, r1, r2) = (self.r.x, self.r.y, self.r.z);
         let mu = r0 + (r1 + r2 * tau) * tau;
         let pp = pc + mu * lambda;
-        // ∂τ/∂P = 2λᵀ/ω² − 2(λ·λ)Oᵀ/ω³ ;  ∂μ/∂τ = r1 + 2 r2 τ ;  ∂λ/∂P = I − OOᵀ.
-        let d_tau = 2.0 * lambda / (omega * omega) - 2.0 * ll / (omega * omega * omega) * self.o;
-        let d_mu = (r1 + 2.0 * r2 * tau) * d_tau;
+        // ∂λ/∂P = Π = I − OOᵀ ;  ∂τ/∂P = 2λᵀΠ/ω² − 2(λ·λ)Oᵀ/ω³ ;  ∂μ/∂τ = r1 + 2 r2 τ.
+        // (λᵀΠ = λᵀ only for a unit O; O is kept as given.)
         let perp = Matrix3::identity() - self.o * self.o.transpose();
+        let d_tau = 2.0 * (perp * lambda) / (omega * omega) - 2.0 * ll / (omega * omega * omega) * self.o;
+        let d_mu = (r1 + 2.0 * r2 * tau) * d_tau;
         let j = Matrix3::identity() + mu * perp + lambda * d_mu.transpose();
         Ok((pp, j))
     }
@@ -120,7 +121,13 @@ impl Cahvor {
         }
         let s = solve_odd_quintic(1.0 + self.r.x, self.r.y, self.r.z, s_dist, self.a.cross(&self.h).norm(), px)?;
         let direction = (self.o + s / s_dist * lambda / omega).normalize();
-        Ok(Ray { origin: self.c, direction })
+        let ray = Ray { origin: self.c, direction };
+        if self.o.norm() == 1.0 {
+            return Ok(ray);
+        }
+        // The inversion above takes |O| = 1; with O as given, refine the ray (through C) to the
+        // forward model.
+        refine_ray(|p| self.project_with_jacobians(p), px, ray, false)
     }
 
     /// The same camera moved by `iso` (`C, A, H, V, O` rotated, `C` translated; `R` unchanged).
@@ -147,8 +154,8 @@ impl Cahvor {
 pub(crate) fn validate_or(a: &Vector3<f64>, o: &Vector3<f64>, r: &Vector3<f64>, model: &'static str) -> Result<()> {
     check_finite3(o, "O")?;
     check_finite3(r, "R")?;
-    if (o.norm() - 1.0).abs() > UNIT_TOLERANCE {
-        return Err(CameraError::DegenerateModel { model, reason: "O is not a unit vector" });
+    if (o.norm() - 1.0).abs() > AXIS_NORM_TOLERANCE {
+        return Err(CameraError::DegenerateModel { model, reason: "O is not a unit vector (to 1e-3)" });
     }
     if o.dot(a) <= 1e-6 {
         return Err(CameraError::DegenerateModel { model, reason: "O is perpendicular to or opposite A" });

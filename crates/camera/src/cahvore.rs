@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::cahv::{Cahv, linear_ray, project_relative, rescale_hv, validate_cahv};
 use crate::cahvor::{MAX_NEWTON, NEWTON_TOLERANCE, solve_odd_quintic, validate_or};
 use crate::error::{CameraError, Result, check_finite3};
-use crate::model::{Projection, Ray, pose_jacobian};
+use crate::model::{Projection, Ray, pose_jacobian, refine_ray};
 
 /// Below this angle off `O` (radians) the small-angle forms are used (their error is `O(θ²)`
 /// relative, < 1e-16).
@@ -70,13 +70,13 @@ impl CahvoreType {
 pub struct Cahvore {
     /// Centre `C` (the entrance pupil for rays along `O`), metres.
     pub c: Vector3<f64>,
-    /// Unit optical axis `A`.
+    /// Optical axis `A`, as given (unit to [`crate::cahv::AXIS_NORM_TOLERANCE`]; see [`crate::cahv`]).
     pub a: Vector3<f64>,
     /// Horizontal vector `H`, pixels.
     pub h: Vector3<f64>,
     /// Vertical vector `V`, pixels.
     pub v: Vector3<f64>,
-    /// Unit distortion axis `O`.
+    /// Distortion axis `O`, as given (unit to [`crate::cahv::AXIS_NORM_TOLERANCE`]).
     pub o: Vector3<f64>,
     /// Radial distortion `R = (r0, r1, r2)` on `χ`.
     pub r: Vector3<f64>,
@@ -208,10 +208,12 @@ impl Cahvore {
         let dg = (1.0 + r0 + chi2 * (3.0 * r1 + 5.0 * r2 * chi2)) * dchi;
         let u = lambda3 / lambda;
         let q = self.o + g * u;
-        // ∂θ/∂P = (−sin θ Oᵀ + cos θ uᵀ)/υ ;  ∂u/∂P = (I − uuᵀ − OOᵀ)/λ.
+        // With Π = I − OOᵀ = ∂λ⃗/∂P (O as given, so Π is a projector only for a unit O):
+        // ∂θ/∂P = (−sin θ Oᵀ + cos θ uᵀΠ)/υ ;  ∂u/∂P = (I − uuᵀ) Π / λ.
         let (s, c) = theta.sin_cos();
-        let d_theta = (-s * self.o + c * u) / upsilon;
-        let du = (Matrix3::identity() - u * u.transpose() - oo) / lambda;
+        let perp = Matrix3::identity() - oo;
+        let d_theta = (-s * self.o + c * (perp * u)) / upsilon;
+        let du = (Matrix3::identity() - u * u.transpose()) * perp / lambda;
         let j = dg * u * d_theta.transpose() + g * du;
         Ok((q, j))
     }
@@ -260,7 +262,13 @@ impl Cahvore {
         }
         let u = lambda3 / lambda3.norm();
         let (s, c) = theta.sin_cos();
-        Ok(Ray { origin: self.c + self.pupil_shift_m(theta) * self.o, direction: (s * u + c * self.o).normalize() })
+        let ray =
+            Ray { origin: self.c + self.pupil_shift_m(theta) * self.o, direction: (s * u + c * self.o).normalize() };
+        if self.o.norm() == 1.0 {
+            return Ok(ray);
+        }
+        // The inversion above takes |O| = 1; with O as given, refine the ray to the forward model.
+        refine_ray(|p| self.project_with_jacobians(p), px, ray, true)
     }
 
     /// The same camera moved by `iso` (`C, A, H, V, O` rotated, `C` translated; `R, E` unchanged).

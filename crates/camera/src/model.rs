@@ -61,6 +61,51 @@ pub(crate) fn pose_jacobian(j: &Matrix2x3<f64>, p: &Vector3<f64>) -> Matrix2x6<f
     out
 }
 
+/// Ranges (metres) at which [`refine_ray`] puts a ray's points back on the forward model.
+const REFINE_RANGES_M: [f64; 2] = [1.0, 100.0];
+/// Gauss–Newton steps of [`refine_ray`], and the pixel residual at which it stops.
+const REFINE_STEPS: usize = 10;
+const REFINE_TOLERANCE_PX: f64 = 1e-11;
+
+/// Moves the points of an approximate `ray` of pixel `px` (at [`REFINE_RANGES_M`], across the
+/// ray) until the forward model `project` puts them on `px`, and returns the ray through them —
+/// through the old origin when `move_origin` is false (models whose rays all pass through `C`).
+/// Used where an analytic inverse takes `|O| = 1` and the model keeps `O` as given.
+pub(crate) fn refine_ray(
+    project: impl Fn(&Vector3<f64>) -> Result<Projection>,
+    px: &Point2<f64>,
+    ray: Ray,
+    move_origin: bool,
+) -> Result<Ray> {
+    let d = ray.direction;
+    let e1 = d.cross(&if d.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+    let e2 = d.cross(&e1);
+    let mut refined = [Vector3::zeros(); 2];
+    for (slot, &t) in refined.iter_mut().zip(&REFINE_RANGES_M) {
+        let mut p = ray.at(t);
+        for _ in 0..REFINE_STEPS {
+            let pr = project(&p)?;
+            let r = px - pr.pixel;
+            if r.norm() < REFINE_TOLERANCE_PX {
+                break;
+            }
+            let j = pr.d_pixel_d_point;
+            let m = nalgebra::Matrix2::from_columns(&[j * e1, j * e2]);
+            let step = m.lu().solve(&r).ok_or(CameraError::OutsideDomain { x: px.x, y: px.y })?;
+            p += step.x * e1 + step.y * e2;
+        }
+        *slot = p;
+    }
+    let origin =
+        if move_origin { refined[0] - (refined[1] - refined[0]).normalize() * REFINE_RANGES_M[0] } else { ray.origin };
+    let far = refined[1] - origin;
+    let n = far.norm();
+    if !(n.is_finite() && n > 0.0) {
+        return Err(CameraError::OutsideDomain { x: px.x, y: px.y });
+    }
+    Ok(Ray { origin, direction: far / n })
+}
+
 /// An image size in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ImageSize {

@@ -15,7 +15,8 @@ use dataset::manifest::{Eye, Instrument};
 use nalgebra::{Point2, Vector3};
 use proptest::prelude::*;
 
-const MISSION: &str = "/work/shared/data/mission";
+/// `<workspace root>/../shared/data/mission` (CI clones the repository beside `shared/`).
+const MISSION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/mission");
 const MSL: &str = "NRB_701384494RAD_F0933408NCAM00200M1";
 const M2020: &str = "NLF_0670_0726421423_362ECM_N0320604NCAM08111_01_095J01";
 
@@ -133,8 +134,10 @@ fn m2020_json_cahvore_and_its_image() {
     let CameraModel::Cahvore(m) = &p.model_rover else { panic!("{:?}", p.model_rover) };
     assert_eq!(m.kind, CahvoreType::Fisheye);
     assert_eq!(m.c, Vector3::new(0.950849, 0.349753, -1.89429));
-    // Scale 1 at (1, 1): H and V as listed (A normalised from its six printed digits).
+    // Scale 1 at (1, 1): A, H and V as listed (A kept as printed, as JPL's cmod uses it).
     assert_eq!((m.h, m.v), (Vector3::new(2041.2, 3032.24, 1457.62), Vector3::new(-71.0941, 9.0217, 3538.0)));
+    assert_eq!(m.a, Vector3::new(0.824195, 0.0290508, 0.565575));
+    assert_eq!(p.model_grid.map(|g| g.grid), Some(dataset::import::ModelGrid::Same));
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let cv: Vec<f64> = json["camera_vector"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     let cv = Vector3::new(cv[0], cv[1], cv[2]).normalize();
@@ -229,6 +232,243 @@ fn m2020_full_frame_subframe_and_downsampled() {
             let x = full.unproject(&sensor).unwrap().at(5.0);
             let got = p.model_rover.project(&x).unwrap();
             assert!((got - Point2::new(i, j)).norm() < 1e-6, "{name}: pixel ({i}, {j}) → {got}");
+        }
+    }
+}
+
+/// JPL's cmod_cahvore_3d_to_2d (Gennery 2006), written out with `A` and `O` as given: Newton on
+/// the incidence angle from `atan(λ/ζ)`, then `p'' = (λ/χ)·O + (1 + μ)·λ⃗`, `x = p''·H / p''·A`.
+fn jpl_cahvore(m: &camera::Cahvore, p: &Vector3<f64>) -> Point2<f64> {
+    let (o, r, e, l) = (m.o, m.r, m.e, m.kind.linearity());
+    let pc = p - m.c;
+    let zetap = pc.dot(&o);
+    let lambdap3 = pc - zetap * o;
+    let lambdap = lambdap3.norm();
+    let chip = lambdap / zetap;
+    let pp = if chip < 1e-8 {
+        pc
+    } else {
+        let mut theta = chip.atan();
+        for _ in 0..100 {
+            let (st, ct) = theta.sin_cos();
+            let (t2, t3, t4) = (theta * theta, theta * theta * theta, theta * theta * theta * theta);
+            let poly = e[0] + e[1] * t2 + e[2] * t4;
+            let upsilon =
+                zetap * ct + lambdap * st - (1.0 - ct) * poly - (theta - st) * (2.0 * e[1] * theta + 4.0 * e[2] * t3);
+            let dtheta = (zetap * st - lambdap * ct - (theta - st) * poly) / upsilon;
+            theta -= dtheta;
+            if dtheta.abs() < 1e-15 {
+                break;
+            }
+        }
+        let chi = if l < -1e-15 {
+            (l * theta).sin() / l
+        } else if l > 1e-15 {
+            (l * theta).tan() / l
+        } else {
+            theta
+        };
+        let (chi2, chi4) = (chi * chi, chi * chi * chi * chi);
+        let mu = r[0] + r[1] * chi2 + r[2] * chi4;
+        (lambdap / chi) * o + (1.0 + mu) * lambdap3
+    };
+    Point2::new(pp.dot(&m.h) / pp.dot(&m.a), pp.dot(&m.v) / pp.dot(&m.a))
+}
+
+/// JPL's cmod_cahvor_3d_to_2d (Gennery 2001) with `A` and `O` as given.
+fn jpl_cahvor(c: &[Vector3<f64>; 6], p: &Vector3<f64>) -> Point2<f64> {
+    let [cc, a, h, v, o, r] = c;
+    let pc = p - cc;
+    let omega = pc.dot(o);
+    let lambda = pc - omega * o;
+    let tau = lambda.dot(&lambda) / (omega * omega);
+    let mu = r[0] + r[1] * tau + r[2] * tau * tau;
+    let pp = pc + mu * lambda;
+    Point2::new(pp.dot(h) / pp.dot(a), pp.dot(v) / pp.dot(a))
+}
+
+/// Numbers of `(x,y,z)` text.
+fn triple(text: &str) -> Vector3<f64> {
+    let v: Vec<f64> =
+        text.trim().trim_matches(|c| c == '(' || c == ')').split(',').map(|x| x.trim().parse().unwrap()).collect();
+    Vector3::new(v[0], v[1], v[2])
+}
+
+/// Points over a `w × h` image through `model`, 1, 5 and 50 m along the rays.
+fn field_points(model: &CameraModel, w: f64, h: f64) -> Vec<Vector3<f64>> {
+    let mut pts = Vec::new();
+    for i in 0..=8 {
+        for j in 0..=8 {
+            let px = Point2::new(i as f64 / 8.0 * (w - 1.0), j as f64 / 8.0 * (h - 1.0));
+            let ray = model.unproject(&px).unwrap();
+            pts.extend([1.0, 5.0, 50.0].map(|t| ray.at(t)));
+        }
+    }
+    pts
+}
+
+/// Every imported real model projects as JPL's arithmetic (written out above, on the components
+/// read here from the label and the JSON text) to 1e-3 px — with A as printed. Normalising A, as
+/// the importer did, is off by up to 0.011 px and fails.
+#[test]
+fn real_models_project_as_jpl_cmod_does() {
+    let Some(d) = data() else { return };
+    // MSL: MODEL_COMPONENT_1..6 of the label, in ROVER_NAV_FRAME as the product's model.
+    let text = label_text(&d);
+    let comp = |k: usize| -> Vector3<f64> {
+        let key = format!("MODEL_COMPONENT_{k} ");
+        let line = text.lines().find(|l| l.trim_start().starts_with(&key)).unwrap();
+        triple(line.split('=').nth(1).unwrap())
+    };
+    let label = [comp(1), comp(2), comp(3), comp(4), comp(5), comp(6)];
+    let msl = read_pds3(&d.join(format!("{MSL}.LBL"))).unwrap();
+    let CameraModel::Cahvor(mc) = msl.model_rover else { panic!() };
+    let mut worst = (0.0f64, 0.0f64);
+    for p in field_points(&msl.model_rover, 1024.0, 1024.0) {
+        let want = jpl_cahvor(&label, &p);
+        worst.0 = worst.0.max((msl.model_rover.project(&p).unwrap() - want).norm());
+        let normalised = camera::Cahvor { a: mc.a.normalize(), ..mc };
+        worst.1 = worst.1.max((normalised.project(&p).unwrap() - want).norm());
+    }
+    eprintln!("MSL Navcam CAHVOR vs JPL arithmetic: {:.2e} px (A normalised: {:.2e} px)", worst.0, worst.1);
+    assert!(worst.0 < 1e-3 && worst.1 > 5e-3, "{worst:?}");
+    // M2020: the component list of the JSON, over the whole 5120 × 3840 sensor.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join(format!("{M2020}-metadata.json"))).unwrap()).unwrap();
+    let parts: Vec<&str> = json["camera_model_component_list"].as_str().unwrap().split(';').collect();
+    let m = read_m2020_json(&d.join(format!("{M2020}-metadata.json"))).unwrap();
+    let CameraModel::Cahvore(ours) = m.model_rover else { panic!() };
+    let listed = camera::Cahvore {
+        c: triple(parts[0]),
+        a: triple(parts[1]),
+        h: triple(parts[2]),
+        v: triple(parts[3]),
+        o: triple(parts[4]),
+        r: triple(parts[5]),
+        e: triple(parts[6]),
+        kind: CahvoreType::Fisheye,
+    };
+    assert_eq!(parts[7].trim(), "2");
+    let mut worst = (0.0f64, 0.0f64);
+    for p in field_points(&m.model_rover, 5120.0, 3840.0) {
+        let want = jpl_cahvore(&listed, &p);
+        worst.0 = worst.0.max((m.model_rover.project(&p).unwrap() - want).norm());
+        let normalised = camera::Cahvore { a: ours.a.normalize(), ..ours };
+        worst.1 = worst.1.max((normalised.project(&p).unwrap() - want).norm());
+    }
+    eprintln!("M2020 Navcam CAHVORE vs JPL arithmetic: {:.2e} px (A normalised: {:.2e} px)", worst.0, worst.1);
+    assert!(worst.0 < 1e-3 && worst.1 > 5e-3, "{worst:?}");
+}
+
+/// The real sol-670 model's component list with `H`, `V` carried to a subframe starting at sensor
+/// pixel `first`, downsampled by `s` (what the service would list if it gave the model in the
+/// delivered grid), printed at full precision.
+fn delivered_list(full: &CameraModel, list: &str, first: [f64; 2], s: f64) -> String {
+    let CameraModel::Cahvore(m) = dataset::import::subframe_model(full, first, s).unwrap() else { panic!() };
+    let mut parts: Vec<String> = list.split(';').map(str::to_owned).collect();
+    parts[2] = format!("({},{},{})", m.h.x, m.h.y, m.h.z);
+    parts[3] = format!("({},{},{})", m.v.x, m.v.y, m.v.z);
+    parts.join(";")
+}
+
+/// Metadata for a `size` PNG with `list` as the model.
+fn constructed_with_list(
+    name: &str,
+    list: &str,
+    instrument: &str,
+    rect: [f64; 4],
+    s: f64,
+    size: (usize, usize),
+) -> PathBuf {
+    let path = constructed_m2020(name, rect, s, size, None);
+    let mut j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    j["camera_model_component_list"] = serde_json::Value::String(list.to_owned());
+    j["instrument"] = serde_json::Value::String(instrument.to_owned());
+    std::fs::write(&path, j.to_string()).unwrap();
+    path
+}
+
+/// The product: scale_factor 2, subframe_rect [2545, 1, 2576, 1936] (the right half of the
+/// sensor, 1288 × 968). Its model given in either grid — the real full-resolution model, or that
+/// model carried to the image (scales ≈ 1479 px, principal point ≈ (25, 971)) — imports to a model
+/// that puts every point where JPL's arithmetic on the full model, carried by
+/// `p' = (p − (first − 1) − (s − 1)/2)/s`, puts it, to 1e-3 px. Carrying the delivered model
+/// again (the previous importer) is off by over a thousand pixels. Numbers that fit neither grid,
+/// or both, and cameras of unknown figures are errors.
+#[test]
+fn m2020_model_in_the_sensor_or_the_delivered_grid() {
+    use dataset::import::ModelGrid;
+    let Some(d) = data() else { return };
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join(format!("{M2020}-metadata.json"))).unwrap()).unwrap();
+    let list = json["camera_model_component_list"].as_str().unwrap().to_owned();
+    let full = dataset::import::parse_component_list("CAHVORE", &list, "t").unwrap();
+    let CameraModel::Cahvore(full_m) = full else { panic!() };
+    let (rect, s) = ([2545.0, 1.0, 2576.0, 1936.0], 2.0);
+    let first = [rect[0], rect[1]];
+    let delivered = delivered_list(&full, &list, first, s);
+    let info = dataset::import::parse_component_list("CAHVORE", &delivered, "t").unwrap().cahv_info().unwrap();
+    eprintln!(
+        "delivered-grid model: scales {:.1}, {:.1} px, principal point ({:.1}, {:.1})",
+        info.hs, info.vs, info.hc, info.vc
+    );
+    // Points over the right half of the sensor, from the full model.
+    let mut pts = Vec::new();
+    for i in 0..=6 {
+        for j in 0..=6 {
+            let px = Point2::new(2544.0 + i as f64 / 6.0 * 2575.0, j as f64 / 6.0 * 1935.0);
+            let ray = full.unproject(&px).unwrap();
+            pts.extend([1.5, 20.0].map(|t| ray.at(t)));
+        }
+    }
+    let truth = |p: &Vector3<f64>| {
+        let q = jpl_cahvore(&full_m, p);
+        Point2::new((q.x - (first[0] - 1.0) - (s - 1.0) / 2.0) / s, (q.y - (first[1] - 1.0) - (s - 1.0) / 2.0) / s)
+    };
+    for (name, l, grid) in
+        [("m20-right-sensor", &list, ModelGrid::Sensor), ("m20-right-delivered", &delivered, ModelGrid::Delivered)]
+    {
+        let path = constructed_with_list(name, l, "NAVCAM_LEFT", rect, s, (1288, 968));
+        let p = read_m2020_json(&path).unwrap();
+        let g = p.model_grid.unwrap();
+        assert_eq!(g.grid, grid, "{name}: {}", g.describe());
+        eprintln!("{name}: {}", g.describe());
+        assert!(p.notes.is_empty(), "{name}: {:?}", p.notes);
+        let mut worst = 0.0f64;
+        let mut worst_again = 0.0f64;
+        for x in &pts {
+            worst = worst.max((p.model_rover.project(x).unwrap() - truth(x)).norm());
+            if grid == ModelGrid::Delivered {
+                // The previous importer carried every model by the rectangle and the scale.
+                let again = dataset::import::subframe_model(&p.model_rover, first, s).unwrap();
+                worst_again = worst_again.max((again.project(x).unwrap() - truth(x)).norm());
+            }
+        }
+        eprintln!("{name}: {worst:.2e} px from JPL's arithmetic (carried again: {worst_again:.0} px)");
+        assert!(worst < 1e-3, "{name}: {worst}");
+        if grid == ModelGrid::Delivered {
+            assert!(worst_again > 1000.0, "{worst_again}");
+        }
+    }
+    // Numbers that fit neither: a model downsampled 4× in a product that says 2×; the delivered
+    // model in a product that says it starts at the sensor's origin; a camera of unknown figures.
+    // And both: a scale-1 subframe 32 px from the origin, whose two readings differ by 32 px.
+    let quarter = delivered_list(&full, &list, first, 4.0);
+    let shifted = delivered_list(&full, &list, [33.0, 1.0], 1.0);
+    for (name, l, instrument, rect, s, size, what) in [
+        ("m20-neither-scale", &quarter, "NAVCAM_LEFT", rect, 2.0, (1288, 968), "neither"),
+        ("m20-neither-origin", &delivered, "NAVCAM_LEFT", [1.0, 1.0, 2576.0, 1936.0], 2.0, (1288, 968), "neither"),
+        ("m20-unknown-camera", &delivered, "SHERLOC_WATSON", rect, 2.0, (1288, 968), "not a camera"),
+        ("m20-both", &shifted, "NAVCAM_LEFT", [33.0, 1.0, 1288.0, 968.0], 1.0, (1288, 968), "both"),
+    ] {
+        let path = constructed_with_list(name, l, instrument, rect, s, size);
+        match read_m2020_json(&path) {
+            Err(e @ ImportError::ModelGridUnknown { .. }) => {
+                let msg = e.to_string();
+                eprintln!("{name}: {msg}");
+                assert!(msg.contains(what) && msg.contains("camera_model_component_list"), "{name}: {msg}");
+            }
+            other => panic!("{name}: {other:?}"),
         }
     }
 }
@@ -979,6 +1219,7 @@ fn bare_product(id: &str, mission: &str, instrument: Instrument, eye: Eye, tdb_s
         mast_az_el_deg: None,
         raster: dataset::import::Raster { width: 1, height: 1, bits: 8, float: false, data: vec![0.0] },
         notes: Vec::new(),
+        model_grid: None,
     }
 }
 

@@ -96,6 +96,37 @@ pub fn pinhole() -> CameraModel {
     .into()
 }
 
+/// `model` with its axis `A` scaled by `factor` and nothing else changed: JPL's models carry `A`
+/// as printed (|A| − 1 up to ~1e-5), and every operation must use it as given.
+pub fn with_axis_scaled(model: CameraModel, factor: f64) -> CameraModel {
+    with_axes_scaled(model, factor, 1.0)
+}
+
+/// `model` with `A` scaled by `fa` and `O` by `fo` (JPL keeps both as printed).
+pub fn with_axes_scaled(model: CameraModel, fa: f64, fo: f64) -> CameraModel {
+    let mut m = model;
+    match &mut m {
+        CameraModel::Cahv(c) => c.a *= fa,
+        CameraModel::Cahvor(c) => {
+            c.a *= fa;
+            c.o *= fo;
+        }
+        CameraModel::Cahvore(c) => {
+            c.a *= fa;
+            c.o *= fo;
+        }
+        CameraModel::Pinhole(_) => {}
+    }
+    m.validate().unwrap();
+    m
+}
+
+/// The strong fisheye without pupil motion (E = 0).
+pub fn fixed_pupil_fisheye() -> CameraModel {
+    let CameraModel::Cahvore(m) = strong_fisheye() else { unreachable!() };
+    Cahvore { e: Vector3::zeros(), ..m }.into()
+}
+
 /// Every model under test.
 pub fn cases() -> Vec<Case> {
     let mer = ImageSize::new(1024, 1024);
@@ -109,5 +140,19 @@ pub fn cases() -> Vec<Case> {
         Case { name: "general cahvore L<0", model: general_cahvore(CahvoreType::General { p: -0.25 }), size: mer },
         Case { name: "perspective cahvore", model: general_cahvore(CahvoreType::Perspective), size: mer },
         Case { name: "pinhole brown", model: pinhole(), size: ImageSize::new(640, 480) },
+        // |A| ≠ 1, a hundred times what labels' rounding gives, so that any |A| = 1 left in a
+        // formula shows (a pixel moves by x·(|A| − 1) ≈ 0.5 px).
+        Case {
+            name: "strong cahvor |A|,|O|≠1",
+            model: with_axes_scaled(strong_cahvor(), 1.0 + 5e-4, 1.0 - 3e-4),
+            size: mer,
+        },
+        // With O not of unit length and a moving pupil the rays of JPL's formulas bend (see
+        // axis_as_given.rs); the real models' E is ~1e-8 m. Here E = 0: the rays are straight.
+        Case {
+            name: "fisheye cahvore |A|,|O|≠1",
+            model: with_axes_scaled(fixed_pupil_fisheye(), 1.0 - 5e-4, 1.0 + 3e-4),
+            size: mer,
+        },
     ]
 }

@@ -3,6 +3,7 @@
 // Helpers outside `#[test]` functions are test code too (clippy.toml allows these in tests).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::print_stdout)]
 
+mod axis_as_given;
 mod bad_inputs;
 mod common;
 mod image_io;

@@ -53,6 +53,16 @@ pub enum ImportError {
         /// Why.
         source: Box<camera::CameraError>,
     },
+    /// A Mars 2020 model whose own numbers (scales, principal point) fit neither the
+    /// full-resolution sensor grid nor the delivered image's grid, or fit both (see
+    /// [`crate::import::ModelGrid`]): reported, not guessed.
+    #[error("{file}: camera_model_component_list: {reason}")]
+    ModelGridUnknown {
+        /// The JSON file.
+        file: String,
+        /// The numbers and what they fit.
+        reason: String,
+    },
     /// The dataset could not be written or does not validate.
     #[error(transparent)]
     Dataset(Box<crate::DatasetError>),

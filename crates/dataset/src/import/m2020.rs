@@ -6,7 +6,7 @@ use camera::{Cahv, Cahvor, Cahvore, CameraModel, GrayImage, ImageSize};
 use nalgebra::Vector3;
 use serde_json::Value as Json;
 
-use crate::import::pds3::{cahvore_type, unit, utc_to_tdb};
+use crate::import::pds3::{axis, cahvore_type, utc_to_tdb};
 use crate::import::{ImportError, Product, Raster, classify_instrument};
 
 /// A full-resolution model carried to a subframed, downsampled image: `first` = the 1-based
@@ -28,6 +28,186 @@ pub fn subframe_model(model: &CameraModel, first: [f64; 2], s: f64) -> Option<Ca
         _ => return None,
     }
     Some(m)
+}
+
+/// Which pixel grid a raw-image service model is in, decided from the model's own numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelGrid {
+    /// Full-resolution sensor pixels: carried to the image by `subframe_rect` and `scale_factor`.
+    Sensor,
+    /// The delivered image's pixels already: taken as given.
+    Delivered,
+    /// A full frame at scale 1 (first pixel (1, 1), `scale_factor` 1): the two grids coincide.
+    Same,
+}
+
+/// The evidence for a [`ModelGrid`]: the model's numbers and what they were held against.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct GridDecision {
+    /// The grid the model is in.
+    pub grid: ModelGrid,
+    /// The model's scales `|A × H|`, `|A × V|` as given, pixels.
+    pub scale_px: [f64; 2],
+    /// The model's principal point `A·H`, `A·V` as given, pixels.
+    pub principal_point_px: [f64; 2],
+    /// The sensor (full-resolution) size of the camera, pixels, when it is a known camera.
+    pub sensor_px: Option<[f64; 2]>,
+    /// The camera's known full-resolution focal length, pixels, when it is a known camera.
+    pub full_focal_px: Option<f64>,
+    /// The principal point in sensor pixels under `grid`.
+    pub principal_point_sensor_px: [f64; 2],
+    /// The scales in full-resolution pixels under `grid`.
+    pub scale_sensor_px: [f64; 2],
+}
+
+impl GridDecision {
+    /// One line for `camera info`.
+    pub fn describe(&self) -> String {
+        let what = match self.grid {
+            ModelGrid::Sensor => "full-resolution sensor grid (carried by subframe_rect and scale_factor)",
+            ModelGrid::Delivered => "the delivered image's grid (taken as given)",
+            ModelGrid::Same => "full frame at scale 1 (sensor and delivered grids coincide)",
+        };
+        let [hs, vs] = self.scale_px;
+        let [hc, vc] = self.principal_point_px;
+        let [sx, sy] = self.principal_point_sensor_px;
+        let against = match (self.full_focal_px, self.sensor_px) {
+            (Some(f), Some([w, h])) => format!(
+                "; against the camera's full-resolution focal length {f:.0} px and sensor centre ({:.1}, {:.1})",
+                (w - 1.0) / 2.0,
+                (h - 1.0) / 2.0
+            ),
+            _ => "; not a camera with known sensor figures".to_owned(),
+        };
+        format!(
+            "model in {what}: scales {hs:.1}, {vs:.1} px, principal point ({hc:.1}, {vc:.1}) px = sensor ({sx:.1}, {sy:.1}){against}"
+        )
+    }
+}
+
+/// A Mars 2020 camera's full-resolution figures: sensor size (pixels) and focal length (pixels).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SensorFigures {
+    width_px: f64,
+    height_px: f64,
+    focal_px: f64,
+}
+
+/// The engineering cameras' CMV-20000 sensor, 5120 × 3840 pixels of 6.4 µm, behind the Navcams'
+/// 19.1 mm and the Hazcams' 14.0 mm lenses (Maki et al. 2020, Space Sci. Rev. 216:137): 2984 px and
+/// 2188 px. The sol-670 Navcam model's `|A × H|` is 2958.5 px, 0.9 % from the nominal figure.
+fn sensor_figures(instrument: &str) -> Option<SensorFigures> {
+    let u = instrument.to_ascii_uppercase();
+    let focal_mm = if u.starts_with("NAVCAM") {
+        19.1
+    } else if u.starts_with("FRONT_HAZCAM") || u.starts_with("REAR_HAZCAM") {
+        14.0
+    } else {
+        return None;
+    };
+    Some(SensorFigures { width_px: 5120.0, height_px: 3840.0, focal_px: focal_mm / 0.0064 })
+}
+
+/// How far a model's full-resolution scale may be from the camera's focal length, relative: the
+/// two readings differ by the scale factor (≥ 2), calibrations by ~1 %.
+const FOCAL_TOLERANCE: f64 = 0.1;
+/// How far a model's principal point may be from the sensor's centre, as a fraction of the
+/// sensor's width and height (the real model: 0.7 % and 0.6 %; tiles lie 25 % apart).
+const CENTRE_TOLERANCE: f64 = 0.1;
+
+/// Decides from the model's own numbers whether a raw-image service model is in the sensor grid
+/// or already in the delivered image's (subframe starting at 1-based sensor pixel `first`,
+/// downsampled by `s`): under each reading, the scales in full-resolution pixels must be the
+/// camera's focal length and the principal point in sensor pixels near the sensor's centre.
+pub fn decide_model_grid(
+    model: &CameraModel,
+    instrument: &str,
+    first: [f64; 2],
+    s: f64,
+    file: &str,
+) -> Result<GridDecision, ImportError> {
+    let info = model.cahv_info().map_err(|source| ImportError::Camera {
+        file: file.to_owned(),
+        keyword: "camera_model_component_list".into(),
+        source: Box::new(source),
+    })?;
+    let k = [first[0] - 1.0 + (s - 1.0) / 2.0, first[1] - 1.0 + (s - 1.0) / 2.0];
+    let same = s == 1.0 && k == [0.0, 0.0];
+    let scale = [info.hs, info.vs];
+    let pp = [info.hc, info.vc];
+    let sensor = sensor_figures(instrument);
+    let reading = |grid: ModelGrid| -> ([f64; 2], [f64; 2]) {
+        match grid {
+            ModelGrid::Delivered => ([s * pp[0] + k[0], s * pp[1] + k[1]], [s * scale[0], s * scale[1]]),
+            _ => (pp, scale),
+        }
+    };
+    let decision = |grid: ModelGrid| {
+        let (pps, fs) = reading(grid);
+        GridDecision {
+            grid,
+            scale_px: scale,
+            principal_point_px: pp,
+            sensor_px: sensor.map(|f| [f.width_px, f.height_px]),
+            full_focal_px: sensor.map(|f| f.focal_px),
+            principal_point_sensor_px: pps,
+            scale_sensor_px: fs,
+        }
+    };
+    let Some(fig) = sensor else {
+        if same {
+            return Ok(decision(ModelGrid::Same));
+        }
+        return Err(ImportError::ModelGridUnknown {
+            file: file.to_owned(),
+            reason: format!(
+                "{instrument:?} is not a camera whose sensor size and focal length are known, so whether the model \
+                 is in sensor or delivered pixels cannot be decided for subframe_rect starting at ({}, {}) with \
+                 scale_factor {s}",
+                first[0], first[1]
+            ),
+        });
+    };
+    let centre = [(fig.width_px - 1.0) / 2.0, (fig.height_px - 1.0) / 2.0];
+    let fits = |grid: ModelGrid| {
+        let (pps, fs) = reading(grid);
+        (pps[0] - centre[0]).abs() <= CENTRE_TOLERANCE * fig.width_px
+            && (pps[1] - centre[1]).abs() <= CENTRE_TOLERANCE * fig.height_px
+            && fs.iter().all(|f| (f / fig.focal_px - 1.0).abs() <= FOCAL_TOLERANCE)
+    };
+    let numbers = || {
+        format!(
+            "scales {:.1}, {:.1} px and principal point ({:.1}, {:.1}) px, against {instrument}'s full-resolution focal \
+             length {:.0} px and sensor centre ({:.1}, {:.1}), subframe_rect starting at ({}, {}), scale_factor {s}",
+            scale[0], scale[1], pp[0], pp[1], fig.focal_px, centre[0], centre[1], first[0], first[1]
+        )
+    };
+    if same {
+        return if fits(ModelGrid::Same) {
+            Ok(decision(ModelGrid::Same))
+        } else {
+            Err(ImportError::ModelGridUnknown {
+                file: file.to_owned(),
+                reason: format!("the model fits neither the sensor nor the delivered grid: {}", numbers()),
+            })
+        };
+    }
+    match (fits(ModelGrid::Sensor), fits(ModelGrid::Delivered)) {
+        (true, false) => Ok(decision(ModelGrid::Sensor)),
+        (false, true) => Ok(decision(ModelGrid::Delivered)),
+        (true, true) => Err(ImportError::ModelGridUnknown {
+            file: file.to_owned(),
+            reason: format!(
+                "the model fits both the sensor and the delivered grid (the subframe is too close to the sensor's origin to tell): {}",
+                numbers()
+            ),
+        }),
+        (false, false) => Err(ImportError::ModelGridUnknown {
+            file: file.to_owned(),
+            reason: format!("the model fits neither the sensor nor the delivered grid: {}", numbers()),
+        }),
+    }
 }
 
 /// How far `camera_vector` (the service's pointing of the image) may be from the ray through the
@@ -77,7 +257,8 @@ pub fn parse_component_list(kind: &str, list: &str, file: &str) -> Result<Camera
     let vec3 = |k: usize| -> Result<Vector3<f64>, ImportError> {
         let p = parts.get(k).ok_or_else(|| ImportError::bad(file, KEY, format!("component {} is missing", k + 1)))?;
         match numbers_in(p).as_deref() {
-            Some([x, y, z]) if k == 1 || k == 4 => unit(Vector3::new(*x, *y, *z), file, KEY),
+            Some([x, y, z]) if k == 1 => axis(Vector3::new(*x, *y, *z), file, KEY),
+            Some([x, y, z]) if k == 4 => axis(Vector3::new(*x, *y, *z), file, KEY),
             Some([x, y, z]) => Ok(Vector3::new(*x, *y, *z)),
             _ => Err(ImportError::bad(file, KEY, format!("component {} {p:?} is not three numbers", k + 1))),
         }
@@ -139,9 +320,10 @@ fn image_path(j: &Json, path: &Path) -> Option<PathBuf> {
     ["png", "PNG"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file())
 }
 
-/// Reads a Mars 2020 raw-image metadata JSON and its image into a [`Product`]: the model is
-/// carried from full-resolution sensor pixels to the image's (see [`subframe_model`]) and the
-/// image's size is checked against `subframe_rect` / `scale_factor`. The service gives the
+/// Reads a Mars 2020 raw-image metadata JSON and its image into a [`Product`]: the image's size is
+/// checked against `subframe_rect` / `scale_factor`; the model's own numbers decide whether it is
+/// in full-resolution sensor pixels, and then carried to the image's (see [`subframe_model`]), or
+/// already in the image's ([`decide_model_grid`]); numbers that fit neither are an error. The service gives the
 /// model in the rover frame and no rover attitude, so the product has no telemetry pose.
 pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
     let file = path.display().to_string();
@@ -209,14 +391,20 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
         keyword: "link".into(),
         source: Box::new(source),
     })?;
-    let model_rover = subframe_model(&full, [x0, y0], s)
-        .ok_or_else(|| ImportError::bad(&file, "camera_model_type", "not a CAHV-family model"))?;
+    let instrument_id = str_field("instrument")?;
+    let grid = decide_model_grid(&full, &instrument_id, [x0, y0], s, &file)?;
+    let model_rover = match grid.grid {
+        ModelGrid::Sensor | ModelGrid::Same => subframe_model(&full, [x0, y0], s)
+            .ok_or_else(|| ImportError::bad(&file, "camera_model_type", "not a CAHV-family model"))?,
+        ModelGrid::Delivered => full,
+    };
     let mut notes = Vec::new();
     if let Some(off) = camera_vector_offset_deg(&j, &model_rover, ImageSize::new(iw, ih))
         && off > CAMERA_VECTOR_TOLERANCE_DEG
     {
         notes.push(format!(
-            "camera_vector is {off:.2}° from the ray through the image centre of the model carried by subframe_rect and scale_factor"
+            "camera_vector is {off:.2}° from the ray through the image centre of the model ({:?} grid)",
+            grid.grid
         ));
     }
     let raster = if header.bit_depth > 8 {
@@ -230,7 +418,6 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
     } else {
         Raster::from_gray_8bit(&gray)
     };
-    let instrument_id = str_field("instrument")?;
     let (instrument, eye) = classify_instrument(&instrument_id, None);
     let start_utc = str_field("date_taken_utc")?;
     let tdb_s = utc_to_tdb(&start_utc).map_err(|m| ImportError::bad(&file, "date_taken_utc", m))?;
@@ -265,6 +452,7 @@ pub fn read_m2020_json(path: &Path) -> Result<Product, ImportError> {
         mast_az_el_deg: mast,
         raster,
         notes,
+        model_grid: Some(grid),
     })
 }
 

@@ -19,8 +19,13 @@
 //!   `p' = (p − off − (s − 1)/2)/s` with `off = first − 1`: a binned pixel `i` averages sensor
 //!   pixels `off + s·i … off + s·i + s − 1`, centred at `off + s·i + (s − 1)/2`. For a
 //!   CAHV-family model that is `H' = (H − k_x·A)/s`, `V' = (V − k_y·A)/s` with
-//!   `k = off + (s − 1)/2`; `O`, `R`, `E` are unchanged. The metadata are taken as written:
-//!   nothing is inferred from the principal point.
+//!   `k = off + (s − 1)/2`; `O`, `R`, `E` are unchanged.
+//! - The raw-image service's model may already be in the delivered image's grid (its scales are
+//!   then the full-resolution focal length over `s`, its principal point the sensor centre carried
+//!   into the image). [`decide_model_grid`] tells the two from the model's own numbers against the
+//!   camera's known focal length and sensor centre; the carriage above is applied only to a model
+//!   in the sensor grid, and numbers that fit neither (or both) are an error.
+//! - `A` and `O` are kept as printed (JPL's cmod uses them unnormalised).
 
 mod error;
 mod m2020;
@@ -30,7 +35,7 @@ mod raster;
 mod write;
 
 pub use error::ImportError;
-pub use m2020::{parse_component_list, read_m2020_json, subframe_model};
+pub use m2020::{GridDecision, ModelGrid, decide_model_grid, parse_component_list, read_m2020_json, subframe_model};
 pub use pds3::{Pixels, read_pds3, read_pds3_with, read_vicar};
 pub use raster::Raster;
 pub use write::{ImportConfig, ImportReport, import_products, read_product, stereo_pairs};
@@ -80,6 +85,8 @@ pub struct Product {
     pub raster: Raster,
     /// What the importer inferred rather than read (e.g. a downsampling factor).
     pub notes: Vec<String>,
+    /// For a Mars 2020 JSON: which pixel grid the service's model was in, and why.
+    pub model_grid: Option<GridDecision>,
 }
 
 /// Instrument class and eye from an instrument id such as `NAV_RIGHT_B`, `NAVCAM_LEFT`,

@@ -366,7 +366,11 @@ pub(crate) fn read_model_group(label: &Block, file: &str) -> Result<ModelGroup, 
         .to_ascii_uppercase();
     let comp = |k: usize| {
         let v = vector3(group, &format!("MODEL_COMPONENT_{k}"), g, file)?;
-        if k == 2 || k == 5 { unit(v, file, &format!("{g}.MODEL_COMPONENT_{k}")) } else { Ok(v) }
+        match k {
+            2 => axis(v, file, &format!("{g}.MODEL_COMPONENT_{k}")),
+            5 => axis(v, file, &format!("{g}.MODEL_COMPONENT_{k}")),
+            _ => Ok(v),
+        }
     };
     let scalar = |k: usize| -> Result<f64, ImportError> {
         let kw = format!("{g}.MODEL_COMPONENT_{k}");
@@ -438,17 +442,20 @@ fn check_component_ids(group: &Block, g: &str, n: usize, file: &str) -> Result<(
     }
 }
 
-/// How far a model's unit vector (`A`, `O`) as printed may be from unit length; it is then
-/// normalised (labels print about six significant digits).
+/// How far a model's unit vector (`A`, `O`) as printed may be from unit length (labels print
+/// about six significant digits): both are then kept as given (see [`axis`]).
 const UNIT_VECTOR_TOLERANCE: f64 = 1e-3;
 
-/// `v` normalised, if it is within [`UNIT_VECTOR_TOLERANCE`] of unit length.
-pub(crate) fn unit(v: Vector3<f64>, file: &str, keyword: &str) -> Result<Vector3<f64>, ImportError> {
+/// `A` or `O` as given, if it is within [`UNIT_VECTOR_TOLERANCE`] of unit length: JPL's cmod uses
+/// them unnormalised (`x = (P − C)·H / (P − C)·A`, `ω = (P − C)·O`); normalising `A` moves pixels
+/// by up to `x·(|A| − 1)` (0.013 px on the MSL product), normalising `O` the M2020 fisheye's
+/// corners by 0.005 px.
+pub(crate) fn axis(v: Vector3<f64>, file: &str, keyword: &str) -> Result<Vector3<f64>, ImportError> {
     let n = v.norm();
-    if (n - 1.0).abs() > UNIT_VECTOR_TOLERANCE {
+    if !n.is_finite() || (n - 1.0).abs() > UNIT_VECTOR_TOLERANCE {
         return Err(ImportError::bad(file, keyword, format!("norm {n} is not 1 (a unit vector is needed)")));
     }
-    Ok(v / n)
+    Ok(v)
 }
 
 /// JPL's CAHVORE type number (1 perspective, 2 fisheye, 3 general with the linearity parameter).
@@ -789,6 +796,7 @@ fn assemble(label: &Block, file: &str, raster: Raster, stem: &str) -> Result<Pro
         mast_az_el_deg,
         raster,
         notes: Vec::new(),
+        model_grid: None,
     })
 }
 

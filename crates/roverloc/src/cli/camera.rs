@@ -107,6 +107,20 @@ pub struct CameraInfoReport {
     pub a: [f64; 3],
     /// What the importer inferred rather than read.
     pub notes: Vec<String>,
+    /// Mars 2020 JSON: which pixel grid the service's model was in (`sensor`, `delivered`,
+    /// `same`) and the numbers that decided it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model_grid: Option<ModelGridReport>,
+}
+
+/// Which pixel grid a Mars 2020 model was in (see `dataset::import::decide_model_grid`).
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelGridReport {
+    /// The decision and its evidence.
+    #[serde(flatten)]
+    pub decision: dataset::import::GridDecision,
+    /// The same in words.
+    pub summary: String,
 }
 
 /// JPL's CAHVORE type.
@@ -173,6 +187,11 @@ pub fn info(cam: &LoadedCamera) -> Result<CameraInfoReport> {
         c_m: [c.x, c.y, c.z],
         a: [a.x, a.y, a.z],
         notes: cam.product.as_ref().map(|p| p.notes.clone()).unwrap_or_default(),
+        model_grid: cam
+            .product
+            .as_ref()
+            .and_then(|p| p.model_grid)
+            .map(|decision| ModelGridReport { decision, summary: decision.describe() }),
     })
 }
 
