@@ -60,10 +60,9 @@ fn camera_info_gives_the_labels_figures() {
     let Some(lbl) = real(&format!("{MSL}.LBL")) else { return };
     let text = std::fs::read_to_string(&lbl).unwrap();
     let j = json(&roverloc(&["camera", "info", lbl.to_str().unwrap()], ""));
-    // hc = A·H, vc = A·V, hs = |A×H|, vs = |A×V| from the label's components (A normalised).
+    // hc = A·H, vc = A·V, hs = |A×H|, vs = |A×V| from the label's components (A as printed, as
+    // JPL's cmod uses it).
     let a = label_vector(&text, "MODEL_COMPONENT_2");
-    let n = dot(a, a).sqrt();
-    let a = [a[0] / n, a[1] / n, a[2] / n];
     let (h, v) = (label_vector(&text, "MODEL_COMPONENT_3"), label_vector(&text, "MODEL_COMPONENT_4"));
     let want = [("hc", dot(a, h)), ("vc", dot(a, v)), ("hs", cross_norm(a, h)), ("vs", cross_norm(a, v))];
     for (k, w) in want {
@@ -89,6 +88,9 @@ fn camera_info_gives_the_labels_figures() {
     assert_eq!(j["cahvore_type"]["kind"], "fisheye");
     assert!(j["principal_point_px"][0].as_f64().unwrap() > 1288.0, "{j}");
     assert!(j["notes"].as_array().unwrap().is_empty());
+    // Scale 1 from (1, 1): the sensor and delivered grids coincide, and the numbers fit the Navcam.
+    assert_eq!(j["model_grid"]["grid"], "same", "{j}");
+    assert!(j["model_grid"]["summary"].as_str().unwrap().contains("2984 px"), "{j}");
 }
 
 /// `unproject` then `project` of the point 7 m along each ray over the whole image (every 32nd
