@@ -30,14 +30,14 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
-    let (attitude, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
+    let (attitude, onboard_station_errors, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
         Ok(onboard) => {
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
-            (onboard.attitude, onboard.solution.warnings)
+            (onboard.attitude, onboard.station_errors, onboard.solution.warnings)
         }
-        Err(e) => (None, vec![format!("no onboard solution: {e}")]),
+        Err(e) => (None, Vec::new(), vec![format!("no onboard solution: {e}")]),
     };
     timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
 
@@ -68,6 +68,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         traverse_length_m,
         localization,
         attitude,
+        onboard_station_errors,
         onboard_warnings,
         timings_s: timings,
         dataset: DatasetSummary {

@@ -65,6 +65,9 @@ pub struct Report {
     /// The onboard solution's S-frame attitude against truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub attitude: Option<crate::stages::onboard::AttitudeScore>,
+    /// The onboard stations' errors by component (north, east, down) and their predicted σ.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub onboard_station_errors: Vec<crate::stages::onboard::StationErrorNed>,
     /// Fallbacks the onboard estimator took (a site without a sun sighting, encoder gaps…).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub onboard_warnings: Vec<String>,

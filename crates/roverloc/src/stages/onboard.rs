@@ -48,6 +48,20 @@ pub struct AttitudeScore {
     pub per_site: Vec<AttitudeFixScore>,
 }
 
+/// One station's onboard error by component (estimate minus truth, S frame), beside the
+/// `localization.onboard` station of the same site.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationErrorNed {
+    /// Site id.
+    pub site: u32,
+    /// Error north, east, down, metres.
+    pub error_ned_m: [f64; 3],
+    /// Predicted 1-σ north, east, down, metres.
+    pub sigma_ned_m: [f64; 3],
+    /// Horizontal error less the error of the start (site 0), metres: the part the odometry made.
+    pub horizontal_error_from_start_m: f64,
+}
+
 /// What the stage gives the pipeline.
 #[derive(Debug, Clone)]
 pub struct OnboardStage {
@@ -57,6 +71,8 @@ pub struct OnboardStage {
     pub localization: Option<LocalizationScore>,
     /// Its attitude scored against truth, when there is truth.
     pub attitude: Option<AttitudeScore>,
+    /// Its station errors by component, when there is truth.
+    pub station_errors: Vec<StationErrorNed>,
 }
 
 fn source_name(s: HeadingSource) -> &'static str {
@@ -145,7 +161,27 @@ pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_
         score(&estimates, &truths)
     });
     let attitude = truth.and_then(|t| score_attitude(&solution, t));
-    Ok(OnboardStage { solution, localization, attitude })
+    let mut station_errors = Vec::new();
+    if let Some(summary) = truth.and_then(|t| t.summary.as_ref()) {
+        let error = |id: u32| {
+            let est = solution.sites.get(&id)?;
+            let t = summary.sites.iter().find(|s| s.id == id)?;
+            Some((est, est.t_s_site.translation() - nalgebra::Vector3::from(t.t_s_site.position_m)))
+        };
+        let e0 = error(0).map_or(nalgebra::Vector3::zeros(), |(_, e)| e);
+        for id in solution.sites.keys() {
+            let Some((est, e)) = error(*id) else { continue };
+            let c = est.position_cov_s_m2;
+            let rel = e - e0;
+            station_errors.push(StationErrorNed {
+                site: *id,
+                error_ned_m: [e.x, e.y, e.z],
+                sigma_ned_m: [c[(0, 0)].max(0.0).sqrt(), c[(1, 1)].max(0.0).sqrt(), c[(2, 2)].max(0.0).sqrt()],
+                horizontal_error_from_start_m: rel.x.hypot(rel.y),
+            });
+        }
+    }
+    Ok(OnboardStage { solution, localization, attitude, station_errors })
 }
 
 #[cfg(test)]
