@@ -189,6 +189,12 @@ pub struct CrossSiteConfig {
     /// Seeds are used only where both singular values of the predicted local map A → B lie in
     /// `[1/s, s]` (comparable resolution).
     pub max_scale_ratio: f64,
+    /// Half-size of the correlation template across sites, pixels.
+    pub ncc_radius_px: usize,
+    /// Grid cells per axis of the seed selection.
+    pub seed_cells: usize,
+    /// Seeds per cell.
+    pub seeds_per_cell: usize,
 }
 
 impl Default for CrossSiteConfig {
@@ -201,7 +207,10 @@ impl Default for CrossSiteConfig {
             consistency_px: 3.0,
             min_consistent: 5,
             ransac_trials: 300,
-            max_scale_ratio: 1.8,
+            max_scale_ratio: 3.0,
+            ncc_radius_px: 7,
+            seed_cells: 6,
+            seeds_per_cell: 3,
         }
     }
 }
@@ -315,8 +324,6 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
     }
     let mut ties: Vec<(usize, usize, PointMatch, TieKind)> = Vec::new();
     let mut reports = Vec::new();
-    // Intra-stereo and inter-stereo first: cross-site prediction uses the intra-stereo points.
-    let mut stereo_points: Vec<Vec<(Point2<f64>, Vector3<f64>)>> = vec![Vec::new(); images.len()];
     let mut order: Vec<&ImagePair> = pairs.iter().collect();
     order.sort_by_key(|p| p.kind);
     for pair in order {
@@ -325,27 +332,16 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
         let vb = View { image: b.image, model: &models[pair.b] };
         let pts = features[pair.a].as_deref().unwrap_or(&[]);
         let result = match pair.kind {
-            TieKind::IntraStereo => {
-                let r = match_epipolar(&va, &vb, pts, &config.intra);
-                for m in &r.matches {
-                    if let Some(x) = triangulate(&models[pair.a], &m.pixel_a, &models[pair.b], &m.pixel_b) {
-                        stereo_points[pair.a].push((m.pixel_a, x));
-                    }
-                }
-                r
-            }
+            TieKind::IntraStereo => match_epipolar(&va, &vb, pts, &config.intra),
             TieKind::InterStereo => match_epipolar(&va, &vb, pts, &config.inter),
             TieKind::CrossSite => {
-                let seeds: Vec<(Point2<f64>, Vector3<f64>)> = if stereo_points[pair.a].is_empty() {
-                    pts.iter().filter_map(|p| Some((*p, ground_point(&models[pair.a], &a.t_s_rover, p)?))).collect()
-                } else {
-                    stereo_points[pair.a].clone()
-                };
+                let seeds = cross_site_seeds(images, &models, pair.a, pair.b, config)?;
                 let rel = OrientationUncertainty {
                     position_sigma_m: a.pose_sigma.position_sigma_m.hypot(b.pose_sigma.position_sigma_m),
                     attitude_sigma_rad: a.pose_sigma.attitude_sigma_rad.hypot(b.pose_sigma.attitude_sigma_rad),
                 };
-                match_cross_site(&va, &vb, &seeds, &rel, &config.intra, &config.cross_site)
+                let matching = MatchConfig { ncc_radius_px: config.cross_site.ncc_radius_px, ..config.intra };
+                match_cross_site(&va, &vb, &seeds, &rel, &matching, &config.cross_site)
             }
         };
         reports.push(PairReport {
@@ -360,6 +356,48 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
         ties.extend(result.matches.into_iter().map(|m| (pair.a, pair.b, m, pair.kind)));
     }
     Ok(assemble(images, ties, reports))
+}
+
+/// The seeds of a cross-site pair: A's Förstner points where the predicted local map A → B has
+/// comparable resolution (judged on A's rover-frame ground plane), grid-selected, each with its
+/// 3-D point triangulated from A's stereo pair (or, for a single image, on the ground plane).
+fn cross_site_seeds(
+    images: &[NetworkImage<'_>],
+    models: &[CameraModel],
+    a: usize,
+    b: usize,
+    config: &NetworkConfig,
+) -> Result<Vec<(Point2<f64>, Vector3<f64>)>> {
+    let img = &images[a];
+    let cs = &config.cross_site;
+    let comparable = |p: &Point2<f64>| {
+        ground_point(&models[a], &img.t_s_rover, p)
+            .and_then(|x| plane_affine(&models[a], &models[b], p, &x))
+            .is_some_and(|m| {
+                let sv = m.svd(false, false).singular_values;
+                sv.min() >= 1.0 / cs.max_scale_ratio && sv.max() <= cs.max_scale_ratio
+            })
+    };
+    let all = forstner(img.image, &config.forstner)?;
+    let zone: Vec<_> = all.into_iter().filter(|p| comparable(&p.position)).collect();
+    let picked = select_grid(
+        img.image,
+        &zone,
+        &GridConfig { cells: cs.seed_cells, per_cell: cs.seeds_per_cell, ..config.grid },
+    )?;
+    let pts: Vec<Point2<f64>> = picked.iter().map(|p| p.position).collect();
+    if let Some(partner) = img.stereo_partner.filter(|&p| p < images.len()) {
+        let va = View { image: img.image, model: &models[a] };
+        let vp = View { image: images[partner].image, model: &models[partner] };
+        let stereo = match_epipolar(&va, &vp, &pts, &config.intra);
+        Ok(stereo
+            .matches
+            .iter()
+            .filter_map(|m| Some((m.pixel_a, triangulate(&models[a], &m.pixel_a, &models[partner], &m.pixel_b)?)))
+            .collect())
+    } else {
+        Ok(pts.iter().filter_map(|p| Some((*p, ground_point(&models[a], &img.t_s_rover, p)?))).collect())
+    }
 }
 
 /// Midpoint triangulation of two rays; `None` for rays behind a camera or near-parallel.
