@@ -323,6 +323,25 @@ mod tests {
     }
 
     #[test]
+    fn ephemeris_sun_is_self_consistent() {
+        // LTST is 12 h at the sub-solar longitude (EOT consistent with MTC), the sub-solar point
+        // sees the Sun overhead, and the mean-time quantities are Mars24's.
+        let epoch = crate::time::parse_utc("2021-09-15T06:30:00Z").unwrap_or_else(|_| Epoch::from_tdb_seconds(0.0));
+        let s = MarsSolarTime::at_with(epoch, &RotationModel::iau2015());
+        assert_eq!(s.source, SunSource::Ephemeris);
+        assert!((s.ltst_hours(s.subsolar_lon_east_deg) - 12.0).abs() < 1e-9);
+        let m = MarsSolarTime::mars24(epoch);
+        assert_eq!((m.source, m.mtc_hours), (SunSource::Mars24, s.mtc_hours));
+        let d = s.sun_direction_mbf();
+        let sun = EphemerisSun::at(epoch, &RotationModel::iau2015());
+        assert!((d - sun.direction_mbf).norm() < 1e-12);
+        // Aberration: 20.5″·(1.52 AU / r)^½-ish, between 0.004° and 0.0055° for Mars.
+        let geometric = -mars_heliocentric_icrf_au(tdb_days_past_j2000(epoch)).normalize();
+        let ab = geometric.angle(&sun.direction_icrf).to_degrees();
+        assert!(ab > 0.004 && ab < 0.0055, "{ab}");
+    }
+
+    #[test]
     fn sun_is_on_the_meridian_at_true_noon() {
         // At LTST 12:00 a site south of the subsolar point sees the sun due north.
         let solar = MarsSolarTime::from_days(5000.0);
