@@ -96,7 +96,7 @@ pub enum RadioNavError {
         image: String,
     },
     /// No IMU samples at rest to level the rover.
-    #[error("no IMU samples at rest before {tdb_s:.1} s to find the rover's tilt")]
+    #[error("no IMU samples to find the rover's tilt at the first panorama ({tdb_s:.1} s)")]
     NoTilt {
         /// The time of the first panorama, TDB s.
         tdb_s: f64,

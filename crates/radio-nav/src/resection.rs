@@ -54,16 +54,22 @@ struct Sight {
     sigma_v_m: f64,
 }
 
-/// Tilt (rover → level) from the mean specific force of IMU samples before `t`.
+/// Samples used for the tilt when the IMU stream starts with the first drive (as the simulator's
+/// does): its first 5 s at 8 Hz, when the rover has barely begun to move.
+pub const TILT_FALLBACK_SAMPLES: usize = 40;
+
+/// Tilt (rover → level) from the mean specific force of IMU samples at rest before the first
+/// drive (or, when the stream starts with it, its first [`TILT_FALLBACK_SAMPLES`]).
 fn tilt(ds: &Dataset, t: f64) -> Result<Rotation3<f64>> {
     let first_drive = ds.manifest.drives.first().map_or(f64::INFINITY, |d| d.start_tdb_s);
-    let end = t.min(first_drive);
+    let before: Vec<_> = ds.imu.iter().filter(|s| s.tdb_s < first_drive).collect();
+    let used: Vec<_> = if before.is_empty() { ds.imu.iter().take(TILT_FALLBACK_SAMPLES).collect() } else { before };
     let (mut f, mut dt) = (Vector3::zeros(), 0.0);
-    for s in ds.imu.iter().filter(|s| s.tdb_s <= end + 600.0 && s.tdb_s < first_drive) {
+    for s in used {
         f += Vector3::from(s.delta_velocity_m_s);
         dt += s.dt_s;
     }
-    if dt <= 0.0 || f.norm() <= 0.0 {
+    if dt <= 0.0 || f.norm() <= 0.0 || !f.iter().all(|v| v.is_finite()) {
         return Err(RadioNavError::NoTilt { tdb_s: t });
     }
     let d = -f.normalize(); // gravity (down) in rover axes
