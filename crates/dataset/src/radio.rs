@@ -480,4 +480,53 @@ mod tests {
         let e = ephemeris_from_csv(&text, "radio/mars.csv").unwrap_err().to_string();
         assert!(e.contains("radio/mars.csv") && e.contains("6 fields"), "{e}");
     }
+
+    #[test]
+    fn a_record_of_an_unknown_pass_is_named_with_its_line() {
+        let dir = std::env::temp_dir().join(format!("dataset-radio-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("radio")).unwrap();
+        let rec = |pass| TrackingRecord {
+            tdb_s: 1.0,
+            pass,
+            kind: LinkKind::XbandDoppler,
+            count_s: 60.0,
+            value: 1.0,
+            sigma: 0.1,
+        };
+        std::fs::write(dir.join("radio/t.csv"), tracking_to_csv(&[rec(0), rec(7)])).unwrap();
+        let eph = ephemeris_to_csv(&[StateRecord { tdb_s: 0.0, position_m: [0.0; 3], velocity_m_s: [0.0; 3] }]);
+        std::fs::write(dir.join("radio/e.csv"), &eph).unwrap();
+        let section = RadioTracking {
+            tracking: "radio/t.csv".into(),
+            earth_ephemeris: "radio/e.csv".into(),
+            mars_ephemeris: "radio/e.csv".into(),
+            ephemeris_range_sigma_m: 15.0,
+            ut1_minus_utc_s: 0.0,
+            stations: vec![StationRecord { id: "DSS-14".into(), position_m: [1.0, 2.0, 3.0], min_elevation_deg: 15.0 }],
+            orbiters: vec![],
+            links: vec![LinkRecord { band: "xband".into(), uplink_hz: 7.2e9, turnaround: [880.0, 749.0] }],
+            rotation_uncertainty: RotationUncertainty {
+                pole_ra_deg: 0.0,
+                pole_dec_deg: 0.0,
+                prime_meridian_deg: 0.0,
+                rate_deg_per_day: 0.0,
+            },
+            passes: vec![PassRecord {
+                id: 0,
+                sol: 1,
+                band: "xband".into(),
+                station: "DSS-14".into(),
+                start_tdb_s: 0.0,
+                end_tdb_s: 2.0,
+            }],
+        };
+        validate_section("dataset.ron", &section).unwrap();
+        let e = load_radio(&dir, &section).unwrap_err().to_string();
+        assert!(e.contains("radio/t.csv") && e.contains("line 3") && e.contains("pass 7"), "{e}");
+        let mut bad = section.clone();
+        bad.passes[0].station = "DSS-99".into();
+        let e = validate_section("dataset.ron", &bad).unwrap_err().to_string();
+        assert!(e.contains("DSS-99"), "{e}");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
 }

@@ -3,7 +3,9 @@
 //! The simulator models the world more finely than any estimator of roverloc assumes: terrain to
 //! about a centimetre near the rover, craters and a Golombek–Rapp rock field, albedo at every scale,
 //! shading with cast shadows, cameras rendered through their own (distorted) models, rover drives
-//! with slip, and IMU, encoder and sun-sensor errors. Everything derives from one seed.
+//! with slip, IMU, encoder and sun-sensor errors, and radio tracking (`radio`: X-band Doppler and
+//! range to the DSN, UHF Doppler to an orbiter, with light time, troposphere, plasma, ephemeris and
+//! rotation-model errors). Everything derives from one seed.
 //!
 //! # Conventions
 //!
