@@ -1,11 +1,46 @@
-//! `mapping`: the maps of the landing site.
+//! `mapping`: the maps of the landing site — dense stereo, a DTM, an orthophoto, mosaics, and the
+//! writers that GIS tools read.
 //!
-//! Planned content (DESIGN.md): dense stereo, multi-image triangulation, a DTM (TIN with spade, then
-//! a grid, multi-resolution by range), an orthophoto, seamless panoramic mosaics, and writers for
-//! EXR, PNG and GeoTIFF.
+//! - [`sgm`]: semi-global matching on a census cost with a left–right check; [`lsm`]: least-squares
+//!   refinement of its subpixel part; [`disparity`]: the two together and the Middlebury score.
+//! - [`stereo`]: a pair with its camera models in a common frame → rectified, matched, triangulated
+//!   ground points; [`dtm`]: the multi-resolution DTM (TIN, then nested grids) and its score
+//!   against truth by range band.
+//! - [`writers`]: GeoTIFF (float32, georeferenced in the local frame; with its reader), EXR and
+//!   16-bit PNG; [`raster`]: reading PNG, TIFF, PGM/PPM (8 and 16 bit) as gray.
+//! - [`report`]: the `mapping` section of `report.json`.
+//!
+//! ```
+//! use camera::GrayImage;
+//! use mapping::disparity::{DenseConfig, dense_disparity};
+//! // A textured left image and its copy shifted by 5 pixels.
+//! let tex = |i: usize, j: usize| ((i * 7919 + j * 104729) % 251) as f32 / 251.0;
+//! let left = GrayImage::from_fn(64, 32, |i, j| tex(i, j));
+//! let right = GrayImage::from_fn(64, 32, |i, j| tex(i + 5, j));
+//! let mut config = DenseConfig::default();
+//! config.sgm.num_disparities = 16;
+//! let (map, _) = dense_disparity(&left, &right, &config).unwrap();
+//! assert!((map.get(40, 16).unwrap() - 5.0).abs() < 0.1);
+//! ```
 //!
 //! # Conventions
 //!
-//! Grids are in the site or LSC frame with the cell size in metres; heights are positive up.
-//!
-//! Status: the crate holds its documentation only; its stage arrives with its own issue.
+//! - Pixels: JPL `(sample, line)`, origin at the centre of the first pixel (as `camera`).
+//! - Disparity of the left view: `d = x_left − x_right` on a rectified pair, pixels; NaN = no data.
+//! - Grids are in a local frame (site or S frame) with the cell size in metres; heights positive up.
+
+pub mod disparity;
+pub mod dtm;
+pub mod error;
+pub mod lsm;
+pub mod mosaic;
+pub mod ortho;
+pub mod products;
+pub mod raster;
+pub mod report;
+pub mod sgm;
+pub mod site;
+pub mod stereo;
+pub mod writers;
+
+pub use error::{MappingError, Result};

@@ -66,6 +66,28 @@ enum Command {
     /// Camera models: figures, projection, back-projection, linearized images.
     #[command(subcommand)]
     Camera(CameraCommand),
+    /// Dense disparity of a rectified pair (SGM + least-squares matching) as a float32 TIFF.
+    ///
+    /// LEFT and RIGHT are PNG, PGM/PPM or TIFF, 8 or 16 bit. Example:
+    /// roverloc disparity im2.ppm im6.ppm --max-disparity 64 --out disp.tif --json
+    Disparity {
+        /// The left image of the rectified pair.
+        left: std::path::PathBuf,
+        /// The right image.
+        right: std::path::PathBuf,
+        /// Disparities searched: 0 .. N pixels.
+        #[arg(long)]
+        max_disparity: usize,
+        /// The output TIFF (float32, NaN = no data).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Print a one-line JSON summary.
+        #[arg(long)]
+        json: bool,
+        /// Skip the least-squares refinement (SGM's parabolic subpixel only).
+        #[arg(long)]
+        no_lsm: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -173,6 +195,22 @@ fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Frames(cmd) => run_frames(cmd),
         Command::Camera(cmd) => run_camera(cmd),
+        Command::Disparity { left, right, max_disparity, out, json, no_lsm } => {
+            let s = roverloc::cli::disparity::run(&left, &right, max_disparity, &out, !no_lsm)?;
+            if json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                eprintln!(
+                    "roverloc: {}×{} density {:.1} % in {:.3} s -> {}",
+                    s.width,
+                    s.height,
+                    100.0 * s.density,
+                    s.match_s,
+                    s.out
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Import { files, out, name } => {
             let report = roverloc::cli::import::run(&files, &out, &name)?;
             for (file, e) in &report.failed {

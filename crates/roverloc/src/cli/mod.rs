@@ -1,5 +1,6 @@
 //! The subcommands of the `roverloc` command line.
 
 pub mod camera;
+pub mod disparity;
 pub mod frames;
 pub mod import;

@@ -1,0 +1,289 @@
+//! A cylindrical panoramic mosaic about the mast, and the discrepancy across its seams.
+//!
+//! Mosaic pixel `(col, row)` looks from the mast pivot `O` along azimuth
+//! `az = az_min + (col + ½)·δ` (clockwise from north) and elevation `el = el_max − (row + ½)·δ`:
+//! `u = (cos el cos az, cos el sin az, −sin el)` in the common frame (X north, Y east, Z down).
+//! The ray meets the DTM at `P` (or, where the DTM has no height, the point at
+//! [`MosaicConfig::far_range_m`]); every image whose model projects `P` inside its frame
+//! contributes with a feathering weight (the distance to its nearest border), so seams are
+//! blended. Because `P` is the ground point, the cameras' offsets from the pivot cause no parallax
+//! where the DTM is right. The seam discrepancy between two overlapping images is the translation
+//! (Lucas–Kanade, after a gain/offset match) that best aligns their two renderings over the
+//! overlap, in mosaic pixels. Derivation: `docs/notes/mapping.md` §6.
+
+use camera::GrayImage;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::dtm::Dtm;
+use crate::error::{MappingError, Result};
+use crate::ortho::View;
+
+/// Options of [`cylindrical_mosaic`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MosaicConfig {
+    /// Angular size of a mosaic pixel, radians.
+    pub pixel_rad: f64,
+    /// First azimuth, radians clockwise from north.
+    pub az_min_rad: f64,
+    /// Azimuth span, radians.
+    pub az_span_rad: f64,
+    /// Top elevation, radians (positive up).
+    pub el_max_rad: f64,
+    /// Bottom elevation, radians.
+    pub el_min_rad: f64,
+    /// Range used where the ray meets no DTM cell, metres.
+    pub far_range_m: f64,
+    /// Overlaps of fewer mosaic pixels are not measured.
+    pub min_overlap_px: usize,
+}
+
+impl Default for MosaicConfig {
+    fn default() -> Self {
+        Self {
+            pixel_rad: 0.003,
+            az_min_rad: 0.0,
+            az_span_rad: std::f64::consts::TAU,
+            el_max_rad: 0.0,
+            el_min_rad: -70f64.to_radians(),
+            far_range_m: 1000.0,
+            min_overlap_px: 200,
+        }
+    }
+}
+
+/// The mismatch across one seam.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Seam {
+    /// The two views (indices into the input).
+    pub views: (usize, usize),
+    /// Mosaic pixels both see.
+    pub overlap_px: usize,
+    /// The aligning shift (columns, rows), mosaic pixels.
+    pub shift_px: (f64, f64),
+}
+
+/// A mosaic and its seams.
+#[derive(Debug, Clone)]
+pub struct Mosaic {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Blended values (NaN where no image sees).
+    pub data: Vec<f32>,
+    /// Every measured seam.
+    pub seams: Vec<Seam>,
+}
+
+impl Mosaic {
+    /// RMS of the seam shifts' lengths, pixels (`None` without seams).
+    pub fn seam_rms_px(&self) -> Option<f64> {
+        (!self.seams.is_empty()).then(|| {
+            (self.seams.iter().map(|s| s.shift_px.0.powi(2) + s.shift_px.1.powi(2)).sum::<f64>()
+                / self.seams.len() as f64)
+                .sqrt()
+        })
+    }
+}
+
+/// Where the ray from `o` along `u` first goes below the DTM (marching, then bisection).
+fn hit_dtm(dtm: &Dtm, o: &Vector3<f64>, u: &Vector3<f64>, far: f64) -> Option<Vector3<f64>> {
+    let below = |t: f64| -> Option<bool> {
+        let q = o + t * u;
+        dtm.height_at(q.x, q.y).map(|h| -q.z <= h)
+    };
+    let mut t = 0.3;
+    let mut prev = t;
+    while t < far {
+        if below(t) == Some(true) {
+            let (mut a, mut b) = (prev, t);
+            for _ in 0..20 {
+                let m = 0.5 * (a + b);
+                if below(m) == Some(true) { b = m } else { a = m }
+            }
+            return Some(o + b * u);
+        }
+        prev = t;
+        t += (0.005 * t).max(0.01);
+    }
+    None
+}
+
+/// The cylindrical mosaic of `views` about the mast pivot `pivot` (common frame), projected on the
+/// DTM where it has heights.
+pub fn cylindrical_mosaic(
+    pivot: &Vector3<f64>,
+    views: &[View<'_>],
+    dtm: Option<&Dtm>,
+    config: &MosaicConfig,
+) -> Result<Mosaic> {
+    if views.is_empty() {
+        return Err(MappingError::TooFew { what: "images for the mosaic", found: 0, needed: 1 });
+    }
+    if !(config.pixel_rad > 1e-5 && config.el_max_rad > config.el_min_rad && config.az_span_rad > 0.0) {
+        return Err(MappingError::BadParameter {
+            name: "mosaic pixel size",
+            value: config.pixel_rad,
+            range: "> 1e-5 rad, el_max > el_min",
+        });
+    }
+    let width = (config.az_span_rad / config.pixel_rad).ceil() as usize;
+    let height = ((config.el_max_rad - config.el_min_rad) / config.pixel_rad).ceil() as usize;
+    if width * height > 50_000_000 {
+        return Err(MappingError::BadParameter {
+            name: "mosaic pixel size",
+            value: config.pixel_rad,
+            range: "at most 5e7 pixels",
+        });
+    }
+    // Per mosaic pixel: each view's (value, weight), sparse.
+    let samples: Vec<Vec<(u16, f32, f32)>> = (0..width * height)
+        .into_par_iter()
+        .map(|k| {
+            let (col, row) = (k % width, k / width);
+            let az = config.az_min_rad + (col as f64 + 0.5) * config.pixel_rad;
+            let el = config.el_max_rad - (row as f64 + 0.5) * config.pixel_rad;
+            let u = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin());
+            let p =
+                dtm.and_then(|d| hit_dtm(d, pivot, &u, config.far_range_m)).unwrap_or(pivot + config.far_range_m * u);
+            let mut out = Vec::new();
+            for (vi, v) in views.iter().enumerate() {
+                let Ok(px) = v.model.project(&p) else { continue };
+                let (w, h) = (v.image.width() as f64, v.image.height() as f64);
+                let edge = px.x.min(px.y).min(w - 1.0 - px.x).min(h - 1.0 - px.y);
+                if edge <= 0.0
+                    || (p - v.model.centre()).dot(&(v.model.unproject(&px).map(|r| r.direction).unwrap_or(u))) <= 0.0
+                {
+                    continue;
+                }
+                if let Some(value) = v.image.sample_bilinear(px.x, px.y) {
+                    out.push((vi as u16, value as f32, edge as f32));
+                }
+            }
+            out
+        })
+        .collect();
+    let data: Vec<f32> = samples
+        .iter()
+        .map(|s| {
+            let sw: f32 = s.iter().map(|x| x.2).sum();
+            if sw > 0.0 { s.iter().map(|x| x.1 * x.2).sum::<f32>() / sw } else { f32::NAN }
+        })
+        .collect();
+    // Seams: every pair of views that overlap.
+    let mut seams = Vec::new();
+    for a in 0..views.len() {
+        for b in a + 1..views.len() {
+            let pick = |vi: usize| -> Vec<f32> {
+                samples.iter().map(|s| s.iter().find(|x| usize::from(x.0) == vi).map_or(f32::NAN, |x| x.1)).collect()
+            };
+            let overlap = samples
+                .iter()
+                .filter(|s| s.iter().any(|x| usize::from(x.0) == a) && s.iter().any(|x| usize::from(x.0) == b))
+                .count();
+            if overlap < config.min_overlap_px {
+                continue;
+            }
+            let (ia, ib) = (pick(a), pick(b));
+            if let Some(shift) = align(&ia, &ib, width, height) {
+                seams.push(Seam { views: (a, b), overlap_px: overlap, shift_px: shift });
+            }
+        }
+    }
+    Ok(Mosaic { width, height, data, seams })
+}
+
+/// The translation that aligns `b` to `a` over their common support (Lucas–Kanade with a
+/// gain/offset match, three iterations), pixels.
+pub fn align(a: &[f32], b: &[f32], width: usize, height: usize) -> Option<(f64, f64)> {
+    let at = |img: &[f32], x: f64, y: f64| -> Option<f64> {
+        let (x0, y0) = (x.floor(), y.floor());
+        if x0 < 0.0 || y0 < 0.0 || x0 as usize + 1 >= width || y0 as usize + 1 >= height {
+            return None;
+        }
+        let (i, j) = (x0 as usize, y0 as usize);
+        let (fx, fy) = (x - x0, y - y0);
+        let v = |i: usize, j: usize| f64::from(img[j * width + i]);
+        let s = (1.0 - fx) * (1.0 - fy) * v(i, j)
+            + fx * (1.0 - fy) * v(i + 1, j)
+            + (1.0 - fx) * fy * v(i, j + 1)
+            + fx * fy * v(i + 1, j + 1);
+        s.is_finite().then_some(s)
+    };
+    let (mut dx, mut dy) = (0.0, 0.0);
+    for _ in 0..5 {
+        // Pixels where a, its gradient and the shifted b are all defined.
+        let mut rows = Vec::new();
+        for j in 1..height - 1 {
+            for i in 1..width - 1 {
+                let (x, y) = (i as f64, j as f64);
+                let (Some(c), Some(l), Some(r), Some(u), Some(d)) =
+                    (at(a, x, y), at(a, x - 1.0, y), at(a, x + 1.0, y), at(a, x, y - 1.0), at(a, x, y + 1.0))
+                else {
+                    continue;
+                };
+                let Some(bv) = at(b, x + dx, y + dy) else { continue };
+                rows.push((c, 0.5 * (r - l), 0.5 * (d - u), bv));
+            }
+        }
+        if rows.len() < 50 {
+            return None;
+        }
+        let n = rows.len() as f64;
+        let (ma, mb) = (rows.iter().map(|r| r.0).sum::<f64>() / n, rows.iter().map(|r| r.3).sum::<f64>() / n);
+        let sa = (rows.iter().map(|r| (r.0 - ma).powi(2)).sum::<f64>() / n).sqrt();
+        let sb = (rows.iter().map(|r| (r.3 - mb).powi(2)).sum::<f64>() / n).sqrt();
+        if sa < 1e-9 || sb < 1e-9 {
+            return None;
+        }
+        // b(x + δ) ≈ a(x) after the gain match: a(x) − b̃(x + d) ≈ ∇a · (d − δ)... solve for the step.
+        let (mut gxx, mut gxy, mut gyy, mut ex, mut ey) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for &(c, gx, gy, bv) in &rows {
+            let bt = ma + (bv - mb) * sa / sb;
+            let e = bt - c;
+            gxx += gx * gx;
+            gxy += gx * gy;
+            gyy += gy * gy;
+            ex += gx * e;
+            ey += gy * e;
+        }
+        let det = gxx * gyy - gxy * gxy;
+        if det <= 1e-12 {
+            return None;
+        }
+        // b(x + dx) = a(x + dx − s) for b shifted by s: e ≈ ∇a·(dx − s); the step drives e to 0.
+        let sx = (gyy * ex - gxy * ey) / det;
+        let sy = (gxx * ey - gxy * ex) / det;
+        dx -= sx;
+        dy -= sy;
+        if sx.hypot(sy) < 1e-3 {
+            break;
+        }
+    }
+    Some((dx, dy))
+}
+
+/// Copies a mosaic into a [`GrayImage`] (NaN kept).
+pub fn to_gray(m: &Mosaic) -> Result<GrayImage> {
+    Ok(GrayImage::from_vec(m.width, m.height, m.data.clone())?)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn align_recovers_a_known_shift() {
+        let (w, h) = (60, 40);
+        let f = |x: f64, y: f64| (0.3 * x).sin() * (0.21 * y).cos() + 0.5 * (0.13 * x + 0.17 * y).sin();
+        let a: Vec<f32> = (0..w * h).map(|k| f((k % w) as f64, (k / w) as f64) as f32).collect();
+        // b(x) = 2·a(x − s) + 0.1 with s = (0.4, −0.25): b(x + s) = a(x) up to gain and offset.
+        let b: Vec<f32> =
+            (0..w * h).map(|k| (2.0 * f((k % w) as f64 - 0.4, (k / w) as f64 + 0.25) + 0.1) as f32).collect();
+        let (dx, dy) = align(&a, &b, w, h).unwrap();
+        assert!((dx - 0.4).abs() < 0.02 && (dy + 0.25).abs() < 0.02, "{dx} {dy}");
+    }
+}

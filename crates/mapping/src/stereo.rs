@@ -1,0 +1,205 @@
+//! Ground points from a stereo pair: rectification (the `camera` crate's), dense matching, and
+//! triangulation through the rectified models.
+//!
+//! The pair's camera models are given in one common frame (a site frame or the S frame: X north,
+//! Y east, Z down) — the telemetry or the bundle-adjusted orientations — so the points come out in
+//! that frame. Each point is the midpoint of the closest approach of the left and right rays
+//! (rectified CAHV models share `A`, `H`, `V`, so this is the `Z = f b / d` of a rectified pair,
+//! written for any model). Derivation: `docs/notes/mapping.md` §3.
+
+use camera::{CameraModel, GrayImage, ImageSize, Interpolation, RectifyConfig, StereoRig};
+use nalgebra::{Point2, Vector3};
+use rayon::prelude::*;
+
+use crate::disparity::{DenseConfig, dense_disparity};
+use crate::error::{MappingError, Result};
+use crate::sgm::DisparityMap;
+
+/// Largest line offset of a point between the two images of a pair that counts as rectified,
+/// pixels.
+pub const RECTIFIED_TOLERANCE_PX: f64 = 0.05;
+
+/// One stereo pair, its images and its camera models in the common frame.
+#[derive(Debug, Clone)]
+pub struct StereoPair {
+    /// A name for messages (e.g. the left image's file name).
+    pub name: String,
+    /// The left image (`None`: missing, an error).
+    pub left: Option<GrayImage>,
+    /// The right image.
+    pub right: Option<GrayImage>,
+    /// The left camera in the common frame.
+    pub left_model: CameraModel,
+    /// The right camera in the common frame.
+    pub right_model: CameraModel,
+    /// Whether the images are already epipolar-rectified (then the models must be, and are
+    /// checked); otherwise they are rectified here.
+    pub rectified: bool,
+}
+
+/// Options of [`triangulate_pair`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangulateConfig {
+    /// The dense matcher (its `num_disparities` is raised to cover `min_range_m`).
+    pub dense: DenseConfig,
+    /// Nearest range to match, metres (sets the disparity search).
+    pub min_range_m: f64,
+    /// Farthest point kept, metres.
+    pub max_range_m: f64,
+    /// Largest number of disparities searched.
+    pub max_disparities: usize,
+}
+
+impl Default for TriangulateConfig {
+    fn default() -> Self {
+        Self { dense: DenseConfig::default(), min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256 }
+    }
+}
+
+/// A triangulated ground point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundPoint {
+    /// Position in the common frame, metres.
+    pub p: Vector3<f64>,
+    /// Distance from the left camera, metres.
+    pub range_m: f64,
+}
+
+/// What [`triangulate_pair`] produced.
+#[derive(Debug, Clone)]
+pub struct TriangulatedPair {
+    /// The points.
+    pub points: Vec<GroundPoint>,
+    /// The rectified left image.
+    pub left_rectified: GrayImage,
+    /// The left view's disparity.
+    pub disparity: DisparityMap,
+    /// Disparities searched.
+    pub num_disparities: usize,
+}
+
+/// Checks that two models form a rectified pair for images of `size`: points seen by the left
+/// camera at several pixels and ranges fall on the same line of the right one.
+pub fn check_rectified(name: &str, left: &CameraModel, right: &CameraModel, size: ImageSize) -> Result<()> {
+    let mut worst = 0.0f64;
+    let mut worst_range = 0.0;
+    for a in 0..5 {
+        for b in 0..5 {
+            let px = Point2::new((size.width - 1) as f64 * a as f64 / 4.0, (size.height - 1) as f64 * b as f64 / 4.0);
+            let ray = left.unproject(&px)?;
+            for range_m in [2.0, 10.0, 50.0] {
+                if let Ok(q) = right.project(&ray.at(range_m)) {
+                    let off = (q.y - px.y).abs();
+                    if off > worst {
+                        (worst, worst_range) = (off, range_m);
+                    }
+                }
+            }
+        }
+    }
+    if worst > RECTIFIED_TOLERANCE_PX {
+        return Err(MappingError::NotRectified { pair: name.to_string(), range_m: worst_range, line_offset_px: worst });
+    }
+    Ok(())
+}
+
+/// Midpoint of the closest approach of two rays, with the distance along the first.
+fn closest_midpoint(
+    o1: &Vector3<f64>,
+    d1: &Vector3<f64>,
+    o2: &Vector3<f64>,
+    d2: &Vector3<f64>,
+) -> Option<(Vector3<f64>, f64)> {
+    let w = o1 - o2;
+    let (a, b, c) = (d1.dot(d1), d1.dot(d2), d2.dot(d2));
+    let (d, e) = (d1.dot(&w), d2.dot(&w));
+    let den = a * c - b * b;
+    if den <= 1e-14 {
+        return None;
+    }
+    let s = (b * e - c * d) / den;
+    let t = (a * e - b * d) / den;
+    if s <= 0.0 || t <= 0.0 {
+        return None;
+    }
+    Some((0.5 * ((o1 + s * d1) + (o2 + t * d2)), s))
+}
+
+/// Rectifies (or checks), densely matches and triangulates one pair. Errors: a missing image,
+/// sizes that differ, a pair declared rectified that is not, no overlap, or no match at all.
+pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result<TriangulatedPair> {
+    let left = pair.left.as_ref().ok_or_else(|| MappingError::ImageMissing { pair: pair.name.clone(), eye: "left" })?;
+    let right =
+        pair.right.as_ref().ok_or_else(|| MappingError::ImageMissing { pair: pair.name.clone(), eye: "right" })?;
+    if left.width() != right.width() || left.height() != right.height() {
+        return Err(MappingError::SizeMismatch {
+            what: "right image",
+            width: right.width(),
+            height: right.height(),
+            expected_width: left.width(),
+            expected_height: left.height(),
+        });
+    }
+    let size = ImageSize::new(left.width(), left.height());
+    let (lm, rm, li, ri, lmask, rmask) = if pair.rectified {
+        check_rectified(&pair.name, &pair.left_model, &pair.right_model, size)?;
+        let all = vec![true; size.width * size.height];
+        (pair.left_model, pair.right_model, left.clone(), right.clone(), all.clone(), all)
+    } else {
+        let rig = StereoRig::new(pair.left_model, pair.right_model, size.width, size.height)?;
+        let rect = rig.rectify(&RectifyConfig::default())?;
+        let mask = |m: &camera::PixelMap| {
+            (0..size.height)
+                .flat_map(|j| (0..size.width).map(move |i| (i, j)))
+                .map(|(i, j)| m.source(i, j).is_some())
+                .collect::<Vec<_>>()
+        };
+        (
+            CameraModel::from(rect.left),
+            CameraModel::from(rect.right),
+            rect.left_map.resample(left, Interpolation::Bicubic, 0.0),
+            rect.right_map.resample(right, Interpolation::Bicubic, 0.0),
+            mask(&rect.left_map),
+            mask(&rect.right_map),
+        )
+    };
+    let w = size.width;
+    // Disparity search from the nearest range: d = f b / Z on the rectified pair.
+    let (cl, cr) = (lm.centre(), rm.centre());
+    let baseline = (cr - cl).norm();
+    let focal = lm.linear_part().map(|c| c.a.cross(&c.h).norm()).unwrap_or(w as f64);
+    let needed = (focal * baseline / config.min_range_m.max(1e-3)).ceil() as usize + 2;
+    let nd = needed.clamp(16, config.max_disparities.min(w));
+    // Overlap: some row must have a valid left pixel and a valid right pixel within the search.
+    let overlap = (0..size.height)
+        .any(|j| (0..w).any(|i| lmask[j * w + i] && (i.saturating_sub(nd)..=i).any(|k| rmask[j * w + k])));
+    if !overlap {
+        return Err(MappingError::NoOverlap { pair: pair.name.clone(), reason: "the rectified fields do not meet" });
+    }
+    let mut dense = config.dense;
+    dense.sgm.num_disparities = nd;
+    let (disparity, _) = dense_disparity(&li, &ri, &dense)?;
+    let points: Vec<GroundPoint> = (0..size.height)
+        .into_par_iter()
+        .flat_map_iter(|j| {
+            let (disparity, lmask, rmask) = (&disparity, &lmask, &rmask);
+            (0..w).filter_map(move |i| {
+                let d = f64::from(disparity.get(i, j)?);
+                let xr = i as f64 - d;
+                let k = xr.round();
+                if !lmask[j * w + i] || d <= 0.0 || k < 0.0 || !rmask[j * w + k as usize] {
+                    return None;
+                }
+                let a = lm.unproject(&Point2::new(i as f64, j as f64)).ok()?;
+                let b = rm.unproject(&Point2::new(xr, j as f64)).ok()?;
+                let (p, range_m) = closest_midpoint(&a.origin, &a.direction, &b.origin, &b.direction)?;
+                (range_m >= 0.5 * config.min_range_m && range_m <= config.max_range_m)
+                    .then_some(GroundPoint { p, range_m })
+            })
+        })
+        .collect();
+    if points.is_empty() {
+        return Err(MappingError::NoOverlap { pair: pair.name.clone(), reason: "no reliable match" });
+    }
+    Ok(TriangulatedPair { points, left_rectified: li, disparity, num_disparities: nd })
+}
