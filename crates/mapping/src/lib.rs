@@ -8,7 +8,12 @@
 //!   against truth by range band.
 //! - [`writers`]: GeoTIFF (float32, georeferenced in the local frame; with its reader), EXR and
 //!   16-bit PNG; [`raster`]: reading PNG, TIFF, PGM/PPM (8 and 16 bit) as gray.
+//! - [`ortho`]: the orthophoto (best/blended image per DTM cell, DTM visibility); [`mosaic`]: the
+//!   cylindrical mosaic about the mast and its seam shifts; [`products`]: gray-coded DTM and
+//!   hillshade; [`site`]: a site's maps in memory, then one staged directory of products.
 //! - [`report`]: the `mapping` section of `report.json`.
+//!
+//! Derivations: `docs/notes/mapping.md`.
 //!
 //! ```
 //! use camera::GrayImage;
