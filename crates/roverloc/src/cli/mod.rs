@@ -1,6 +1,7 @@
 //! The subcommands of the `roverloc` command line.
 
 pub mod camera;
+pub mod disparity;
 pub mod frames;
 pub mod import;
 pub mod radio;
