@@ -68,6 +68,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             has_truth: truth.is_some(),
             slip,
         },
+        tiepoints: None,
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");

@@ -66,4 +66,8 @@ pub struct Report {
     pub timings_s: BTreeMap<String, f64>,
     /// The dataset.
     pub dataset: DatasetSummary,
+    /// Tie points scored against truth, per kind (absent until the truth carries the true camera
+    /// models and range images that scoring needs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tiepoints: Option<crate::stages::tiepoints::TiepointsReport>,
 }

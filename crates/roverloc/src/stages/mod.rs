@@ -1,0 +1,3 @@
+//! Pipeline stages, one module each.
+
+pub mod tiepoints;
