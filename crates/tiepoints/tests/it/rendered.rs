@@ -1,8 +1,8 @@
-//! Rendered scenes of the simulator (the `quick` world): two Navcam stereo pairs, one from each of
-//! two places 7 m apart looking at each other across the same ground. The estimator gets the true
-//! camera models in the rover frame (the dataset's carry the mast-pointing error; scoring needs the
-//! truth) and, for the second place, a predicted pose that is off by 0.29 m and 1.5° with a stated
-//! σ of 0.2 m and 1.1°. Every accepted tie is scored by ray-casting the first image's pixel into
+//! Rendered scenes of the simulator (the `quick` world): three Navcam stereo pairs — from place A,
+//! from B 7 m ahead looking back at A across the same ground (opposite direction), and from C
+//! 2.5 m behind A looking the same way. The estimator gets the true camera models in the rover
+//! frame (the dataset's carry the mast-pointing error; scoring needs the truth) and, for B and C, a
+//! predicted pose that is off by 0.29 m and 1.5° with a stated σ of 0.2 m and 1.1°. Every accepted tie is scored by ray-casting the first image's pixel into
 //! the world through the true model and projecting into the second through its true model.
 
 use std::sync::OnceLock;
@@ -66,7 +66,7 @@ pub fn scene() -> &'static Scene {
             prefilter: true,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(99);
-        let places = [pose(world, 0.0, 0.0, 0.0), pose(world, 7.0, 0.5, 180.0)];
+        let places = [pose(world, 0.0, 0.0, 0.0), pose(world, 7.0, 0.5, 180.0), pose(world, -2.5, 0.4, 5.0)];
         let (mut images, mut truth_s, mut model_rover, mut t_true) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut caches = Vec::new();
         for t_s_rover in places {
@@ -93,12 +93,12 @@ pub fn inputs(scene: &Scene) -> Vec<NetworkImage<'_>> {
         Translation3::new(0.25, -0.15, 0.0),
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.5f64.to_radians()),
     );
-    (0..4)
+    (0..6)
         .map(|i| {
             let second = i >= 2;
             let t = scene.t_s_rover_true[i];
             NetworkImage {
-                id: format!("{}_{}", if second { "b" } else { "a" }, if i % 2 == 0 { "l" } else { "r" }),
+                id: format!("{}_{}", ["a", "b", "c"][i / 2], if i % 2 == 0 { "l" } else { "r" }),
                 image: &scene.images[i],
                 model_rover: scene.model_rover[i],
                 t_s_rover: if second {
@@ -170,22 +170,23 @@ fn rendered_intra_stereo_and_cross_site_ties_against_truth() {
     for (k, s) in &scores {
         eprintln!("{k}: {s:?}");
     }
-    // The plan: two intra-stereo pairs and one cross-site pair between the left images.
+    // The plan: three intra-stereo pairs and the cross-site pairs between the left images.
     let kinds: Vec<TieKind> = net.pairs.iter().map(|p| p.kind).collect();
-    assert_eq!(kinds.iter().filter(|k| **k == TieKind::IntraStereo).count(), 2, "{kinds:?}");
-    assert_eq!(kinds.iter().filter(|k| **k == TieKind::CrossSite).count(), 1, "{kinds:?}");
+    assert_eq!(kinds.iter().filter(|k| **k == TieKind::IntraStereo).count(), 3, "{kinds:?}");
+    assert!(kinds.iter().filter(|k| **k == TieKind::CrossSite).count() >= 2, "{kinds:?}");
     let intra = &scores["intra_stereo"];
-    // Tolerances: ≥ 150 intra-stereo ties over two pairs (of 200 candidates), ≤ 6 % outliers (4.3 %
+    // Tolerances: ≥ 225 intra-stereo ties over three pairs (of 300 candidates), ≤ 6 % outliers (4.3 %
     // measured: ties on rock edges, where A's pixel and B's see different surfaces), RMS of the
     // inliers ≤ 0.3 px (0.22 measured).
-    assert!(intra.ties >= 150, "{intra:?}");
+    assert!(intra.ties >= 225, "{intra:?}");
     assert!(intra.outlier_rate.unwrap() <= 0.06, "{intra:?}");
     assert!(intra.error_px_rms.unwrap() <= 0.3, "{intra:?}");
-    // Cross-site, from a pose 0.29 m and 1.5° off: in this scene few seeds see the ground at a
-    // resolution comparable in both places and none survives the consistency check; what is
-    // accepted must not be wrong (≤ 10 % outliers when any is accepted).
+    // Cross-site, found without help from poses 0.29 m and 1.5° off: A–C (same direction, 2.5 m
+    // apart) gives ≥ 10 ties (21 measured) with ≤ 10 % outliers (0 measured); A–B (opposite
+    // directions) gives none in this scene — what is accepted must not be wrong.
     let cross = &scores["cross_site"];
-    assert!(cross.outlier_rate.is_none_or(|r| r <= 0.10), "{cross:?}");
+    assert!(cross.ties >= 10, "{cross:?}");
+    assert!(cross.outlier_rate.is_some_and(|r| r <= 0.10), "{cross:?}");
     // The network's tracks: every observation's image is known; each track has ≥ 2 observations.
     assert!(net.points > 0 && net.observations.iter().all(|o| ids.contains(&o.image)));
     assert!(net.observations.len() >= 2 * net.points);
