@@ -2,3 +2,4 @@
 
 pub mod onboard;
 pub mod radio;
+pub mod tiepoints;
