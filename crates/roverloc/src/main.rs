@@ -66,6 +66,26 @@ enum Command {
     /// Camera models: figures, projection, back-projection, linearized images.
     #[command(subcommand)]
     Camera(CameraCommand),
+    /// Sparse bundle adjustment of a BAL problem (Snavely cameras), reported as Ceres does.
+    ///
+    /// Example: roverloc bundle --bal ../shared/data/bal/problem-49-7776-pre.txt.bz2 --json
+    Bundle {
+        /// The BAL problem (.txt or .txt.bz2).
+        #[arg(long)]
+        bal: std::path::PathBuf,
+        /// Print one JSON line (initial_cost, final_cost, iterations, solve_seconds, …).
+        #[arg(long)]
+        json: bool,
+        /// Most LM iterations.
+        #[arg(long, default_value_t = 50)]
+        max_iterations: usize,
+        /// Relative cost change that stops the solver.
+        #[arg(long, default_value_t = 1e-6)]
+        function_tolerance: f64,
+        /// Reduced camera system factorisation: auto, dense or sparse.
+        #[arg(long, default_value = "auto")]
+        linear: String,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -240,6 +260,37 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     st.distance_m,
                     100.0 * st.mean_slip,
                     100.0 * st.max_slip
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bundle { bal, json, max_iterations, function_tolerance, linear } => {
+            let linear_solver = match linear.as_str() {
+                "auto" => bundle::LinearSolver::Auto,
+                "dense" => bundle::LinearSolver::Dense,
+                "sparse" => bundle::LinearSolver::Sparse,
+                other => anyhow::bail!("--linear {other:?}: expected auto, dense or sparse"),
+            };
+            let config =
+                bundle::SolverConfig { max_iterations, function_tolerance, linear_solver, ..Default::default() };
+            let r = roverloc::cli::bundle::run_bal(&bal, &config)?;
+            if json {
+                let mut out = io::stdout().lock();
+                serde_json::to_writer(&mut out, &r)?;
+                writeln!(out)?;
+            } else {
+                eprintln!(
+                    "roverloc: {}: {} cameras, {} points, {} observations; cost {:.9e} -> {:.9e} in {} iterations ({:?}), solve {:.3} s ({:?})",
+                    r.file,
+                    r.cameras,
+                    r.points,
+                    r.observations,
+                    r.initial_cost,
+                    r.final_cost,
+                    r.iterations,
+                    r.termination,
+                    r.solve_seconds,
+                    r.linear_solver
                 );
             }
             Ok(ExitCode::SUCCESS)
