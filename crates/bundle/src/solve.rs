@@ -8,6 +8,9 @@
 //! Levenberg–Marquardt strategy (damping `diag(JᵀJ)/μ`, `μ` grown by `1/max(1/3, 1−(2ρ−1)³)` on
 //! success, shrunk by a doubling factor on failure), so iteration counts compare.
 
+// Index loops over parallel arrays (cameras, masks, flags) read closer to the equations.
+#![allow(clippy::needless_range_loop)]
+
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};

@@ -1,6 +1,6 @@
 //! Integration tests of the rover-network adjustment: recovery, gauge, outliers, covariance,
 //! incremental mode, dense/sparse agreement.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::print_stderr)]
 
 use bundle::network::{NetworkProblem, carry_forward, control_covariance, network_problem, pose_prior, pose_vector};
 use bundle::{BundleError, Gauge, LinearSolver, Loss, Observation, PointPrior, SolverConfig, covariance, solve};
@@ -155,6 +155,13 @@ fn perturbed_rover_network_recovers_truth() {
     let (pos0, rot0) = pose_errors(&p.cameras, &net.truth_poses);
     let sol = solve(&p, &tight()).unwrap();
     let (pos, rot) = pose_errors(&sol.cameras, &net.truth_poses);
+    eprintln!(
+        "network: largest block error {pos:.4} m, {:.4} deg (start {pos0:.3} m, {:.3} deg); rms {:.3} -> {:.3} sigma",
+        rot.to_degrees(),
+        rot0.to_degrees(),
+        sol.summary.rms_before,
+        sol.summary.rms_after
+    );
     // Tolerance: every block within 8 cm and 0.3° (the second site hangs on ground points 2.5–12 m
     // out, so its rotation is known to ~0.1°), and within the 99.9 % ellipsoid of its predicted
     // covariance (χ²₆ = 22.5; 15 blocks).
@@ -331,6 +338,7 @@ fn predicted_95_percent_ellipsoids_hold_95_percent_of_errors() {
         }
     }
     let share = inside as f64 / total as f64;
+    eprintln!("inside the predicted 95 % ellipsoid: {inside} of {total} = {share:.3}");
     // Tolerance: 210 draws of a 95 % event: binomial σ ≈ 1.5 %; accept 89–99 %.
     assert!((0.89..=0.99).contains(&share), "share inside {share} of {total}");
 }
