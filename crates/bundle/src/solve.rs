@@ -27,8 +27,9 @@ use rayon::prelude::*;
 use crate::error::{BundleError, Result};
 use crate::problem::{CameraBlock, Problem};
 
-/// Largest reduced camera system (unknowns) factored densely under [`LinearSolver::Auto`]
-/// (measured on this machine kind: see docs/notes/bundle.md).
+/// Largest reduced camera system (unknowns) factored densely under [`LinearSolver::Auto`]. On
+/// problem-49-7776 (441 unknowns, nearly full) the dense path's linear time was 0.20 s against
+/// the sparse path's 0.36 s over 32 iterations; the crossover itself is not yet measured.
 pub const DENSE_MAX_UNKNOWNS: usize = 1200;
 /// Smallest and largest diagonal entry used for the damping (as Ceres does).
 const MIN_DIAGONAL: f64 = 1e-6;
