@@ -115,7 +115,7 @@ impl CameraBlock<9> for Snavely {
 /// Reads a BAL problem (`.txt`, or `.bz2`-compressed); errors name the file and line.
 pub fn read_bal(path: &Path) -> Result<BalProblem> {
     let name = path.display().to_string();
-    let io = |source| BundleError::Io { path: name.clone(), source };
+    let io = |error| BundleError::Io { path: name.clone(), error };
     let file = std::fs::File::open(path).map_err(io)?;
     let mut text = String::new();
     if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("bz2")) {

@@ -4,12 +4,12 @@
 #[derive(Debug, thiserror::Error)]
 pub enum BundleError {
     /// A file could not be opened or read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A BAL file is malformed at a line.
     #[error("{path}:{line}: {what}")]
