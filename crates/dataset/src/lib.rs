@@ -12,7 +12,7 @@
 //!   telemetry/sun.csv      sun observations
 //!   orbital/*.png          orthorectified orbital images (georeference in the manifest)
 //!   truth/                 synthetic data only: rover_poses.csv, image_poses.csv, summary.ron,
-//!                          dem.f32 + dem.hdr (ENVI)
+//!                          dem.f32 + dem.hdr (ENVI), camera_models.ron, range/*.exr
 //! ```
 //!
 //! The format is specified in `docs/dataset.md`. [`Dataset::load`] validates everything and
@@ -43,6 +43,7 @@ pub mod import;
 pub mod load;
 pub mod manifest;
 pub mod png;
+pub mod range;
 pub mod telemetry;
 pub mod truth;
 pub mod write;

@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use crate::error::{DatasetError, Result};
 use crate::manifest::{FORMAT_VERSION, MANIFEST_FILE, Manifest, PoseRecord};
 use crate::png::png_header;
+use crate::range::RangeImage;
 use crate::telemetry::{
     EncoderSample, ImagePoseTruth, ImuSample, RoverPoseTruth, SunObservation, encoders_from_csv, image_truth_from_csv,
     imu_from_csv, read_text, rover_truth_from_csv, sun_from_csv,
 };
-use crate::truth::{Dem, TruthSummary};
+use crate::truth::{CameraModelTruth, Dem, TruthSummary};
 
 /// A loaded, validated dataset (everything but the pixels and the truth).
 #[derive(Debug, Clone)]
@@ -40,6 +41,23 @@ pub struct Truth {
     pub image_poses: Vec<ImagePoseTruth>,
     /// The terrain DEM.
     pub dem: Option<Dem>,
+    /// The true camera model of each image (empty when the dataset has none).
+    pub camera_models: Vec<CameraModelTruth>,
+    /// The folder of the true range images, when the dataset has them.
+    pub range_dir: Option<PathBuf>,
+}
+
+impl Truth {
+    /// The true camera model of `image`.
+    pub fn camera_model(&self, image: &str) -> Option<&CameraModelTruth> {
+        self.camera_models.iter().find(|m| m.image == image)
+    }
+
+    /// The true range image of `image` (`Ok(None)` when the dataset has no range images).
+    pub fn range_image(&self, image: &str) -> Result<Option<RangeImage>> {
+        let Some(dir) = &self.range_dir else { return Ok(None) };
+        RangeImage::read(&dir.join(format!("{image}.exr"))).map(Some)
+    }
 }
 
 struct Ctx<'a> {
@@ -168,7 +186,13 @@ impl Dataset {
             None => Vec::new(),
         };
         let dem = files.dem.as_ref().map(|rel| Dem::read(&root.join(rel))).transpose()?;
-        Ok(Some(Truth { summary, rover_poses, image_poses, dem }))
+        let camera_models = match &files.camera_models {
+            Some(rel) => ron::from_str::<Vec<CameraModelTruth>>(&read_text(&root.join(rel))?)
+                .map_err(|e| DatasetError::Ron { file: rel.clone(), message: e.to_string() })?,
+            None => Vec::new(),
+        };
+        let range_dir = files.range_images.as_ref().map(|rel| root.join(rel));
+        Ok(Some(Truth { summary, rover_poses, image_poses, dem, camera_models, range_dir }))
     }
 
     /// The absolute path of a file named in the manifest.
@@ -444,12 +468,25 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
 
     // Truth files.
     if let Some(t) = &m.truth {
-        for (name, file) in
-            [("rover_poses", &t.rover_poses), ("image_poses", &t.image_poses), ("summary", &t.summary), ("dem", &t.dem)]
-        {
+        for (name, file) in [
+            ("rover_poses", &t.rover_poses),
+            ("image_poses", &t.image_poses),
+            ("summary", &t.summary),
+            ("dem", &t.dem),
+            ("camera_models", &t.camera_models),
+        ] {
             if let Some(rel) = file {
                 cx.exists(&format!("truth.{name}"), rel)?;
             }
+        }
+        if let Some(rel) = &t.range_images
+            && !cx.root.join(rel).is_dir()
+        {
+            return Err(DatasetError::MissingFile {
+                file: cx.file.into(),
+                record: "truth.range_images".into(),
+                missing: rel.clone(),
+            });
         }
     }
     Ok(())

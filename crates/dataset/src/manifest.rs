@@ -285,6 +285,12 @@ pub struct TruthFiles {
     pub summary: Option<String>,
     /// Terrain DEM (raw little-endian f32 with an ENVI `.hdr` beside it).
     pub dem: Option<String>,
+    /// The true camera model of every image (RON, [`crate::truth::CameraModelTruth`]s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_models: Option<String>,
+    /// Folder of true range images, one `ID.exr` per image ([`crate::range::RangeImage`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_images: Option<String>,
 }
 
 /// The whole manifest.

@@ -33,6 +33,17 @@ pub struct HaltTruth {
     pub reason: String,
 }
 
+/// The true camera model of one image (the recorded one carries the mast-pointing error).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraModelTruth {
+    /// Image id.
+    pub image: String,
+    /// The true model in the rover frame.
+    pub model_rover: camera::CameraModel,
+    /// The true model in the S frame (the rover frame moved by the image's true rover pose).
+    pub model_s: camera::CameraModel,
+}
+
 /// A true landmark position.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LandmarkTruth {

@@ -14,3 +14,4 @@ pub mod cli;
 pub mod pipeline;
 pub mod report;
 pub mod score;
+pub mod stages;

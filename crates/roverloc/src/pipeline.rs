@@ -48,6 +48,10 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         .unwrap_or_default();
     let traverse_length_m =
         summary.map_or_else(|| m.drives.iter().map(|d| d.commanded_length_m).sum(), |s| s.traverse_length_m);
+    let t_vo = Instant::now();
+    let vo_steps = crate::stages::vo::run(&ds)?;
+    let vo = (!vo_steps.is_empty()).then(|| crate::stages::vo::score(&vo_steps, truth.as_ref()));
+    timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
@@ -68,6 +72,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             has_truth: truth.is_some(),
             slip,
         },
+        vo,
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");

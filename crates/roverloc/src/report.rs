@@ -66,4 +66,7 @@ pub struct Report {
     pub timings_s: BTreeMap<String, f64>,
     /// The dataset.
     pub dataset: DatasetSummary,
+    /// Visual odometry, when the dataset has VO pairs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vo: Option<crate::stages::vo::VoReport>,
 }

@@ -15,6 +15,7 @@
 //! `[i − ½, i + ½] × [j − ½, j + ½]`.
 
 use camera::{CameraModel, GrayImage, ImageSize};
+use dataset::range::RangeImage;
 use nalgebra::{Point2, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -348,6 +349,25 @@ pub fn render(
         refined += usize::from(f);
     }
     RadianceImage { size, radiance, coverage, supersampled_fraction: refined as f64 / (w * h).max(1) as f64 }
+}
+
+/// The true range image through `model_s`: per pixel, the distance along the ray of the pixel's
+/// centre to the first surface (NaN for sky or a pixel off the model's domain), metres.
+pub fn range_image(scene: &dyn RayScene, model_s: &CameraModel, size: ImageSize, max_range_m: f64) -> RangeImage {
+    let (w, h) = (size.width, size.height);
+    let range_m: Vec<f32> = (0..h)
+        .into_par_iter()
+        .flat_map_iter(|j| {
+            (0..w).map(move |i| {
+                model_s
+                    .unproject(&Point2::new(i as f64, j as f64))
+                    .ok()
+                    .and_then(|ray| scene.cast_ray(&ray.origin, &ray.direction, max_range_m))
+                    .map_or(f32::NAN, |hit| hit.distance_m as f32)
+            })
+        })
+        .collect();
+    RangeImage { width: w, height: h, range_m }
 }
 
 /// The camera's electronics.

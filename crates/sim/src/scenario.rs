@@ -15,10 +15,11 @@ use crate::rover::{DriveCommand, RoverConfig, RoverNoiseConfig};
 use crate::world::WorldConfig;
 
 /// The built-in scenarios: (name, RON text).
-pub const BUILT_IN: [(&str, &str); 3] = [
+pub const BUILT_IN: [(&str, &str); 4] = [
     ("quick", include_str!("../../../fixtures/scenarios/quick.ron")),
     ("gusev-1km", include_str!("../../../fixtures/scenarios/gusev-1km.ron")),
     ("meridiani-sand", include_str!("../../../fixtures/scenarios/meridiani-sand.ron")),
+    ("fido-8m", include_str!("../../../fixtures/scenarios/fido-8m.ron")),
 ];
 
 /// What can be wrong with a scenario; each variant names the file and the field.
@@ -89,6 +90,31 @@ pub struct SiteConfig {
 pub struct Leg {
     /// The commands of the drive.
     pub commands: Vec<DriveCommand>,
+    /// Visual-odometry imaging along the whole leg (front-Hazcam pairs every
+    /// [`VoImagingConfig::spacing_m`]; needs `scene.imaging.visual_odometry`).
+    #[serde(default)]
+    pub vo: bool,
+}
+
+/// Visual-odometry imaging: front-Hazcam stereo pairs at short, regular steps along the legs that
+/// ask for it and, when configured, wherever the ground is steep or sandy (MER took them every
+/// 0.5–0.75 m on slopes and in sand).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VoImagingConfig {
+    /// True path length between consecutive pairs, metres.
+    pub spacing_m: f64,
+    /// Also image wherever the rover is tilted by more than this, degrees (as the operators knew
+    /// a slope from the orbital DTM).
+    #[serde(default)]
+    pub min_tilt_deg: Option<f64>,
+    /// Also image wherever a wheel is on sand.
+    #[serde(default)]
+    pub in_sand: bool,
+    /// Size of the Hazcam images (square), pixels, when it differs from `image_size_px` (every
+    /// front-Hazcam image of the dataset then has this size).
+    #[serde(default)]
+    pub image_size_px: Option<usize>,
 }
 
 /// One sol of the traverse.
@@ -148,6 +174,12 @@ pub struct ImagingConfig {
     pub link_elevation_deg: f64,
     /// Front Hazcam stereo pairs every this many metres along drives (`None`: no pairs).
     pub hazcam_spacing_m: Option<f64>,
+    /// Visual-odometry imaging (`None`: none).
+    #[serde(default)]
+    pub visual_odometry: Option<VoImagingConfig>,
+    /// Write the true range image of every image (`truth/range/ID.exr`).
+    #[serde(default)]
+    pub truth_range_images: bool,
     /// Seconds between consecutive stereo pairs of a panorama.
     pub seconds_per_pair: f64,
     /// Farthest distance rendered, metres (beyond is sky).
@@ -387,6 +419,27 @@ impl Scenario {
             && !(s.is_finite() && s >= 0.1)
         {
             return Err(bad("scene.imaging.hazcam_spacing_m", s.to_string(), "must be at least 0.1 m"));
+        }
+        if let Some(vo) = &im.visual_odometry {
+            if !(vo.spacing_m.is_finite() && vo.spacing_m >= 0.05) {
+                return Err(bad(
+                    "scene.imaging.visual_odometry.spacing_m",
+                    vo.spacing_m.to_string(),
+                    "must be at least 0.05 m",
+                ));
+            }
+            if let Some(t) = vo.min_tilt_deg
+                && !(t.is_finite() && (0.0..90.0).contains(&t))
+            {
+                return Err(bad("scene.imaging.visual_odometry.min_tilt_deg", t.to_string(), "must be in [0, 90)"));
+            }
+            if let Some(n) = vo.image_size_px
+                && !(16..=4096).contains(&n)
+            {
+                return Err(bad("scene.imaging.visual_odometry.image_size_px", n.to_string(), "must be 16..4096"));
+            }
+        } else if self.scene.traverse.iter().any(|s| s.legs.iter().any(|l| l.vo)) {
+            return Err(bad("scene.traverse", "a leg with vo: true".into(), "needs scene.imaging.visual_odometry"));
         }
         if let Some([gsd, extent]) = self.scene.orbital.context_gsd_extent_m
             && !(gsd.is_finite() && extent.is_finite() && gsd > 0.0 && extent / gsd <= 8192.0 && extent / gsd >= 2.0)

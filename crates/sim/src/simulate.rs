@@ -22,7 +22,7 @@ use dataset::manifest::{
     SiteRecord, TelemetryFiles, TruthFiles,
 };
 use dataset::telemetry::{self as tel, ImagePoseTruth, RoverPoseTruth};
-use dataset::truth::{Dem, HaltTruth, LandmarkTruth, SiteTruth, SlipStat, TruthSummary};
+use dataset::truth::{CameraModelTruth, Dem, HaltTruth, LandmarkTruth, SiteTruth, SlipStat, TruthSummary};
 use dataset::{DatasetError, DatasetWriter, PoseRecord};
 use mars_frames::Epoch;
 use mars_frames::local::LocalFrame;
@@ -34,9 +34,9 @@ use rand_distr::StandardNormal;
 use thiserror::Error;
 
 use crate::orbital::{gaussian2, render_orthoimage};
-use crate::render::{Exposure, Illumination, RenderSettings, expose, render};
+use crate::render::{Exposure, Illumination, RenderSettings, expose, range_image, render};
 use crate::rover::{DriveCommand, DrivePlan, RoverError, RoverSim, TruthSample};
-use crate::scenario::{Scenario, ScenarioError, derive_seed, seeds};
+use crate::scenario::{Scenario, ScenarioError, VoImagingConfig, derive_seed, seeds};
 use crate::scene_cache::CachedScene;
 use crate::world::{LandmarkKind, World, WorldError};
 use crate::{Ground, Soil};
@@ -137,6 +137,8 @@ struct ImageJob {
     purpose: ImagePurpose,
     partner: String,
     mast_az_el_deg: Option<[f64; 2]>,
+    /// Side of the (square) image, pixels.
+    size_px: usize,
 }
 
 /// State while the mission is planned.
@@ -146,6 +148,8 @@ struct Mission<'a> {
     jobs: Vec<ImageJob>,
     pointing_rng: ChaCha8Rng,
     size: usize,
+    /// Side of the front-Hazcam images, pixels.
+    hazcam_size: usize,
 }
 
 impl Mission<'_> {
@@ -191,6 +195,7 @@ impl Mission<'_> {
                 purpose,
                 partner: format!("{base}_{other}"),
                 mast_az_el_deg: Some([(az_rad + daz).to_degrees(), (el_rad + del).to_degrees()]),
+                size_px: self.size,
             });
         }
         Ok(())
@@ -223,6 +228,7 @@ impl Mission<'_> {
                 purpose: ImagePurpose::VisualOdometry,
                 partner: format!("{base}_{other}"),
                 mast_az_el_deg: None,
+                size_px: self.hazcam_size,
             });
         }
         Ok(())
@@ -617,6 +623,48 @@ fn leg_target(commands: &[DriveCommand]) -> Option<(f64, f64)> {
     })
 }
 
+/// Whether the rover is where VO imaging is wanted: a VO leg, ground tilted past the threshold, or
+/// a wheel on sand.
+fn vo_wanted(s: &TruthSample, vo: &VoImagingConfig, leg_vo: bool) -> bool {
+    let tilt_deg = (s.pitch_rad.cos() * s.roll_rad.cos()).clamp(-1.0, 1.0).acos().to_degrees();
+    leg_vo || vo.min_tilt_deg.is_some_and(|t| tilt_deg > t) || (vo.in_sand && s.wheel_soil.contains(&Soil::Sand))
+}
+
+/// The truth samples at which a VO pair is taken: the first sample of each stretch where VO is
+/// wanted, then every `spacing_m` of true path. A stretch lasts two spacings past the last sample
+/// that wanted VO, so that ground hovering at a threshold does not break it into pieces.
+fn vo_pairs(truth: &[TruthSample], vo: &VoImagingConfig, leg_vo: bool) -> Vec<bool> {
+    let mut taken = vec![false; truth.len()];
+    let mut until = f64::NEG_INFINITY;
+    let mut next = f64::NEG_INFINITY;
+    for (k, s) in truth.iter().enumerate() {
+        let active = s.distance_m <= until;
+        if vo_wanted(s, vo, leg_vo) {
+            until = s.distance_m + 2.0 * vo.spacing_m;
+        }
+        if s.distance_m <= until && (!active || s.distance_m >= next) {
+            taken[k] = true;
+            next = s.distance_m + vo.spacing_m;
+        }
+    }
+    taken
+}
+
+/// Whether each sample lies within a VO stretch (between its first and its last pair, plus one
+/// spacing), where the sparse Hazcam pairs are not taken.
+fn vo_stretches(truth: &[TruthSample], taken: &[bool], vo: Option<&VoImagingConfig>) -> Vec<bool> {
+    let Some(vo) = vo else { return vec![false; truth.len()] };
+    let mut active = vec![false; truth.len()];
+    let mut last = f64::NEG_INFINITY;
+    for (k, s) in truth.iter().enumerate() {
+        if taken[k] {
+            last = s.distance_m;
+        }
+        active[k] = s.distance_m <= last + vo.spacing_m;
+    }
+    active
+}
+
 fn soil_name(s: Soil) -> &'static str {
     match s {
         Soil::Bedrock => "bedrock",
@@ -661,10 +709,12 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     // 2. The mission plan.
     let t1 = Instant::now();
     let size = scene.imaging.image_size_px;
-    let resize = |c: MerCamera| -> Result<MerCameraSpec, SimError> { Ok(c.spec()?.resized(size, size)?) };
+    let hazcam_size = scene.imaging.visual_odometry.as_ref().and_then(|v| v.image_size_px).unwrap_or(size);
+    let resize_to = |c: MerCamera, n: usize| -> Result<MerCameraSpec, SimError> { Ok(c.spec()?.resized(n, n)?) };
+    let resize = |c: MerCamera| resize_to(c, size);
     let cameras = Cameras {
         navcam: resize(MerCamera::Navcam)?,
-        hazcam: resize(MerCamera::FrontHazcam)?,
+        hazcam: resize_to(MerCamera::FrontHazcam, hazcam_size)?,
         pancam: resize(MerCamera::Pancam)?,
         mast: MastHead::mer()?,
     };
@@ -678,6 +728,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             r
         },
         size,
+        hazcam_size,
     };
     let landing = mars_frames::time::parse_utc(&scene.site.landing_utc)?;
     let landing_s = landing.to_tdb_seconds();
@@ -749,14 +800,21 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             }
             record_meta.get_or_insert((record.counts_per_wheel_rev, record.wheel_radius_m, record.dt_s));
             let Some(last) = record.truth.last().copied() else { continue };
-            // Hazcam pairs along the drive, at every `spacing` metres of true path.
-            if let Some(spacing) = scene.imaging.hazcam_spacing_m {
-                let mut next = spacing;
-                for s in &record.truth {
-                    if s.distance_m >= next {
-                        mission.hazcam_pair(&s.t_site_rover.iso, s.tdb_s, sol_plan.sol, site, 1)?;
-                        next += spacing;
-                    }
+            // Visual-odometry pairs where the plan asks for them, then the sparse Hazcam pairs along
+            // the rest of the drive, at every `spacing` metres of true path.
+            let vo_taken = match &scene.imaging.visual_odometry {
+                Some(vo) => vo_pairs(&record.truth, vo, leg.vo),
+                None => vec![false; record.truth.len()],
+            };
+            let vo_active = vo_stretches(&record.truth, &vo_taken, scene.imaging.visual_odometry.as_ref());
+            let mut next = scene.imaging.hazcam_spacing_m.unwrap_or(f64::INFINITY);
+            for (k, s) in record.truth.iter().enumerate() {
+                let sparse = s.distance_m >= next;
+                if sparse {
+                    next += scene.imaging.hazcam_spacing_m.unwrap_or(f64::INFINITY);
+                }
+                if vo_taken[k] || (sparse && !vo_active[k]) {
+                    mission.hazcam_pair(&s.t_site_rover.iso, s.tdb_s, sol_plan.sol, site, 1)?;
                 }
             }
             let leg_length = last.distance_m;
@@ -842,7 +900,12 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         let sun_dir = sun_at(&solar, &lander).direction_s;
         let light = Illumination::mars(sun_dir, solar.heliocentric_distance_au, DUST_OPTICAL_DEPTH);
         let model_s = job.true_model_rover.transformed(&job.t_s_rover);
-        let radiance = render(scene_view, &model_s, ImageSize::new(mission.size, mission.size), &light, &settings);
+        let job_size = ImageSize::new(job.size_px, job.size_px);
+        let radiance = render(scene_view, &model_s, job_size, &light, &settings);
+        if scene.imaging.truth_range_images {
+            let range = range_image(scene_view, &model_s, job_size, settings.max_range_m);
+            range.write(&writer.prepare(&format!("truth/range/{}.exr", job.id))?)?;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(camera_seed);
         rng.set_stream(1000 + k as u64);
         let image = expose(&radiance, &exposure, &mut rng);
@@ -988,6 +1051,18 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         .map(|j| ImagePoseTruth { image: j.id.clone(), t_s_rover: PoseRecord::from_isometry(&j.t_s_rover) })
         .collect();
     writer.write_file("truth/image_poses.csv", tel::image_truth_to_csv(&image_poses).as_bytes())?;
+    let camera_models: Vec<CameraModelTruth> = mission
+        .jobs
+        .iter()
+        .map(|j| CameraModelTruth {
+            image: j.id.clone(),
+            model_rover: j.true_model_rover,
+            model_s: j.true_model_rover.transformed(&j.t_s_rover),
+        })
+        .collect();
+    let models_text = ron::ser::to_string_pretty(&camera_models, ron::ser::PrettyConfig::new())
+        .map_err(|e| DatasetError::Ron { file: "truth/camera_models.ron".into(), message: e.to_string() })?;
+    writer.write_file("truth/camera_models.ron", models_text.as_bytes())?;
     let dem = truth_dem(&world, &truth_samples);
     dem.write(&writer.prepare("truth/dem.f32")?)?;
     let summary = TruthSummary {
@@ -1016,23 +1091,23 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let prior_error = gaussian2(&mut orbital_rng, scene.site.lander_prior_sigma_m);
     let prior_mbf = lander.s_to_mbf(&Vector3::new(prior_error[0], prior_error[1], 0.0));
     let prior = mars_frames::shape::Planetocentric::from_xyz(&prior_mbf)?;
-    let cam = |id: &str, instrument, eye| CameraRecord {
+    let cam = |id: &str, instrument, eye, n: usize| CameraRecord {
         id: id.into(),
         instrument,
         eye,
-        width: size,
-        height: size,
+        width: n,
+        height: n,
         bits: 12,
     };
     let mut camera_records = vec![
-        cam(NAVCAM_L, Instrument::Navcam, DsEye::Left),
-        cam(NAVCAM_R, Instrument::Navcam, DsEye::Right),
-        cam(HAZCAM_L, Instrument::FrontHazcam, DsEye::Left),
-        cam(HAZCAM_R, Instrument::FrontHazcam, DsEye::Right),
+        cam(NAVCAM_L, Instrument::Navcam, DsEye::Left, size),
+        cam(NAVCAM_R, Instrument::Navcam, DsEye::Right, size),
+        cam(HAZCAM_L, Instrument::FrontHazcam, DsEye::Left, hazcam_size),
+        cam(HAZCAM_R, Instrument::FrontHazcam, DsEye::Right, hazcam_size),
     ];
     if scene.imaging.pancam_panorama.is_some() {
-        camera_records.push(cam(PANCAM_L, Instrument::Pancam, DsEye::Left));
-        camera_records.push(cam(PANCAM_R, Instrument::Pancam, DsEye::Right));
+        camera_records.push(cam(PANCAM_L, Instrument::Pancam, DsEye::Left, size));
+        camera_records.push(cam(PANCAM_R, Instrument::Pancam, DsEye::Right, size));
     }
     let (counts_per_rev, wheel_radius_m, dt_s) = record_meta.unwrap_or((0, scene.rover.geometry.wheel_radius_m, 0.125));
     let g = &scene.rover.geometry;
@@ -1093,6 +1168,8 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             image_poses: Some("truth/image_poses.csv".into()),
             summary: Some("truth/summary.ron".into()),
             dem: Some("truth/dem.f32".into()),
+            camera_models: Some("truth/camera_models.ron".into()),
+            range_images: scene.imaging.truth_range_images.then(|| "truth/range".into()),
         }),
     };
     let sites_count = manifest.sites.len();

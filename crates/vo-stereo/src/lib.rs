@@ -1,12 +1,122 @@
-//! `vo-stereo`: stereo visual odometry along drives.
+//! `vo-stereo`: stereo visual odometry along drives, after the "Visual Odometry" section of Li et
+//! al. (2004).
 //!
-//! Planned content (DESIGN.md): features and stereo triangulation with 3-D covariance, tracking with
-//! an odometry prior, correlation search and affine template tracking, maximum-likelihood motion
-//! with outlier rejection, and the covariance of each motion estimate.
+//! Per step between two front-Hazcam pairs: Förstner features with a minimum spacing in the earlier
+//! left image ([`features`]); their stereo matches along the epipolar curve, refined by
+//! least-squares matching, and triangulated with a 3-D covariance from the pixel noise through the
+//! models' Jacobians ([`stereo`]); each point predicted into the later left image from the
+//! odometry motion and its covariance, found by a correlation search over the predicted window
+//! with the template pre-warped by the predicted affine map, refined by affine least-squares
+//! matching (the paper's Eq. 1–2, [`matching`]) and triangulated again in the later pair; the
+//! motion by RANSAC on 3-point sets and then the maximum-likelihood estimate of Eq. 3 by
+//! Gauss–Newton, with its 6×6 covariance ([`motion`]). A step that cannot give a trustworthy
+//! motion fails by name ([`VoError`]); the caller keeps the odometry motion then.
 //!
 //! # Conventions
 //!
-//! Motions are `mars_frames::Pose<Rover, Rover>` between image times, with a 6×6 covariance in the
-//! tangent order [rotation; translation].
-//!
-//! Status: the crate holds its documentation only; its stage arrives with its own issue.
+//! Camera models are in the rover frame (+X forward, +Y right, +Z down), as the dataset records
+//! them. A motion is `t_prev_next`, the later rover frame in the earlier one
+//! (`p_prev = t_prev_next · p_next`). Its covariance is 6×6 in the tangent order `[δθ; δt]`
+//! (radians, metres) with `R = Exp(δθ) R̂`, `t = t̂ + δt` (rotation perturbed on the left,
+//! translation in the earlier frame). Pixels are JPL `(sample, line)`, origin at the centre of
+//! the first pixel. Derivations: `docs/notes/vo.md`.
+
+pub mod features;
+pub mod matching;
+pub mod motion;
+pub mod step;
+pub mod stereo;
+
+pub use features::{Feature, FeatureConfig, detect};
+pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
+pub use step::{MotionPrior, StereoPair, VoStep, stereo_points, vo_step};
+pub use stereo::{StereoConfig, StereoPoint};
+
+/// Why a step gave no motion (the caller falls back to odometry).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VoError {
+    /// Too few features survived a stage.
+    #[error("too few features after {stage}: {found} (needs {needed})")]
+    TooFewFeatures {
+        /// `"stereo"` or `"tracking"`.
+        stage: &'static str,
+        /// How many survived.
+        found: usize,
+        /// How many are needed.
+        needed: usize,
+    },
+    /// Too few points agree on one motion.
+    #[error("too few inliers: {found} (needs {needed})")]
+    TooFewInliers {
+        /// Inliers found.
+        found: usize,
+        /// Inliers needed.
+        needed: usize,
+    },
+    /// The points do not determine the motion well enough.
+    #[error("poor geometry: {reason}")]
+    PoorGeometry {
+        /// What is poorly determined.
+        reason: String,
+    },
+    /// The motion disagrees with the odometry beyond both uncertainties.
+    #[error("motion inconsistent with odometry (χ² = {chi2:.1})")]
+    InconsistentWithOdometry {
+        /// Mahalanobis² of the difference.
+        chi2: f64,
+    },
+}
+
+/// All settings of a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VoConfig {
+    /// The interest operator.
+    pub features: FeatureConfig,
+    /// Stereo matching and triangulation.
+    pub stereo: StereoConfig,
+    /// The motion estimate.
+    pub motion: MotionConfig,
+    /// Half side of the tracking window in σ of the predicted position.
+    pub search_sigmas: f64,
+    /// Largest half side of the tracking window, pixels.
+    pub max_search_px: usize,
+    /// Largest Mahalanobis² (6 dof) between the VO motion and the odometry prior.
+    pub max_prior_chi2: f64,
+}
+
+impl VoConfig {
+    /// Settings for square Hazcam images of `size_px` (1024 is MER's size): templates, spacing and
+    /// windows scale with the image.
+    pub fn for_image_size(size_px: usize) -> Self {
+        let s = size_px as f64 / 1024.0;
+        let template_half_px = ((11.0 * s).round() as usize).clamp(4, 11);
+        Self {
+            features: FeatureConfig {
+                window_half_px: ((3.0 * s).round() as usize).clamp(1, 3),
+                min_roundness: 0.4,
+                min_weight_fraction: 0.5,
+                min_spacing_px: (40.0 * s).max(6.0),
+                border_px: template_half_px + 4,
+                max_features: 200,
+            },
+            stereo: StereoConfig {
+                template_half_px,
+                range_m: [0.4, 12.0],
+                min_ncc: 0.75,
+                min_sigma_px: 0.15,
+                max_lr_px: 0.5,
+            },
+            motion: MotionConfig {
+                ransac_iterations: 400,
+                inlier_chi2: 16.27,
+                min_inliers: 12,
+                max_rotation_sigma_rad: 1.0_f64.to_radians(),
+                max_translation_sigma_m: 0.05,
+                seed: 0x564f,
+            },
+            search_sigmas: 3.0,
+            max_search_px: ((160.0 * s).round() as usize).max(8),
+            max_prior_chi2: 40.0,
+        }
+    }
+}

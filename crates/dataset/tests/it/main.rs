@@ -100,6 +100,7 @@ fn manifest() -> Manifest {
             image_poses: None,
             summary: Some("truth/summary.ron".into()),
             dem: Some("truth/dem.f32".into()),
+            ..Default::default()
         }),
     }
 }

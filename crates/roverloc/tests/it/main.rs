@@ -150,6 +150,10 @@ fn simulate_then_run_writes_the_report_contract() {
     s.scene.traverse.truncate(1);
     s.scene.traverse[0].legs.truncate(1);
     s.scene.traverse[0].legs[0].commands = vec![sim::rover::DriveCommand::GoTo { north_m: 3.0, east_m: 2.0 }];
+    // Quick's first leg takes VO pairs: small ones here.
+    if let Some(vo) = s.scene.imaging.visual_odometry.as_mut() {
+        vo.image_size_px = Some(64);
+    }
     let quick = ron::to_string(&s).unwrap();
     let scenario = dir.join("tiny.ron");
     std::fs::write(&scenario, quick).unwrap();

@@ -37,6 +37,13 @@ fn tiny() -> Scenario {
     s.scene.orbital.gsd_m = 0.5;
     s.scene.orbital.context_gsd_extent_m = Some([50.0, 7000.0]);
     s.scene.imaging.landing_extra_tiers_deg.clear();
+    // VO pairs every 2 m along the leg (quick's first leg asks for VO), at 48² too.
+    s.scene.imaging.visual_odometry = Some(sim::scenario::VoImagingConfig {
+        spacing_m: 2.0,
+        min_tilt_deg: None,
+        in_sand: false,
+        image_size_px: None,
+    });
     s.validate("tiny").unwrap();
     s
 }
@@ -84,6 +91,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_another_site() {
     assert!(!ds.imu.is_empty() && !ds.encoders.is_empty());
     let truth = ds.load_truth().unwrap().unwrap();
     assert_eq!(truth.image_poses.len(), ds.manifest.images.len());
+    check_vo_imaging_and_range_truth(&s, &ds, &truth);
     // The rover arrived near its AutoNav goal: within the goal tolerance plus 5 % of the path for
     // slip and odometry error, with no drive halted.
     let summary = truth.summary.unwrap();
@@ -92,6 +100,46 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_another_site() {
     assert!((end[0] - 8.0).hypot(end[1] - 5.0) < tolerance, "{end:?}");
     assert!(summary.halts.is_empty(), "{:?}", summary.halts);
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// VO pairs lie `spacing` apart along the VO leg (within a sample's travel), the true camera
+/// models are those of the true pose, and the true range images put every ground pixel on the
+/// terrain: the point `origin + range · direction` of the true model's ray lies within 1 cm of the
+/// ground's height for at least 95 % of the pixels that see ground (rock faces and sub-pixel edges
+/// are the rest).
+fn check_vo_imaging_and_range_truth(s: &Scenario, ds: &dataset::Dataset, truth: &dataset::Truth) {
+    let spacing = s.scene.imaging.visual_odometry.as_ref().unwrap().spacing_m;
+    let vo: Vec<_> = ds
+        .manifest
+        .images
+        .iter()
+        .filter(|i| i.camera == "front_hazcam_left" && i.purpose == dataset::manifest::ImagePurpose::VisualOdometry)
+        .collect();
+    assert!(vo.len() >= 3, "{} VO pairs", vo.len());
+    let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).unwrap().t_s_rover.to_isometry();
+    for w in vo.windows(2) {
+        let d = (pose(&w[1].id).translation.vector - pose(&w[0].id).translation.vector).norm();
+        assert!(d > 0.7 * spacing && d < spacing + 0.1, "{} → {}: {d} m", w[0].id, w[1].id);
+    }
+    assert_eq!(truth.camera_models.len(), ds.manifest.images.len());
+    let world = World::generate(&s.scene.world, derive_seed(s.seed, seeds::WORLD)).unwrap();
+    let (mut ground, mut on) = (0usize, 0usize);
+    for img in &vo {
+        let m = truth.camera_model(&img.id).unwrap();
+        let expected = m.model_rover.transformed(&pose(&img.id));
+        assert!((expected.centre() - m.model_s.centre()).norm() < 1e-9);
+        let range = truth.range_image(&img.id).unwrap().unwrap();
+        for j in (0..range.height).step_by(3) {
+            for i in (0..range.width).step_by(3) {
+                let Some(r) = range.at(i as f64, j as f64) else { continue };
+                let ray = m.model_s.unproject(&nalgebra::Point2::new(i as f64, j as f64)).unwrap();
+                let p = ray.at(r);
+                ground += 1;
+                on += usize::from((-p.z - world.elevation_m(p.x, p.y)).abs() < 0.01);
+            }
+        }
+    }
+    assert!(ground > 100 && on as f64 > 0.95 * ground as f64, "{on} of {ground} range pixels on the ground");
 }
 
 #[test]

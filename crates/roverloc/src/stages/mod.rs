@@ -1,0 +1,4 @@
+//! Pipeline stages, one module each.
+
+/// Visual odometry along drives.
+pub mod vo;

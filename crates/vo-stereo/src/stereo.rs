@@ -1,0 +1,172 @@
+//! Stereo matching along the epipolar curve and triangulation with a 3-D covariance.
+
+use camera::{CameraModel, GrayImage};
+use nalgebra::{Matrix2, Matrix3, Matrix4, Matrix4x3, Point2, Vector3, Vector4};
+
+use crate::matching::{Template, lsm, ncc};
+
+/// Settings of the stereo matcher.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoConfig {
+    /// Half side of the correlation template, pixels.
+    pub template_half_px: usize,
+    /// Nearest and farthest range searched, metres.
+    pub range_m: [f64; 2],
+    /// Smallest correlation accepted (at the search and after least squares).
+    pub min_ncc: f64,
+    /// Floor of the matching precision, pixels (1-σ): LSM's own estimate is optimistic on
+    /// rendered texture.
+    pub min_sigma_px: f64,
+    /// Largest left-right disagreement of a match, pixels.
+    pub max_lr_px: f64,
+}
+
+/// A feature matched in both images of a pair and triangulated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoPoint {
+    /// Pixel in the left image.
+    pub left_px: Point2<f64>,
+    /// Pixel in the right image.
+    pub right_px: Point2<f64>,
+    /// Position in the models' frame (the rover frame), metres.
+    pub position: Vector3<f64>,
+    /// Its covariance, m².
+    pub covariance: Matrix3<f64>,
+}
+
+/// The best correlation of `template` along the epipolar curve of the left ray `(o, d)` in `right`,
+/// by inverse range at steps that move the projection by about half a pixel. Returns the pixel
+/// and its correlation.
+fn epipolar_search(
+    template: &Template,
+    right: &GrayImage,
+    right_model: &CameraModel,
+    o: &Vector3<f64>,
+    d: &Vector3<f64>,
+    cfg: &StereoConfig,
+) -> Option<(Point2<f64>, f64, f64)> {
+    let (inv_near, inv_far) = (1.0 / cfg.range_m[0], 1.0 / cfg.range_m[1]);
+    let px_of = |inv: f64| right_model.project(&(o + d / inv)).ok();
+    let (a, b) = (px_of(inv_far)?, px_of(inv_near)?);
+    let length = (b - a).norm().max(1.0);
+    let steps = (2.0 * length).ceil() as usize;
+    let mut best: Option<(Point2<f64>, f64, f64)> = None;
+    let mut scores = Vec::with_capacity(steps + 1);
+    for k in 0..=steps {
+        let inv = inv_far + (inv_near - inv_far) * k as f64 / steps as f64;
+        let Some(px) = px_of(inv) else {
+            scores.push(-1.0);
+            continue;
+        };
+        let score =
+            Template::sample(right, &px, &Matrix2::identity(), template.half).map_or(-1.0, |t| ncc(template, &t));
+        scores.push(score);
+        if best.is_none_or(|(_, s, _)| score > s) {
+            best = Some((px, score, inv));
+        }
+    }
+    let (px, score, inv) = best?;
+    // Uniqueness: no other peak within 0.05 of the best farther than 3 px along the curve.
+    let kbest = ((inv - inv_far) / (inv_near - inv_far) * steps as f64).round() as usize;
+    for (k, &s) in scores.iter().enumerate() {
+        if k.abs_diff(kbest) > 6 && s > score - 0.05 {
+            let local_max = (k == 0 || scores[k - 1] <= s) && (k + 1 >= scores.len() || scores[k + 1] <= s);
+            if local_max {
+                return None;
+            }
+        }
+    }
+    Some((px, score, inv))
+}
+
+/// Matches `left_px` of `left` into `right` and triangulates it. `None` when the match is weak,
+/// ambiguous, inconsistent left–right, or the point is out of range.
+pub fn match_and_triangulate(
+    left: &GrayImage,
+    right: &GrayImage,
+    left_model: &CameraModel,
+    right_model: &CameraModel,
+    left_px: &Point2<f64>,
+    cfg: &StereoConfig,
+) -> Option<StereoPoint> {
+    let half = cfg.template_half_px;
+    let template = Template::sample(left, left_px, &Matrix2::identity(), half)?;
+    let ray = left_model.unproject(left_px).ok()?;
+    let (px0, score, _) = epipolar_search(&template, right, right_model, &ray.origin, &ray.direction, cfg)?;
+    if score < cfg.min_ncc {
+        return None;
+    }
+    let m = lsm(&template, right, &px0, &Matrix2::identity(), 3.0)?;
+    if m.ncc < cfg.min_ncc {
+        return None;
+    }
+    // Left–right check: the matched right patch matched back into the left.
+    let back_t = Template::sample(right, &m.pixel, &Matrix2::identity(), half)?;
+    let a_inv = m.affine.try_inverse()?;
+    let back = lsm(&back_t, left, left_px, &a_inv, 3.0)?;
+    if (back.pixel - left_px).norm() > cfg.max_lr_px {
+        return None;
+    }
+    let floor = Matrix2::identity() * cfg.min_sigma_px.powi(2);
+    // The feature's own position carries the floor; the match adds LSM's estimate.
+    let cov_l = floor;
+    let cov_r = floor + m.covariance_px2;
+    triangulate(left_model, right_model, left_px, &m.pixel, &cov_l, &cov_r, cfg.range_m)
+        .map(|(position, covariance)| StereoPoint { left_px: *left_px, right_px: m.pixel, position, covariance })
+}
+
+/// The point seen at `pl` in the left and `pr` in the right image: the least-squares intersection
+/// of the rays, refined by Gauss–Newton on the reprojection error weighted by the pixel
+/// covariances; its covariance is `(Jᵀ Σ⁻¹ J)⁻¹` with `J` the models' 4×3 projection Jacobian.
+pub fn triangulate(
+    left_model: &CameraModel,
+    right_model: &CameraModel,
+    pl: &Point2<f64>,
+    pr: &Point2<f64>,
+    cov_l: &Matrix2<f64>,
+    cov_r: &Matrix2<f64>,
+    range_m: [f64; 2],
+) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    let rl = left_model.unproject(pl).ok()?;
+    let rr = right_model.unproject(pr).ok()?;
+    // Closest points of the two rays.
+    let w0 = rl.origin - rr.origin;
+    let (a, b, c) = (rl.direction.dot(&rl.direction), rl.direction.dot(&rr.direction), rr.direction.dot(&rr.direction));
+    let (d, e) = (rl.direction.dot(&w0), rr.direction.dot(&w0));
+    let den = a * c - b * b;
+    if den.abs() < 1e-12 {
+        return None;
+    }
+    let s = (b * e - c * d) / den;
+    let t = (a * e - b * d) / den;
+    if s <= 0.0 || t <= 0.0 {
+        return None;
+    }
+    let mut x = 0.5 * (rl.at(s) + rr.at(t));
+    let wl = cov_l.try_inverse()?;
+    let wr = cov_r.try_inverse()?;
+    let mut w = Matrix4::zeros();
+    w.fixed_view_mut::<2, 2>(0, 0).copy_from(&wl);
+    w.fixed_view_mut::<2, 2>(2, 2).copy_from(&wr);
+    let mut h = Matrix3::zeros();
+    for _ in 0..8 {
+        let jl = left_model.project_with_jacobians(&x).ok()?;
+        let jr = right_model.project_with_jacobians(&x).ok()?;
+        let mut j = Matrix4x3::zeros();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&jl.d_pixel_d_point);
+        j.fixed_view_mut::<2, 3>(2, 0).copy_from(&jr.d_pixel_d_point);
+        let r = Vector4::new(pl.x - jl.pixel.x, pl.y - jl.pixel.y, pr.x - jr.pixel.x, pr.y - jr.pixel.y);
+        h = j.transpose() * w * j;
+        let dx = h.try_inverse()? * (j.transpose() * w * r);
+        x += dx;
+        if dx.norm() < 1e-9 {
+            break;
+        }
+    }
+    let range = (x - rl.origin).norm();
+    if !(range >= range_m[0] && range <= range_m[1]) {
+        return None;
+    }
+    let cov = h.try_inverse()?;
+    cov.iter().all(|v| v.is_finite()).then_some((x, cov))
+}
