@@ -288,6 +288,12 @@ pub struct TruthFiles {
     /// The radio-tracking truth (RON, [`crate::radio::RadioTruth`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radio: Option<String>,
+    /// The true camera model of every image (RON, [`crate::truth::CameraModelTruth`]s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_models: Option<String>,
+    /// Folder of true range images, one `ID.exr` per image ([`crate::range::RangeImage`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_images: Option<String>,
 }
 
 /// The whole manifest.

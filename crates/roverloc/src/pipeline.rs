@@ -66,6 +66,10 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let t2 = Instant::now();
     let radio = crate::stages::radio::run(&ds, truth.as_ref());
     timings.insert("radio".to_string(), t2.elapsed().as_secs_f64());
+    let t_vo = Instant::now();
+    let vo_steps = crate::stages::vo::run(&ds)?;
+    let vo = (!vo_steps.is_empty()).then(|| crate::stages::vo::score(&vo_steps, truth.as_ref()));
+    timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
@@ -91,6 +95,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         },
         radio,
         tiepoints: None,
+        vo,
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");

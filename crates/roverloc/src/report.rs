@@ -82,4 +82,7 @@ pub struct Report {
     /// models and range images that scoring needs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tiepoints: Option<crate::stages::tiepoints::TiepointsReport>,
+    /// Visual odometry, when the dataset has VO pairs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vo: Option<crate::stages::vo::VoReport>,
 }

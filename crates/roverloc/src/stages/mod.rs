@@ -3,3 +3,5 @@
 pub mod onboard;
 pub mod radio;
 pub mod tiepoints;
+/// Visual odometry along drives.
+pub mod vo;
