@@ -30,16 +30,34 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
+    let mut onboard_solution = None;
     let (attitude, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
         Ok(onboard) => {
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
-            (onboard.attitude, onboard.solution.warnings)
+            let warnings = onboard.solution.warnings.clone();
+            onboard_solution = Some(onboard.solution);
+            (onboard.attitude, warnings)
         }
         Err(e) => (None, vec![format!("no onboard solution: {e}")]),
     };
     timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
+
+    // Bundle adjustment of the image network on the onboard poses (incremental and integrated).
+    let (mut bundle, mut bundle_error) = (None, None);
+    if let Some(solution) = &onboard_solution {
+        let t3 = Instant::now();
+        match crate::stages::ba::run(&ds, solution, truth.as_ref()) {
+            Ok(ba) => {
+                localization.extend(ba.incremental.map(|s| ("ba_incremental".to_string(), s)));
+                localization.extend(ba.integrated.map(|s| ("ba_integrated".to_string(), s)));
+                bundle = Some(ba.bundle);
+            }
+            Err(e) => bundle_error = Some(format!("{e:#}")),
+        }
+        timings.insert("ba".to_string(), t3.elapsed().as_secs_f64());
+    }
 
     let m = &ds.manifest;
     let mut images_per_camera = BTreeMap::new();
@@ -69,6 +87,8 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         localization,
         attitude,
         onboard_warnings,
+        bundle,
+        bundle_error,
         timings_s: timings,
         dataset: DatasetSummary {
             name: m.name.clone(),

@@ -68,6 +68,12 @@ pub struct Report {
     /// Fallbacks the onboard estimator took (a site without a sun sighting, encoder gaps…).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub onboard_warnings: Vec<String>,
+    /// The bundle adjustment of the rover's image network.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bundle: Option<crate::stages::ba::BundleScore>,
+    /// Why there is no bundle adjustment, when it failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bundle_error: Option<String>,
     /// Wall time per stage, seconds.
     pub timings_s: BTreeMap<String, f64>,
     /// The dataset.

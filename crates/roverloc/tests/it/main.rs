@@ -4,9 +4,10 @@
 use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
+mod ba;
 mod import_camera;
 
-fn roverloc(args: &[&str], stdin: &str) -> Output {
+pub(crate) fn roverloc(args: &[&str], stdin: &str) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_roverloc"))
         .args(args)
         .stdin(Stdio::piped())

@@ -1,0 +1,744 @@
+//! The bundle-adjustment stage (Li et al. 2004, "Bundle Adjustment"): the rover's image network
+//! tied by the `tiepoints` crate and adjusted by the `bundle` crate, incrementally sol by sol and
+//! integrated over the whole traverse, each station scored against truth.
+//!
+//! - **Blocks.** One adjustable rover pose `t_s_rover` per *place*: the images of one site taken
+//!   from one rover position (the rover stands still during a panorama), found from the onboard
+//!   poses (closer than [`SAME_PLACE_M`]). Each image is a sensor of its block: its recorded
+//!   camera model in the rover frame (the mast pointing the image was taken with), so the pair's
+//!   baseline and the mast calibration are held as known. The residual mast-pointing error of the
+//!   recorded models (~0.5 mrad per image) is not adjusted; it enters as a σ floor of the image
+//!   measurements ([`POINTING_SIGMA_RAD`] at the camera's pixel scale), combined with the
+//!   matching σ.
+//! - **Ties.** Intra-stereo, inter-stereo and cross-site pairs planned from the onboard poses
+//!   (`tiepoints::plan_pairs`), matched with searches sized by the onboard σ, merged into tracks.
+//!   Each track starts at the point triangulated from a stereo pair of one block (else the two
+//!   observations farthest apart) through the onboard poses.
+//! - **Priors.** Each block carries the onboard pose as a prior with a 6×6 covariance in the
+//!   bundle's tangent `[δθ; δt]` (left perturbation in S): roll/pitch σ, heading σ, and the
+//!   position covariance, floored at [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`]. The datum is the S
+//!   frame, held by the first site's tight onboard prior (the lander).
+//! - **Integrated mode.** All blocks, all tracks, onboard priors.
+//! - **Incremental mode.** Sol by sol: the new sol's blocks with the previous sol's, the previous
+//!   step's adjusted poses entering as priors with their marginal covariance
+//!   (the bundle crate's marginals); the new blocks start at the onboard motion applied to
+//!   the adjusted last block, with the onboard covariance growth since it. A track is adjusted
+//!   once, in the step of its latest sol, with its observations in that step's window.
+//! - **Stations.** A site's station is the onboard site origin moved by the correction of the
+//!   site's first block: `p = t_ba · t_onboard⁻¹ · p_onboard`, its covariance
+//!   `J Σ Jᵀ`, `J = [−[p]ₓ  I]`, scaled by the adjustment's a-posteriori variance factor when
+//!   that exceeds one.
+//!
+//! # Conventions
+//! Pixels in the JPL convention (sample, line), positions in the S frame in metres, rotations in
+//! radians. `image_rms_px_*` are unweighted pixel RMS over the active observations;
+//! `object_rms_m_*` is the RMS spread of the tie points triangulated independently from the
+//! stereo pairs of different blocks (the paper's object-space discrepancy), before (onboard
+//! poses) and after the integrated adjustment. Truth is read only in [`score_stations`].
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use anyhow::{Context, Result, bail};
+use bundle::network::{PoseBlock, pose_vector, vector_pose};
+use bundle::{CameraPrior, Covariance, Loss, Observation, Problem, Solution, SolverConfig, covariance, solve};
+use camera::{CameraModel, GrayImage};
+use dataset::manifest::ImagePurpose;
+use dataset::{Dataset, Truth};
+use mars_frames::{Pose, Rover, S};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point2, SVector, Translation3, Vector3};
+use onboard_sapp::OnboardSolution;
+use onboard_sapp::estimate::PoseWithCov;
+use serde::Serialize;
+use tiepoints::network::{NetworkConfig, NetworkImage, PlanConfig, build_network, plan_pairs, triangulate};
+use tiepoints::{OrientationUncertainty, TieKind};
+
+use crate::score::{LocalizationScore, StationEstimate, StationTruth, score};
+
+/// Images whose onboard rover positions are closer than this (same site) share one block, metres.
+pub const SAME_PLACE_M: f64 = 0.05;
+/// Mast-pointing error of the recorded camera models, 1-σ, radians (a σ floor of the pixels).
+pub const POINTING_SIGMA_RAD: f64 = 0.5e-3;
+/// Smallest prior σ of a position axis, metres.
+pub const PRIOR_FLOOR_M: f64 = 1e-3;
+/// Smallest prior σ of a rotation axis, radians.
+pub const PRIOR_FLOOR_RAD: f64 = 1e-5;
+/// Tie points farther than this from the camera that triangulated them are dropped, metres.
+pub const MAX_POINT_RANGE_M: f64 = 60.0;
+/// χ²(3) at 95 %: an error inside its 95 % ellipsoid has `eᵀ Σ⁻¹ e` below this.
+pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
+
+/// The bundle section of the report (a JSON contract).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BundleScore {
+    /// Pixel RMS of the integrated network at the onboard poses and initial points.
+    pub image_rms_px_before: f64,
+    /// Pixel RMS after the integrated adjustment (active observations).
+    pub image_rms_px_after: f64,
+    /// Object-space spread of tie points between blocks at the onboard poses, metres.
+    pub object_rms_m_before: Option<f64>,
+    /// The same after the integrated adjustment, metres.
+    pub object_rms_m_after: Option<f64>,
+    /// LM iterations of the integrated adjustment.
+    pub iterations: usize,
+    /// Observations rejected as outliers by the integrated adjustment.
+    pub outliers_rejected: usize,
+    /// Share of integrated station errors inside their predicted 95 % ellipsoid (needs truth).
+    pub inside_95pct: Option<f64>,
+    /// The same for the incremental solution.
+    pub inside_95pct_incremental: Option<f64>,
+    /// A-posteriori variance factor of the integrated adjustment (≈ 1 when the σ are right).
+    pub variance_factor: f64,
+    /// Blocks (rover places) adjusted.
+    pub blocks: usize,
+    /// Images in the network.
+    pub images: usize,
+    /// Tie points (tracks) adjusted.
+    pub points: usize,
+    /// Image observations.
+    pub observations: usize,
+    /// Accepted ties per kind (`intra_stereo`, `inter_stereo`, `cross_site`).
+    pub ties: BTreeMap<String, usize>,
+    /// Incremental steps (sols).
+    pub incremental_steps: usize,
+    /// Wall time of the tie-point network, seconds.
+    pub tiepoints_s: f64,
+    /// Wall time of the integrated adjustment and its covariance, seconds.
+    pub integrated_s: f64,
+    /// Wall time of all incremental steps, seconds.
+    pub incremental_s: f64,
+}
+
+/// What the stage produced.
+#[derive(Debug, Clone)]
+pub struct BaStage {
+    /// The integrated solution scored (when truth is present).
+    pub integrated: Option<LocalizationScore>,
+    /// The incremental solution scored.
+    pub incremental: Option<LocalizationScore>,
+    /// The bundle figures.
+    pub bundle: BundleScore,
+    /// Integrated stations (site, S position, 3×3 covariance).
+    pub integrated_stations: Vec<Station>,
+    /// Incremental stations.
+    pub incremental_stations: Vec<Station>,
+}
+
+/// One estimated station.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Station {
+    /// Site id.
+    pub site: u32,
+    /// Position in the S frame, metres.
+    pub position_s_m: Vector3<f64>,
+    /// Its covariance, m².
+    pub covariance_m2: Matrix3<f64>,
+}
+
+/// A rover place: images taken from one rover position.
+#[derive(Debug, Clone)]
+struct Block {
+    site: u32,
+    sol: u32,
+    /// Onboard pose of the place (its first image's).
+    onboard: Isometry3<f64>,
+    pose_cov: PoseWithCov,
+}
+
+/// The assembled network.
+struct Net {
+    blocks: Vec<Block>,
+    /// Per network image: its block.
+    image_block: Vec<usize>,
+    /// Sensors (global, indexed by network image): camera model in the block's body frame.
+    sensors: Vec<CameraModel>,
+    /// Per network image: pixel σ floor from the pointing error.
+    floor_px: Vec<f64>,
+    /// Tracks: observations (network image, pixel, σ).
+    tracks: Vec<Vec<(usize, [f64; 2], f64)>>,
+    /// Initial points (S frame), one per track.
+    points: Vec<Vector3<f64>>,
+    ties: BTreeMap<String, usize>,
+}
+
+fn iso_of(p: &Pose<S, Rover>) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(p.translation()), p.rotation())
+}
+
+fn pose_of(iso: &Isometry3<f64>) -> Pose<S, Rover> {
+    Pose::from_isometry(*iso)
+}
+
+/// The onboard prior covariance of a pose in the tangent `[δθ; δt]`.
+fn onboard_cov6(p: &PoseWithCov) -> Matrix6<f64> {
+    let mut c = Matrix6::zeros();
+    let tilt = p.tilt_sigma_rad.max(PRIOR_FLOOR_RAD).powi(2);
+    let head = p.heading_sigma_rad.max(PRIOR_FLOOR_RAD).powi(2);
+    c[(0, 0)] = tilt;
+    c[(1, 1)] = tilt;
+    c[(2, 2)] = head;
+    let pc = (p.position_cov_s_m2 + p.position_cov_s_m2.transpose()) * 0.5;
+    c.fixed_view_mut::<3, 3>(3, 3).copy_from(&(pc + Matrix3::identity() * PRIOR_FLOOR_M.powi(2)));
+    c
+}
+
+/// Pixel scale of a model: radians per pixel at the centre of an image of `w × h`.
+fn ifov_rad(model: &CameraModel, w: usize, h: usize) -> Option<f64> {
+    let c = Point2::new(w as f64 / 2.0, h as f64 / 2.0);
+    let a = model.unproject(&c).ok()?;
+    let b = model.unproject(&Point2::new(c.x + 10.0, c.y)).ok()?;
+    let ang = a.direction.angle(&b.direction) / 10.0;
+    (ang.is_finite() && ang > 0.0).then_some(ang)
+}
+
+/// Builds the image network: blocks, sensors, tie points and their initial positions.
+fn assemble(ds: &Dataset, onboard: &OnboardSolution, config: &NetworkConfig) -> Result<Net> {
+    let m = &ds.manifest;
+    // Images of the network: panoramas and site links with an onboard pose.
+    let mut recs: Vec<&dataset::manifest::ImageRecord> = m
+        .images
+        .iter()
+        .filter(|i| matches!(i.purpose, ImagePurpose::Panorama | ImagePurpose::SiteLink))
+        .filter(|i| onboard.image_poses.contains_key(&i.id))
+        .collect();
+    recs.sort_by(|a, b| a.tdb_s.total_cmp(&b.tdb_s).then_with(|| a.id.cmp(&b.id)));
+    if recs.is_empty() {
+        bail!("no panorama or site-link image with an onboard pose");
+    }
+    let mut images: Vec<GrayImage> = Vec::with_capacity(recs.len());
+    for r in &recs {
+        let path = ds.path(&r.file);
+        images.push(GrayImage::read_png(&path).with_context(|| format!("reading image {}", path.display()))?);
+    }
+    let index: BTreeMap<&str, usize> = recs.iter().enumerate().map(|(k, r)| (r.id.as_str(), k)).collect();
+    // Blocks.
+    let mut blocks: Vec<Block> = Vec::new();
+    let mut image_block = Vec::with_capacity(recs.len());
+    let mut sensors = Vec::with_capacity(recs.len());
+    let mut floor_px = Vec::with_capacity(recs.len());
+    let mut net_images = Vec::with_capacity(recs.len());
+    for (k, r) in recs.iter().enumerate() {
+        let pc = onboard.image_poses[&r.id];
+        let iso = iso_of(&pc.t_s_rover);
+        let found = blocks.iter().position(|b| {
+            b.site == r.site && (b.onboard.translation.vector - iso.translation.vector).norm() < SAME_PLACE_M
+        });
+        let b = match found {
+            Some(b) => b,
+            None => {
+                blocks.push(Block { site: r.site, sol: r.sol, onboard: iso, pose_cov: pc });
+                blocks.len() - 1
+            }
+        };
+        image_block.push(b);
+        // The image's model in the block's body frame (identity when the onboard poses agree).
+        let t_block_image = blocks[b].onboard.inverse() * iso;
+        sensors.push(r.model_rover.transformed(&t_block_image));
+        let img = &images[k];
+        floor_px.push(ifov_rad(&r.model_rover, img.width(), img.height()).map_or(0.5, |f| POINTING_SIGMA_RAD / f));
+        let sigma = pc.position_cov_s_m2.trace().max(0.0).sqrt() / 3f64.sqrt();
+        net_images.push(NetworkImage {
+            id: r.id.clone(),
+            image: img,
+            model_rover: r.model_rover.clone(),
+            t_s_rover: iso,
+            pose_sigma: OrientationUncertainty {
+                position_sigma_m: sigma,
+                attitude_sigma_rad: pc.heading_sigma_rad.hypot(pc.tilt_sigma_rad),
+            },
+            stereo_partner: r.stereo_partner.as_deref().and_then(|p| index.get(p).copied()),
+        });
+    }
+    let pairs = plan_pairs(&net_images, &PlanConfig::default());
+    let network = build_network(&net_images, &pairs, config).context("tie-point network")?;
+    let mut ties = BTreeMap::new();
+    for t in &network.ties {
+        *ties.entry(t.kind.name().to_string()).or_insert(0) += 1;
+    }
+    for kind in [TieKind::IntraStereo, TieKind::InterStereo, TieKind::CrossSite] {
+        ties.entry(kind.name().to_string()).or_insert(0);
+    }
+    let mut by_track: Vec<Vec<(usize, [f64; 2], f64)>> = vec![Vec::new(); network.points];
+    for o in &network.observations {
+        let (Some(&k), Some(track)) = (index.get(o.image.as_str()), by_track.get_mut(o.point)) else { continue };
+        if o.sample.is_finite() && o.line.is_finite() && o.sigma_px.is_finite() && o.sigma_px > 0.0 {
+            track.push((k, [o.sample, o.line], o.sigma_px));
+        }
+    }
+    // Initial points through the onboard poses.
+    let models_s: Vec<CameraModel> =
+        (0..recs.len()).map(|k| sensors[k].transformed(&blocks[image_block[k]].onboard)).collect();
+    let mut tracks = Vec::new();
+    let mut points = Vec::new();
+    for t in by_track {
+        if t.len() < 2 {
+            continue;
+        }
+        if let Some(x) = initial_point(&t, &image_block, &models_s) {
+            tracks.push(t);
+            points.push(x);
+        }
+    }
+    if points.is_empty() {
+        bail!("the tie-point network has no triangulable track ({} images, {} pairs)", recs.len(), pairs.len());
+    }
+    Ok(Net { blocks, image_block, sensors, floor_px, tracks, points, ties })
+}
+
+/// A track's initial point: from two images of one block (a stereo pair) if any, else from the
+/// two observations whose cameras are farthest apart.
+fn initial_point(
+    t: &[(usize, [f64; 2], f64)],
+    image_block: &[usize],
+    models_s: &[CameraModel],
+) -> Option<Vector3<f64>> {
+    let px = |o: &(usize, [f64; 2], f64)| Point2::new(o.1[0], o.1[1]);
+    let mut best: Option<(bool, f64, usize, usize)> = None;
+    for i in 0..t.len() {
+        for j in i + 1..t.len() {
+            let same = image_block[t[i].0] == image_block[t[j].0];
+            let base = (models_s[t[i].0].centre() - models_s[t[j].0].centre()).norm();
+            let better = match best {
+                None => true,
+                Some((s, b, _, _)) => (same && !s) || (same == s && base > b),
+            };
+            if better {
+                best = Some((same, base, i, j));
+            }
+        }
+    }
+    let (_, _, i, j) = best?;
+    let (a, b) = (&t[i], &t[j]);
+    let x = triangulate(&models_s[a.0], &px(a), &models_s[b.0], &px(b))?;
+    let range = (x - models_s[a.0].centre()).norm();
+    (range.is_finite() && range < MAX_POINT_RANGE_M).then_some(x)
+}
+
+fn solver_config() -> SolverConfig {
+    SolverConfig {
+        max_iterations: 30,
+        loss: Loss::Huber { scale_sigma: 3.0 },
+        outlier_threshold_sigma: Some(5.0),
+        outlier_rounds: 3,
+        ..SolverConfig::default()
+    }
+}
+
+/// The observations of `tracks` (indices into `net.tracks`) on `blocks` (global → local camera
+/// index), with the σ floor; tracks left with fewer than two observations are dropped.
+/// Returns (observations, points, the global track of each point).
+fn observations_of(
+    net: &Net,
+    tracks: &[usize],
+    local: &BTreeMap<usize, usize>,
+    points_init: &[Vector3<f64>],
+) -> (Vec<Observation>, Vec<Vector3<f64>>, Vec<usize>) {
+    let mut obs = Vec::new();
+    let mut pts = Vec::new();
+    let mut which = Vec::new();
+    for &t in tracks {
+        let kept: Vec<_> =
+            net.tracks[t].iter().filter_map(|o| local.get(&net.image_block[o.0]).map(|&c| (c, o))).collect();
+        let distinct: BTreeSet<usize> = kept.iter().map(|(_, o)| o.0).collect();
+        if distinct.len() < 2 {
+            continue;
+        }
+        let p = pts.len();
+        for (c, o) in kept {
+            obs.push(Observation {
+                camera: c,
+                point: p,
+                sensor: o.0 as u32,
+                pixel: o.1,
+                sigma_px: o.2.hypot(net.floor_px[o.0]),
+            });
+        }
+        pts.push(points_init[t]);
+        which.push(t);
+    }
+    (obs, pts, which)
+}
+
+/// Unweighted pixel RMS of the active observations.
+fn pixel_rms(
+    problem: &Problem<6, PoseBlock>,
+    cameras: &[SVector<f64, 6>],
+    points: &[Vector3<f64>],
+    active: Option<&[bool]>,
+) -> f64 {
+    use bundle::CameraBlock;
+    let prepared: Vec<_> = cameras.iter().map(|c| problem.model.prepare(c)).collect();
+    let (mut n, mut s) = (0usize, 0.0);
+    for (i, o) in problem.observations.iter().enumerate() {
+        if active.is_some_and(|a| !a[i]) {
+            continue;
+        }
+        if let Some(p) = problem.model.predict(&prepared[o.camera], o.sensor, &points[o.point]) {
+            s += (p.x - o.pixel[0]).powi(2) + (p.y - o.pixel[1]).powi(2);
+            n += 1;
+        }
+    }
+    if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
+}
+
+/// Object-space spread: per track, the points triangulated from each block's own stereo pair,
+/// their RMS distance to the track's mean.
+fn object_rms(net: &Net, tracks: &[usize], poses: &[Isometry3<f64>]) -> Option<f64> {
+    let (mut n, mut s) = (0usize, 0.0);
+    for &t in tracks {
+        let mut per_block: BTreeMap<usize, Vec<&(usize, [f64; 2], f64)>> = BTreeMap::new();
+        for o in &net.tracks[t] {
+            per_block.entry(net.image_block[o.0]).or_default().push(o);
+        }
+        let mut xs = Vec::new();
+        for (b, os) in per_block {
+            if os.len() < 2 || os[0].0 == os[1].0 {
+                continue;
+            }
+            let ma = net.sensors[os[0].0].transformed(&poses[b]);
+            let mb = net.sensors[os[1].0].transformed(&poses[b]);
+            if let Some(x) =
+                triangulate(&ma, &Point2::new(os[0].1[0], os[0].1[1]), &mb, &Point2::new(os[1].1[0], os[1].1[1]))
+                && (x - ma.centre()).norm() < MAX_POINT_RANGE_M
+            {
+                xs.push(x);
+            }
+        }
+        if xs.len() < 2 {
+            continue;
+        }
+        let mean = xs.iter().sum::<Vector3<f64>>() / xs.len() as f64;
+        for x in &xs {
+            s += (x - mean).norm_squared();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (s / n as f64).sqrt())
+}
+
+/// A station from a block's adjusted pose and covariance (see the module docs).
+fn station(
+    block: &Block,
+    site_origin_onboard: &Vector3<f64>,
+    adjusted: &SVector<f64, 6>,
+    cov: &Matrix6<f64>,
+    vf: f64,
+) -> Station {
+    let t_ba: Pose<S, Rover> = vector_pose(adjusted);
+    let corr = iso_of(&t_ba) * block.onboard.inverse();
+    let p = corr.transform_point(&nalgebra::Point3::from(*site_origin_onboard)).coords;
+    let mut j = nalgebra::Matrix3x6::<f64>::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-p.cross_matrix()));
+    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+    let c = j * cov * j.transpose() * vf.max(1.0);
+    Station { site: block.site, position_s_m: p, covariance_m2: (c + c.transpose()) * 0.5 }
+}
+
+fn site_blocks(net: &Net) -> BTreeMap<u32, usize> {
+    let mut out = BTreeMap::new();
+    for (k, b) in net.blocks.iter().enumerate() {
+        out.entry(b.site).or_insert(k);
+    }
+    out
+}
+
+fn problem_of(
+    net: &Net,
+    cameras: Vec<SVector<f64, 6>>,
+    obs: Vec<Observation>,
+    pts: Vec<Vector3<f64>>,
+    priors: Vec<CameraPrior<6>>,
+) -> Result<Problem<6, PoseBlock>> {
+    let mut p = Problem::new(PoseBlock { sensors: net.sensors.clone() }, cameras, pts, obs)?;
+    p.camera_priors = priors;
+    Ok(p)
+}
+
+struct Adjusted {
+    solution: Solution<6>,
+    covariance: Covariance<6>,
+    problem: Problem<6, PoseBlock>,
+}
+
+fn adjust(problem: Problem<6, PoseBlock>) -> Result<Adjusted> {
+    let config = solver_config();
+    let solution = solve(&problem, &config).context("bundle adjustment")?;
+    let covariance = covariance(&problem, &solution, &[], &config).context("bundle covariance")?;
+    Ok(Adjusted { solution, covariance, problem })
+}
+
+/// The integrated adjustment of the whole network.
+fn integrated(net: &Net) -> Result<(Adjusted, Vec<usize>)> {
+    let local: BTreeMap<usize, usize> = (0..net.blocks.len()).map(|b| (b, b)).collect();
+    let all: Vec<usize> = (0..net.tracks.len()).collect();
+    let (obs, pts, which) = observations_of(net, &all, &local, &net.points);
+    let cameras: Vec<_> = net.blocks.iter().map(|b| pose_vector(&pose_of(&b.onboard))).collect();
+    let priors = net
+        .blocks
+        .iter()
+        .enumerate()
+        .map(|(k, b)| CameraPrior::from_covariance(k, cameras[k], &onboard_cov6(&b.pose_cov)))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    Ok((adjust(problem_of(net, cameras, obs, pts, priors)?)?, which))
+}
+
+/// The latest adjusted pose of a block, its marginal covariance and the variance factor of the
+/// step that gave them.
+type Latest = Option<(SVector<f64, 6>, Matrix6<f64>, f64)>;
+
+/// The incremental adjustment, sol by sol; returns each block's latest pose and covariance and
+/// the number of steps adjusted.
+fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
+    let sols: Vec<u32> = net.blocks.iter().map(|b| b.sol).collect::<BTreeSet<u32>>().into_iter().collect();
+    // The latest sol of each track: a track is adjusted once, in that sol's step.
+    let track_sol: Vec<u32> =
+        net.tracks.iter().map(|t| t.iter().map(|o| net.blocks[net.image_block[o.0]].sol).max().unwrap_or(0)).collect();
+    let mut latest: Vec<Latest> = vec![None; net.blocks.len()];
+    let mut steps = 0;
+    for (k, &sol) in sols.iter().enumerate() {
+        let old: Vec<usize> = match k {
+            0 => Vec::new(),
+            _ => (0..net.blocks.len()).filter(|&b| net.blocks[b].sol == sols[k - 1] && latest[b].is_some()).collect(),
+        };
+        let new: Vec<usize> = (0..net.blocks.len()).filter(|&b| net.blocks[b].sol == sol).collect();
+        let window: Vec<usize> = old.iter().chain(new.iter()).copied().collect();
+        let local: BTreeMap<usize, usize> = window.iter().enumerate().map(|(i, &b)| (b, i)).collect();
+        let mut cameras = Vec::with_capacity(window.len());
+        let mut covs = Vec::with_capacity(window.len());
+        // The previous sol's blocks: their adjusted poses with their marginal covariance.
+        for &b in &old {
+            if let Some((v, c, _)) = latest[b] {
+                cameras.push(v);
+                covs.push(c);
+            }
+        }
+        // The new blocks: the onboard motion from the adjusted last old block, with the onboard
+        // covariance growth since it.
+        let anchor = old.last().and_then(|&b| latest[b].map(|(v, c, _)| (b, iso_of(&vector_pose::<S, Rover>(&v)), c)));
+        for &b in &new {
+            let blk = &net.blocks[b];
+            let (init, cov) = match anchor {
+                Some((a, adjusted, ca)) => {
+                    let ab = &net.blocks[a];
+                    let init = adjusted * ab.onboard.inverse() * blk.onboard;
+                    let mut cov = onboard_cov6(&blk.pose_cov);
+                    let growth = blk.pose_cov.position_cov_s_m2 - ab.pose_cov.position_cov_s_m2;
+                    let g = (growth + growth.transpose()) * 0.5;
+                    let g = if g.symmetric_eigenvalues().min() >= 0.0 { g } else { Matrix3::zeros() };
+                    let pos = ca.fixed_view::<3, 3>(3, 3) + g + Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
+                    cov.fixed_view_mut::<3, 3>(3, 3).copy_from(&pos);
+                    (init, cov)
+                }
+                None => (blk.onboard, onboard_cov6(&blk.pose_cov)),
+            };
+            cameras.push(pose_vector(&pose_of(&init)));
+            covs.push(cov);
+        }
+        let priors = cameras
+            .iter()
+            .zip(&covs)
+            .enumerate()
+            .map(|(i, (v, c))| CameraPrior::from_covariance(i, *v, c))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        // Initial points of this step through the initial poses of its window.
+        let models_s: Vec<CameraModel> = (0..net.sensors.len())
+            .map(|i| {
+                let b = net.image_block[i];
+                let pose =
+                    local.get(&b).map_or(net.blocks[b].onboard, |&c| iso_of(&vector_pose::<S, Rover>(&cameras[c])));
+                net.sensors[i].transformed(&pose)
+            })
+            .collect();
+        let tracks: Vec<usize> = (0..net.tracks.len()).filter(|&t| track_sol[t] == sol).collect();
+        let mut init_points = net.points.clone();
+        for &t in &tracks {
+            let kept: Vec<_> =
+                net.tracks[t].iter().copied().filter(|o| local.contains_key(&net.image_block[o.0])).collect();
+            if let Some(x) = initial_point(&kept, &net.image_block, &models_s) {
+                init_points[t] = x;
+            }
+        }
+        let (obs, pts, _) = observations_of(net, &tracks, &local, &init_points);
+        if obs.is_empty() {
+            // Nothing ties this sol: its blocks keep their priors.
+            for (i, &b) in window.iter().enumerate() {
+                latest[b] = Some((cameras[i], covs[i], 1.0));
+            }
+            continue;
+        }
+        let adj = adjust(problem_of(net, cameras, obs, pts, priors)?)
+            .with_context(|| format!("incremental step of sol {sol}"))?;
+        let vf = adj.covariance.variance_factor;
+        for (i, &b) in window.iter().enumerate() {
+            latest[b] = Some((adj.solution.cameras[i], adj.covariance.cameras[i], vf));
+        }
+        steps += 1;
+    }
+    Ok((latest, steps))
+}
+
+/// Share of stations whose true error lies inside the predicted 95 % ellipsoid.
+fn inside_95(stations: &[Station], truths: &[StationTruth]) -> Option<f64> {
+    let (mut n, mut inside) = (0usize, 0usize);
+    for s in stations {
+        let Some(t) = truths.iter().find(|t| t.site == s.site) else { continue };
+        let e = s.position_s_m - Vector3::from(t.position_s_m);
+        let Some(inv) = s.covariance_m2.try_inverse() else { continue };
+        n += 1;
+        if e.dot(&(inv * e)) <= CHI2_3_95 {
+            inside += 1;
+        }
+    }
+    (n > 0).then(|| inside as f64 / n as f64)
+}
+
+/// Scores stations against the truth summary (the only place truth is read).
+pub fn score_stations(stations: &[Station], truth: &Truth) -> Option<(LocalizationScore, Option<f64>)> {
+    let summary = truth.summary.as_ref()?;
+    let truths: Vec<StationTruth> = summary
+        .sites
+        .iter()
+        .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
+        .collect();
+    let est: Vec<StationEstimate> = stations
+        .iter()
+        .map(|s| StationEstimate {
+            site: s.site,
+            position_s_m: [s.position_s_m.x, s.position_s_m.y, s.position_s_m.z],
+            sigma_m: Some(s.covariance_m2.trace().max(0.0).sqrt()),
+        })
+        .collect();
+    Some((score(&est, &truths), inside_95(stations, &truths)))
+}
+
+/// Runs the stage: network, integrated and incremental adjustment, scoring when truth is present.
+pub fn run(ds: &Dataset, onboard: &OnboardSolution, truth: Option<&Truth>) -> Result<BaStage> {
+    let t0 = std::time::Instant::now();
+    let net = assemble(ds, onboard, &NetworkConfig::default())?;
+    let tiepoints_s = t0.elapsed().as_secs_f64();
+
+    let t1 = std::time::Instant::now();
+    let (adj, which) = integrated(&net)?;
+    let integrated_s = t1.elapsed().as_secs_f64();
+    let sol = &adj.solution;
+    let before_poses: Vec<Isometry3<f64>> = net.blocks.iter().map(|b| b.onboard).collect();
+    let after_poses: Vec<Isometry3<f64>> = sol.cameras.iter().map(|c| iso_of(&vector_pose::<S, Rover>(c))).collect();
+    let image_rms_px_before = pixel_rms(&adj.problem, &adj.problem.cameras, &adj.problem.points, None);
+    let image_rms_px_after = pixel_rms(&adj.problem, &sol.cameras, &sol.points, Some(&sol.active));
+    let vf = adj.covariance.variance_factor;
+
+    let site_origin = |site: u32| onboard.sites.get(&site).map(|s| s.t_s_site.translation());
+    let sites = site_blocks(&net);
+    let integrated_stations: Vec<Station> = sites
+        .iter()
+        .filter_map(|(&site, &b)| {
+            Some(station(&net.blocks[b], &site_origin(site)?, &sol.cameras[b], &adj.covariance.cameras[b], vf))
+        })
+        .collect();
+
+    let t2 = std::time::Instant::now();
+    let (latest, steps) = incremental(&net)?;
+    let incremental_s = t2.elapsed().as_secs_f64();
+    let incremental_stations: Vec<Station> = sites
+        .iter()
+        .filter_map(|(&site, &b)| {
+            let (v, c, f) = latest[b]?;
+            Some(station(&net.blocks[b], &site_origin(site)?, &v, &c, f))
+        })
+        .collect();
+
+    let scored_int = truth.and_then(|t| score_stations(&integrated_stations, t));
+    let scored_inc = truth.and_then(|t| score_stations(&incremental_stations, t));
+    let bundle = BundleScore {
+        image_rms_px_before,
+        image_rms_px_after,
+        object_rms_m_before: object_rms(&net, &which, &before_poses),
+        object_rms_m_after: object_rms(&net, &which, &after_poses),
+        iterations: sol.summary.iterations,
+        outliers_rejected: sol.summary.outliers_rejected,
+        inside_95pct: scored_int.as_ref().and_then(|s| s.1),
+        inside_95pct_incremental: scored_inc.as_ref().and_then(|s| s.1),
+        variance_factor: vf,
+        blocks: net.blocks.len(),
+        images: net.sensors.len(),
+        points: adj.problem.points.len(),
+        observations: adj.problem.observations.len(),
+        ties: net.ties.clone(),
+        incremental_steps: steps,
+        tiepoints_s,
+        integrated_s,
+        incremental_s,
+    };
+    Ok(BaStage {
+        integrated: scored_int.map(|s| s.0),
+        incremental: scored_inc.map(|s| s.0),
+        bundle,
+        integrated_stations,
+        incremental_stations,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn block_at(iso: Isometry3<f64>) -> Block {
+        let t: Pose<S, Rover> = pose_of(&iso);
+        let pose_cov = PoseWithCov {
+            t_s_rover: t,
+            t_site_rover: t.relabel(),
+            site: 1,
+            position_cov_s_m2: Matrix3::identity() * 0.04,
+            heading_sigma_rad: 0.01,
+            tilt_sigma_rad: 0.001,
+            distance_m: 10.0,
+        };
+        Block { site: 1, sol: 1, onboard: iso, pose_cov }
+    }
+
+    #[test]
+    fn a_station_moves_with_its_blocks_correction() {
+        // Onboard rover at (10, 0, 0) heading +x; the site origin 1 m behind it at (9, 0, 0).
+        let onboard = Isometry3::from_parts(Translation3::new(10.0, 0.0, 0.0), UnitQuaternion::identity());
+        let b = block_at(onboard);
+        let origin = Vector3::new(9.0, 0.0, 0.0);
+        // The adjustment moves the rover to (10, 2, 0) and turns it 90° about z: the site origin,
+        // 1 m behind the rover, goes to (10, 1, 0) (behind along the new heading +y).
+        let adjusted = Isometry3::from_parts(
+            Translation3::new(10.0, 2.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let v = pose_vector(&pose_of(&adjusted));
+        let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::new(0.0, 0.0, 1e-4, 0.01, 0.01, 0.01));
+        let s = station(&b, &origin, &v, &cov, 0.5);
+        assert!((s.position_s_m - Vector3::new(10.0, 1.0, 0.0)).norm() < 1e-9, "{}", s.position_s_m);
+        // Heading σ of 0.01 rad at 10.05 m from the S origin adds (0.01 · |p|)² across the lever
+        // arm: p = (10, 1, 0), so δp = δθ_z × p = δθ_z (−1, 10, 0).
+        let expect_xx = 0.01 + 1e-4 * 1.0;
+        let expect_yy = 0.01 + 1e-4 * 100.0;
+        assert!((s.covariance_m2[(0, 0)] - expect_xx).abs() < 1e-12);
+        assert!((s.covariance_m2[(1, 1)] - expect_yy).abs() < 1e-12);
+        assert!((s.covariance_m2[(2, 2)] - 0.01).abs() < 1e-12);
+        // A variance factor above one scales the covariance; below one it does not.
+        let s2 = station(&b, &origin, &v, &cov, 4.0);
+        assert!((s2.covariance_m2[(2, 2)] - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_95_percent_ellipsoid_counts_errors_by_their_mahalanobis_distance() {
+        let cov = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.01));
+        let truth = [
+            StationTruth { site: 0, position_s_m: [0.0; 3], distance_m: 0.0 },
+            StationTruth { site: 1, position_s_m: [0.0; 3], distance_m: 30.0 },
+        ];
+        // Site 0: error 2 m along x → d² = 4 < 7.81 inside. Site 1: 0.3 m along z with σ 0.1 m
+        // → d² = 9 > 7.81 outside, although it is the smaller error.
+        let st = [
+            Station { site: 0, position_s_m: Vector3::new(2.0, 0.0, 0.0), covariance_m2: cov },
+            Station { site: 1, position_s_m: Vector3::new(0.0, 0.0, 0.3), covariance_m2: cov },
+        ];
+        assert!((inside_95(&st, &truth).unwrap() - 0.5).abs() < 1e-12);
+        assert_eq!(inside_95(&[], &truth), None);
+    }
+}
