@@ -134,6 +134,9 @@ pub struct Station {
     pub covariance_m2: Matrix3<f64>,
 }
 
+/// One observation of a track: network image, pixel (sample, line), matching σ (px).
+type TrackObs = (usize, [f64; 2], f64);
+
 /// A rover place: images taken from one rover position.
 #[derive(Debug, Clone)]
 struct Block {
@@ -239,7 +242,7 @@ fn assemble(ds: &Dataset, onboard: &OnboardSolution, config: &NetworkConfig) -> 
         net_images.push(NetworkImage {
             id: r.id.clone(),
             image: img,
-            model_rover: r.model_rover.clone(),
+            model_rover: r.model_rover,
             t_s_rover: iso,
             pose_sigma: OrientationUncertainty {
                 position_sigma_m: sigma,
@@ -385,7 +388,7 @@ fn pixel_rms(
 fn object_rms(net: &Net, tracks: &[usize], poses: &[Isometry3<f64>]) -> Option<f64> {
     let (mut n, mut s) = (0usize, 0.0);
     for &t in tracks {
-        let mut per_block: BTreeMap<usize, Vec<&(usize, [f64; 2], f64)>> = BTreeMap::new();
+        let mut per_block: BTreeMap<usize, Vec<&TrackObs>> = BTreeMap::new();
         for o in &net.tracks[t] {
             per_block.entry(net.image_block[o.0]).or_default().push(o);
         }
