@@ -104,7 +104,7 @@ impl RangeImage {
             .channel_data
             .list
             .iter()
-            .find(|c| c.name == exr::prelude::Text::from("Z"))
+            .find(|c| c.name == "Z")
             .ok_or_else(|| bad("no channel Z".into()))?;
         let range_m: Vec<f32> = channel.sample_data.values_as_f32().collect();
         if range_m.len() != width * height {

@@ -1,5 +1,6 @@
 //! The pipeline's stages, one file each.
 
+pub mod ba;
 pub mod onboard;
 pub mod radio;
 pub mod tiepoints;
