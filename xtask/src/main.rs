@@ -5,9 +5,13 @@
 //!   the Mars24 worked examples, the IAU 2015 pole, UTC→TDB; the exactness of the coordinate
 //!   conversions; report in `target/validate/frames/report.json`), then each scenario (default:
 //!   `quick`) simulated into `target/validate/NAME/dataset/` and run into
-//!   `target/validate/NAME/run/` (`report.json`). Localization targets (1 % of distance) are
-//!   listed as pending until a localization stage exists.
+//!   `target/validate/NAME/run/` (`report.json`, `report.html`). The targets ([`targets`]) are read
+//!   from `report.json` as JSON: a stage that has not written its section is `pending`, not a
+//!   failure. `--seed N` simulates another site of the same kind (into `NAME-seedN/`). A dataset
+//!   whose `dataset.stamp` (scenario bytes, seed, version, simulator sources) matches is reused.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
+
+mod targets;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,7 +21,7 @@ use mars_frames::reference::{ReferenceCheck, reference_checks};
 use mars_frames::shape::{Ellipsoid, Planetographic};
 use serde::Serialize;
 
-const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... | cargo xtask images [--compare]\n\n\
+const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... [--seed N] | cargo xtask images [--compare]\n\n\
 validate   check every target that exists and exit non-zero on a miss: the Mars reference systems,\n\
            then each scenario (default: quick) simulated into target/validate/NAME/dataset and run\n\
            into target/validate/NAME/run (report.json)\n\
@@ -99,12 +103,17 @@ fn round_trip_sweep() -> RoundTrip {
 
 fn validate(args: &[String]) -> Result<bool> {
     let mut scenarios = Vec::new();
+    let mut seed = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--scenario" => match it.next() {
                 Some(name) => scenarios.push(name.clone()),
                 None => bail!("--scenario needs a name or a path\n{USAGE}"),
+            },
+            "--seed" => match it.next().map(|s| s.parse::<u64>()) {
+                Some(Ok(n)) => seed = Some(n),
+                _ => bail!("--seed needs an unsigned integer\n{USAGE}"),
             },
             other => bail!("unexpected argument {other:?}\n{USAGE}"),
         }
@@ -115,70 +124,162 @@ fn validate(args: &[String]) -> Result<bool> {
     let frames_ok = validate_frames()?;
     let mut all_ok = frames_ok;
     for name in &scenarios {
-        all_ok &= validate_scenario(name)?;
+        all_ok &= validate_scenario(name, seed)?;
     }
     println!("\n{}", if all_ok { "all targets met" } else { "TARGETS MISSED" });
     Ok(all_ok)
 }
 
-/// Simulates a scenario, runs the pipeline on it, prints its table.
-fn validate_scenario(name: &str) -> Result<bool> {
-    let scenario = sim::Scenario::load(name).with_context(|| format!("scenario {name:?}"))?;
-    let root = workspace_root().join("target/validate").join(&scenario.name);
+/// FNV-1a, 64 bits: a change detector for the stamp, not a cryptographic hash.
+fn fnv1a(h: &mut u64, bytes: &[u8]) {
+    for b in bytes {
+        *h ^= u64::from(*b);
+        *h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+}
+
+/// Hashes every file under `dir` (sorted paths, each path then its bytes).
+fn hash_tree(h: &mut u64, dir: &Path) -> Result<()> {
+    let mut files = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).with_context(|| format!("reading {}", d.display()))? {
+            let p = e?.path();
+            if p.is_dir() { stack.push(p) } else { files.push(p) }
+        }
+    }
+    files.sort();
+    for f in files {
+        fnv1a(h, f.strip_prefix(dir).unwrap_or(&f).to_string_lossy().as_bytes());
+        fnv1a(h, &std::fs::read(&f).with_context(|| format!("reading {}", f.display()))?);
+    }
+    Ok(())
+}
+
+/// What a simulated dataset was made from: the scenario file's bytes, the seed, the crate version
+/// and the sources of the simulator and of the crates it builds on. The sources are hashed as they
+/// are on disk when xtask runs: `cargo xtask` rebuilds the binary from those same sources first,
+/// so the hash names exactly the simulator that would run, and — unlike the crate version alone,
+/// which nobody bumps during development — it changes with every edit of the simulator.
+fn stamp(scenario_text: &[u8], seed: u64) -> Result<String> {
+    let mut scen = 0xcbf2_9ce4_8422_2325u64;
+    fnv1a(&mut scen, scenario_text);
+    let mut src = 0xcbf2_9ce4_8422_2325u64;
+    for krate in ["sim", "dataset", "camera", "mars-frames"] {
+        hash_tree(&mut src, &workspace_root().join("crates").join(krate).join("src"))?;
+    }
+    Ok(format!(
+        "scenario_fnv1a {scen:016x}\nseed {seed}\nsim_version {}\nsim_sources_fnv1a {src:016x}\n",
+        env!("CARGO_PKG_VERSION")
+    ))
+}
+
+/// Simulates a scenario (or reuses the dataset simulated from the same stamp), runs the pipeline
+/// on it, prints its table of targets and stage timings.
+fn validate_scenario(name: &str, seed: Option<u64>) -> Result<bool> {
+    let mut scenario = sim::Scenario::load(name).with_context(|| format!("scenario {name:?}"))?;
+    if let Some(s) = seed {
+        scenario = scenario.with_seed(s);
+    }
+    let builtin = workspace_root().join("fixtures/scenarios").join(format!("{name}.ron"));
+    let text_path = if Path::new(name).is_file() { PathBuf::from(name) } else { builtin };
+    let text = std::fs::read(&text_path).with_context(|| format!("reading {}", text_path.display()))?;
+    let dir_name = seed.map_or_else(|| scenario.name.clone(), |s| format!("{}-seed{s}", scenario.name));
+    let root = workspace_root().join("target/validate").join(dir_name);
     let dataset_dir = root.join("dataset");
     let run_dir = root.join("run");
-    println!("\nscenario {} (seed {}): simulating into {}", scenario.name, scenario.seed, dataset_dir.display());
-    let mut last = (String::new(), 0usize);
-    let summary = sim::simulate(&scenario, &dataset_dir, &mut |p: sim::Progress| {
-        let step = (p.total / 10).max(1);
-        if p.stage != last.0 || p.done >= last.1 + step || p.done == p.total {
-            eprintln!("  {:>8} {}/{}", p.stage, p.done, p.total);
-            last = (p.stage.to_string(), p.done);
+    let stamp_path = root.join("dataset.stamp");
+    let want = stamp(&text, scenario.seed)?;
+    let have = std::fs::read_to_string(&stamp_path).ok();
+    let t0 = std::time::Instant::now();
+    let sim_line = if have.as_deref() == Some(want.as_str()) && dataset_dir.join("dataset.ron").is_file() {
+        println!(
+            "\nscenario {} (seed {}): reusing {} (same scenario file, seed and simulator sources: {})",
+            scenario.name,
+            scenario.seed,
+            dataset_dir.display(),
+            stamp_path.display()
+        );
+        "reused".to_string()
+    } else {
+        println!("\nscenario {} (seed {}): simulating into {}", scenario.name, scenario.seed, dataset_dir.display());
+        let _ = std::fs::remove_file(&stamp_path);
+        if dataset_dir.exists() {
+            std::fs::remove_dir_all(&dataset_dir).with_context(|| format!("removing {}", dataset_dir.display()))?;
         }
-    })
-    .with_context(|| format!("simulating {name:?}"))?;
-    let report = roverloc::pipeline::run(&dataset_dir, &run_dir).with_context(|| format!("running {name:?}"))?;
-    let images: usize = summary.images_per_camera.values().sum();
-    println!(
-        "{:<58} {:>18}",
-        "simulated",
-        format!("{:.1} s", summary.timings_s.get("total_s").copied().unwrap_or_default())
-    );
-    println!("{:<58} {:>18}", "images", images);
-    println!("{:<58} {:>18}", "sites", summary.sites);
-    println!("{:<58} {:>18}", "traverse length", format!("{:.1} m", report.traverse_length_m));
-    for s in &report.dataset.slip {
-        println!(
-            "{:<58} {:>18}",
-            format!("slip on {} ({:.1} m)", s.soil, s.distance_m),
-            format!("mean {:.1} %, max {:.1} %", s.mean_slip_pct, s.max_slip_pct)
-        );
-    }
-    let mut ok = true;
-    if report.localization.is_empty() {
-        println!(
-            "{:<58} {:>18}  pending (no localization stage yet)",
-            "localization: max error ≤ 1 % of distance", "—"
-        );
-    }
-    for (solution, score) in &report.localization {
-        let pct = score.max_error_pct_of_distance;
-        let met = pct.is_some_and(|p| p <= 1.0);
-        ok &= met || solution == "onboard";
-        println!(
-            "{:<58} {:>18}  {}",
-            format!("{solution}: max error / distance (target ≤ 1 %)"),
-            pct.map_or("—".to_string(), |p| format!("{p:.3} %")),
-            if met {
-                "ok"
-            } else if solution == "onboard" {
-                "(baseline)"
-            } else {
-                "MISSED"
+        let mut last = (String::new(), 0usize);
+        let summary = sim::simulate(&scenario, &dataset_dir, &mut |p: sim::Progress| {
+            let step = (p.total / 10).max(1);
+            if p.stage != last.0 || p.done >= last.1 + step || p.done == p.total {
+                eprintln!("  {:>8} {}/{}", p.stage, p.done, p.total);
+                last = (p.stage.to_string(), p.done);
             }
+        })
+        .with_context(|| format!("simulating {name:?}"))?;
+        let tmp = root.join("dataset.stamp.tmp");
+        std::fs::write(&tmp, &want).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &stamp_path).with_context(|| format!("writing {}", stamp_path.display()))?;
+        let images: usize = summary.images_per_camera.values().sum();
+        format!(
+            "{:.1} s ({images} images, {} sites)",
+            summary.timings_s.get("total_s").copied().unwrap_or_default(),
+            summary.sites
+        )
+    };
+    let sim_s = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    roverloc::pipeline::run(&dataset_dir, &run_dir).with_context(|| format!("running {name:?}"))?;
+    let run_s = t1.elapsed().as_secs_f64();
+    let report_path = run_dir.join("report.json");
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&report_path).with_context(|| format!("reading {}", report_path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", report_path.display()))?;
+
+    println!("{:<78} {:>22}", "simulation", if sim_line == "reused" { "reused".to_string() } else { sim_line });
+    println!(
+        "{:<78} {:>22}",
+        "traverse length",
+        report["traverse_length_m"].as_f64().map_or("—".into(), |x| format!("{x:.1} m"))
+    );
+    for s in report.pointer("/dataset/slip").and_then(serde_json::Value::as_array).into_iter().flatten() {
+        println!(
+            "{:<78} {:>22}",
+            format!(
+                "slip on {} ({:.1} m)",
+                s["soil"].as_str().unwrap_or("?"),
+                s["distance_m"].as_f64().unwrap_or(f64::NAN)
+            ),
+            format!(
+                "mean {:.1} %, max {:.1} %",
+                s["mean_slip_pct"].as_f64().unwrap_or(f64::NAN),
+                s["max_slip_pct"].as_f64().unwrap_or(f64::NAN)
+            )
         );
     }
-    println!("report: {}", run_dir.join("report.json").display());
+    println!("{:<78} {:>22}  result", "target", "measured");
+    let rows = targets::evaluate(&report);
+    let mut ok = true;
+    for r in &rows {
+        ok &= r.status != targets::Status::Missed;
+        let note = if r.note.is_empty() { String::new() } else { format!(" ({})", r.note) };
+        println!("{:<78} {:>22}  {}{note}", r.name, r.value, r.status.word());
+    }
+    println!("{:<78} {:>22}", "stage", "wall time");
+    for s in report.get("stages").and_then(serde_json::Value::as_array).into_iter().flatten() {
+        let status = s["status"].as_str().unwrap_or("?");
+        let reason = s.get("reason").and_then(serde_json::Value::as_str).map(|r| format!(": {r}")).unwrap_or_default();
+        println!(
+            "{:<78} {:>22}  {status}{reason}",
+            format!("  {}", s["name"].as_str().unwrap_or("?")),
+            format!("{:.2} s", s["seconds"].as_f64().unwrap_or(f64::NAN))
+        );
+    }
+    for (k, v) in report.get("timings_s").and_then(serde_json::Value::as_object).into_iter().flatten() {
+        println!("{:<78} {:>22}", format!("  timings_s.{k}"), format!("{:.2} s", v.as_f64().unwrap_or(f64::NAN)));
+    }
+    println!("{:<78} {:>22}", "  simulation (or reuse) + pipeline", format!("{sim_s:.1} s + {run_s:.1} s"));
+    println!("report: {} (and report.html)", report_path.display());
     Ok(ok)
 }
 

@@ -11,6 +11,7 @@
 //! only to score; no estimate ever reads it.
 
 pub mod cli;
+pub mod html;
 pub mod pipeline;
 pub mod report;
 pub mod score;

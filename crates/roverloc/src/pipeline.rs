@@ -14,6 +14,34 @@ use dataset::Dataset;
 
 use crate::report::{DatasetSummary, Report, SlipSummary};
 
+/// One stage of a run: whether it ran, was skipped (and why) or failed (and with what).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StageStatus {
+    /// Stage name (`onboard`, `radio`, …), as in `timings_s`.
+    pub name: String,
+    /// `ran`, `skipped` or `failed`.
+    pub status: String,
+    /// Why it was skipped or failed (empty when it ran).
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub reason: String,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+impl StageStatus {
+    fn new(name: &str, status: &str, reason: impl Into<String>, seconds: f64) -> Self {
+        Self { name: name.to_string(), status: status.to_string(), reason: reason.into(), seconds }
+    }
+}
+
+/// A spinner on stderr naming the stage that runs (hidden when stderr is not a terminal).
+fn progress(stage: &str) -> indicatif::ProgressBar {
+    let pb = indicatif::ProgressBar::new_spinner();
+    pb.set_message(format!("roverloc run: {stage}…"));
+    pb.enable_steady_tick(std::time::Duration::from_millis(200));
+    pb
+}
+
 /// Runs the pipeline on the dataset at `dataset_dir` and writes `out_dir/report.json`.
 pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let mut timings = BTreeMap::new();
@@ -30,7 +58,20 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
-    let (attitude, onboard_station_errors, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
+    let mut stages = Vec::new();
+    let pb = progress("onboard");
+    let onboard = crate::stages::onboard::run(&ds, truth.as_ref());
+    pb.finish_and_clear();
+    let dt = t2.elapsed().as_secs_f64();
+    stages.push(match &onboard {
+        Ok(o) if o.localization.is_none() && truth.is_some() => {
+            StageStatus::new("onboard", "ran", "no station matched truth", dt)
+        }
+        Ok(o) if o.localization.is_none() => StageStatus::new("onboard", "ran", "no truth to score against", dt),
+        Ok(_) => StageStatus::new("onboard", "ran", "", dt),
+        Err(e) => StageStatus::new("onboard", "failed", e.to_string(), dt),
+    });
+    let (attitude, onboard_station_errors, onboard_warnings) = match onboard {
         Ok(onboard) => {
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
@@ -64,8 +105,20 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let traverse_length_m =
         summary.map_or_else(|| m.drives.iter().map(|d| d.commanded_length_m).sum(), |s| s.traverse_length_m);
     let t2 = Instant::now();
+    let pb = progress("radio");
     let radio = crate::stages::radio::run(&ds, truth.as_ref());
+    pb.finish_and_clear();
     timings.insert("radio".to_string(), t2.elapsed().as_secs_f64());
+    stages.push(match &radio {
+        None => StageStatus::new("radio", "skipped", "no radio tracking and no orbital landmarks in the dataset", 0.0),
+        Some(r) if r.fixes.is_empty() => StageStatus::new(
+            "radio",
+            "failed",
+            format!("no fix: {}", r.failures.join("; ")),
+            t2.elapsed().as_secs_f64(),
+        ),
+        Some(_) => StageStatus::new("radio", "ran", "", t2.elapsed().as_secs_f64()),
+    });
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
@@ -90,11 +143,15 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             slip,
         },
         radio,
+        stages,
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");
     let tmp = out_dir.join("report.json.tmp");
     std::fs::write(&tmp, serde_json::to_vec_pretty(&report)?).with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+    // The readable report, built from the JSON so that it follows whatever sections exist.
+    let value = serde_json::to_value(&report)?;
+    crate::html::write(&value, out_dir).with_context(|| format!("writing the HTML report in {}", out_dir.display()))?;
     Ok(report)
 }

@@ -78,4 +78,7 @@ pub struct Report {
     /// Global localization: radio and orbital-landmark fixes, scored (`stages::radio`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub radio: Option<crate::stages::radio::RadioReport>,
+    /// Which stages ran, were skipped or failed, and why (`pipeline::StageStatus`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<crate::pipeline::StageStatus>,
 }

@@ -45,6 +45,12 @@ pub struct StationScore {
     pub error_m: f64,
     /// Predicted 1-σ, metres, when the solution has one.
     pub sigma_m: Option<f64>,
+    /// Estimated position in the S frame, metres (for the report's plan view).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_s_m: Option<[f64; 3]>,
+    /// True position in the S frame, metres (for the report's plan view).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth_s_m: Option<[f64; 3]>,
 }
 
 /// A scored solution (a JSON contract: field names are fixed).
@@ -70,6 +76,8 @@ pub fn score(estimates: &[StationEstimate], truth: &[StationTruth]) -> Localizat
             range_from_lander_m: t.position_s_m[0].hypot(t.position_s_m[1]),
             error_m: d,
             sigma_m: e.sigma_m,
+            position_s_m: Some(e.position_s_m),
+            truth_s_m: Some(t.position_s_m),
         });
     }
     stations.sort_by(|a, b| a.distance_m.total_cmp(&b.distance_m));
