@@ -336,10 +336,10 @@ fn nice_range(lo: f64, hi: f64, include_zero: bool) -> (f64, f64) {
     ((lo / step).floor() * step, (hi / step).ceil() * step)
 }
 
-const W: f64 = 900.0;
+const W: f64 = 1000.0;
 const H: f64 = 560.0;
 const ML: f64 = 70.0;
-const MR: f64 = 200.0;
+const MR: f64 = 290.0;
 const MT: f64 = 20.0;
 const MB: f64 = 50.0;
 
