@@ -84,7 +84,8 @@ fn inside_95(s: &Value) -> Option<bool> {
     if let Some(b) = s.get("inside_95pct").and_then(Value::as_bool) {
         return Some(b);
     }
-    let sigma = num(s, "sigma_m")?;
+    // A station predicted exact (σ = 0) is the solution's datum, not a prediction to check.
+    let sigma = num(s, "sigma_m").filter(|s| *s > 0.0)?;
     let e = num(s, "error_m")?;
     Some(e <= K95_3D * sigma / 3f64.sqrt())
 }
@@ -158,7 +159,7 @@ pub fn evaluate(r: &Value) -> Vec<Row> {
             format!("{sol}: stations inside their predicted 95 % bound (≥ 80 %)"),
             format!("{:.0} % of {}", 100.0 * share, flags.len()),
             if share >= 0.8 { Status::Ok } else { Status::Missed },
-            "3-D error ≤ 2.796·σ/√3",
+            "3-D error ≤ 2.796·σ/√3; stations with σ = 0 (the datum) left out",
         ));
     }
     if !any {
@@ -398,5 +399,6 @@ mod tests {
         assert_eq!(inside_95(&json!({"error_m": 0.48, "sigma_m": 0.3})), Some(true));
         assert_eq!(inside_95(&json!({"error_m": 0.49, "sigma_m": 0.3})), Some(false));
         assert_eq!(inside_95(&json!({"error_m": 0.1})), None);
+        assert_eq!(inside_95(&json!({"error_m": 1.6, "sigma_m": 0.0})), None);
     }
 }
