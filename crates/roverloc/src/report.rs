@@ -91,4 +91,7 @@ pub struct Report {
     /// Visual odometry, when the dataset has VO pairs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vo: Option<crate::stages::vo::VoReport>,
+    /// Which stages ran, were skipped or failed, and why (`pipeline::StageStatus`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<crate::pipeline::StageStatus>,
 }
