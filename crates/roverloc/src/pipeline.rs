@@ -30,8 +30,10 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
+    let mut mapping_poses = crate::stages::mapping::PoseSource::new();
     let (attitude, onboard_station_errors, onboard_warnings) = match crate::stages::onboard::run(&ds, truth.as_ref()) {
         Ok(onboard) => {
+            mapping_poses = crate::stages::mapping::onboard_poses(&onboard.solution);
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
@@ -66,6 +68,10 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let t2 = Instant::now();
     let radio = crate::stages::radio::run(&ds, truth.as_ref());
     timings.insert("radio".to_string(), t2.elapsed().as_secs_f64());
+    let t2 = Instant::now();
+    let mapping_config = crate::stages::mapping::MappingConfig::default();
+    let mapping = crate::stages::mapping::run(&ds, &mapping_poses, "onboard", truth.as_ref(), out_dir, &mapping_config);
+    timings.insert("mapping".to_string(), t2.elapsed().as_secs_f64());
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
@@ -90,6 +96,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             slip,
         },
         radio,
+        mapping: Some(mapping),
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");

@@ -78,4 +78,7 @@ pub struct Report {
     /// Global localization: radio and orbital-landmark fixes, scored (`stages::radio`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub radio: Option<crate::stages::radio::RadioReport>,
+    /// Landing-site maps: DTM, orthophoto and mosaic per site, scored (`stages::mapping`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mapping: Option<crate::stages::mapping::MappingStageReport>,
 }

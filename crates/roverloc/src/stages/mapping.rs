@@ -1,0 +1,441 @@
+//! The mapping stage: each site's Navcam panorama → stereo pairs in the site frame → the
+//! multi-resolution DTM, orthophoto and mosaic of `mapping`, written under
+//! `OUT/mapping/site_NNNN/`, and scored against the truth terrain.
+//!
+//! The rover pose of every image is a parameter ([`PoseSource`]: image id → `t_site_rover`), the
+//! onboard solution's today, the bundle-adjusted orientations when they exist. Within a site the
+//! rover stands still, so the panorama's camera models (given in the ROVER frame by the dataset)
+//! moved by `t_site_rover` are in the site frame, and so are the DTM and its products.
+//!
+//! Truth is read only by [`score_site`]: `truth/dem.f32` (the true terrain on an S-frame grid)
+//! and, to place a site frame in S, the truth summary's `t_s_site` (the site frame's axes are
+//! parallel to S, so a site-frame height is the S-frame height plus the site origin's `Z`).
+//!
+//! # Conventions
+//!
+//! - Site frame: axes parallel to S (X north, Y east, Z down), origin at the site; DTM heights are
+//!   positive up (`h = −Z`) in that frame.
+//! - Products of site `N` in `OUT/mapping/site_{N:04}/`, each directory staged and renamed when
+//!   complete (`mapping::site::write_site`).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use camera::mer::MastHead;
+use dataset::manifest::{ImagePurpose, ImageRecord};
+use dataset::truth::Dem;
+use dataset::{Dataset, Truth};
+use mapping::dtm::{Dtm, score_dtm};
+use mapping::mosaic::MosaicConfig;
+use mapping::report::MappingReport;
+use mapping::site::{SiteConfig, SiteMaps, SiteStats, map_site, write_site};
+use mapping::stereo::StereoPair;
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+use serde::Serialize;
+
+/// The rover pose of each image, `t_site_rover` in the image's site frame, by image id.
+pub type PoseSource = BTreeMap<String, Isometry3<f64>>;
+
+/// Options of [`run`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MappingConfig {
+    /// Sites mapped at most: the first site with a panorama (the landing site) and, when more are
+    /// allowed, the last, then the ones between in order (`None`: every site).
+    pub max_sites: Option<usize>,
+    /// Pairs used per site at most, lowest mast elevation first (the near ground the DTM is for).
+    pub max_pairs_per_site: Option<usize>,
+    /// Nearest range scored, metres (the ground under the rover is never seen).
+    pub min_score_range_m: f64,
+    /// The mapping options (the mosaic's extent is set per site from its images).
+    pub site: SiteConfig,
+}
+
+impl Default for MappingConfig {
+    fn default() -> Self {
+        Self { max_sites: Some(2), max_pairs_per_site: Some(20), min_score_range_m: 1.0, site: SiteConfig::default() }
+    }
+}
+
+/// One mapped site, scored.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SiteMapping {
+    /// Site id.
+    pub site: u32,
+    /// Stereo pairs used (of `pairs_available`).
+    pub pairs_used: usize,
+    /// Panorama pairs with poses at this site.
+    pub pairs_available: usize,
+    /// Counts and timings of `mapping::site::map_site`.
+    pub stats: SiteStats,
+    /// The site's figures (`sites` = 1).
+    #[serde(flatten)]
+    pub report: MappingReport,
+    /// The products' directory, relative to the run's output directory.
+    pub products: String,
+}
+
+/// The `mapping` section of `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct MappingStageReport {
+    /// Figures over every mapped site (DTM scores over all their cells; the mosaic seams as the
+    /// RMS over the sites' seams; the build time summed).
+    #[serde(flatten)]
+    pub summary: MappingReport,
+    /// The sites mapped.
+    pub sites_mapped: Vec<u32>,
+    /// The pairs used, all sites together.
+    pub pairs_used: usize,
+    /// Where the poses came from (`onboard`, `bundle_adjusted`…).
+    pub pose_source: String,
+    /// How truth placed the DTMs, when scored.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scoring: Option<String>,
+    /// Per site.
+    pub per_site: Vec<SiteMapping>,
+    /// Sites left out, pairs skipped, why the stage was skipped, scores not computed.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+/// A site's panorama pairs (left image, right image), with poses.
+struct SitePairs<'a> {
+    site: u32,
+    pairs: Vec<(&'a ImageRecord, &'a ImageRecord)>,
+}
+
+/// Whether `a` is the left image of the pair `(a, b)`: by camera id (`…left`/`…right`), else the
+/// lower image id.
+fn is_left(a: &ImageRecord, b: &ImageRecord) -> bool {
+    if a.camera.contains("left") && b.camera.contains("right") {
+        return true;
+    }
+    if a.camera.contains("right") && b.camera.contains("left") {
+        return false;
+    }
+    // Camera ids that do not say: the lower id is the left image.
+    a.id < b.id
+}
+
+fn panorama_pairs<'a>(ds: &'a Dataset, poses: &PoseSource, warnings: &mut Vec<String>) -> Vec<SitePairs<'a>> {
+    let m = &ds.manifest;
+    let by_id: BTreeMap<&str, &ImageRecord> = m.images.iter().map(|i| (i.id.as_str(), i)).collect();
+    let mut sites: BTreeMap<u32, Vec<(&ImageRecord, &ImageRecord)>> = BTreeMap::new();
+    let mut no_pose = 0usize;
+    for img in m.images.iter().filter(|i| i.purpose == ImagePurpose::Panorama) {
+        let Some(partner) = img.stereo_partner.as_deref().and_then(|p| by_id.get(p)) else { continue };
+        if !is_left(img, partner) {
+            continue;
+        }
+        if !poses.contains_key(&img.id) || !poses.contains_key(&partner.id) {
+            no_pose += 1;
+            continue;
+        }
+        sites.entry(img.site).or_default().push((img, partner));
+    }
+    if no_pose > 0 {
+        warnings.push(format!("{no_pose} panorama pairs without a rover pose were left out"));
+    }
+    sites.into_iter().map(|(site, pairs)| SitePairs { site, pairs }).collect()
+}
+
+/// The sites to map: the first, the last, then the ones between, up to `max`.
+fn choose_sites(mut sites: Vec<SitePairs<'_>>, max: Option<usize>) -> (Vec<SitePairs<'_>>, Vec<u32>) {
+    let n = sites.len();
+    let max = max.unwrap_or(n).min(n);
+    let mut order: Vec<usize> = Vec::with_capacity(n);
+    if n > 0 {
+        order.push(0);
+    }
+    if n > 1 {
+        order.push(n - 1);
+    }
+    order.extend(1..n.saturating_sub(1));
+    let keep: Vec<usize> = order.into_iter().take(max).collect();
+    let mut chosen = Vec::new();
+    let mut left_out = Vec::new();
+    for (k, s) in sites.drain(..).enumerate() {
+        if keep.contains(&k) {
+            chosen.push(s);
+        } else {
+            left_out.push(s.site);
+        }
+    }
+    (chosen, left_out)
+}
+
+fn mast_elevation_deg(img: &ImageRecord) -> f64 {
+    img.mast_az_el_deg.map_or(0.0, |[_, el]| el)
+}
+
+/// Elevation (positive up) of a site-frame direction, radians.
+fn elevation(d: &Vector3<f64>) -> f64 {
+    (-d.z).atan2(d.x.hypot(d.y))
+}
+
+/// The mosaic's pixel and elevation extent from the pairs' left models: the angle between two
+/// neighbouring pixels at the image centre, and the elevations of the top and bottom rows.
+fn mosaic_config(pairs: &[StereoPair]) -> Option<MosaicConfig> {
+    let (mut el_min, mut el_max, mut pixel_rad) = (f64::MAX, f64::MIN, f64::MAX);
+    for p in pairs {
+        let img = p.left.as_ref()?;
+        let (w, h) = (img.width() as f64, img.height() as f64);
+        let m = &p.left_model;
+        let c = m.unproject(&Point2::new(0.5 * (w - 1.0), 0.5 * (h - 1.0))).ok()?;
+        let c1 = m.unproject(&Point2::new(0.5 * (w - 1.0) + 1.0, 0.5 * (h - 1.0))).ok()?;
+        pixel_rad = pixel_rad.min(c.direction.angle(&c1.direction));
+        for (s, l) in [(0.0, 0.0), (0.5 * (w - 1.0), 0.0), (w - 1.0, 0.0), (0.0, h - 1.0), (0.5 * (w - 1.0), h - 1.0)]
+            .into_iter()
+            .chain([(w - 1.0, h - 1.0)])
+        {
+            let r = m.unproject(&Point2::new(s, l)).ok()?;
+            let e = elevation(&r.direction);
+            el_min = el_min.min(e);
+            el_max = el_max.max(e);
+        }
+    }
+    (pixel_rad.is_finite() && pixel_rad > 0.0 && el_max > el_min).then(|| MosaicConfig {
+        pixel_rad,
+        el_max_rad: el_max,
+        el_min_rad: el_min.max(-85f64.to_radians()),
+        ..MosaicConfig::default()
+    })
+}
+
+fn load_pair(
+    ds: &Dataset,
+    poses: &PoseSource,
+    left: &ImageRecord,
+    right: &ImageRecord,
+) -> anyhow::Result<(StereoPair, Isometry3<f64>)> {
+    let pose = |img: &ImageRecord| {
+        poses.get(&img.id).copied().ok_or_else(|| anyhow::anyhow!("image {}: no rover pose", img.id))
+    };
+    let (tl, tr) = (pose(left)?, pose(right)?);
+    let read = |img: &ImageRecord| {
+        mapping::raster::read_gray(&ds.path(&img.file)).map_err(|e| anyhow::anyhow!("image {}: {e}", img.id))
+    };
+    let pair = StereoPair {
+        name: left.id.clone(),
+        left: Some(read(left)?),
+        right: Some(read(right)?),
+        left_model: left.model_rover.transformed(&tl),
+        right_model: right.model_rover.transformed(&tr),
+        rectified: false,
+    };
+    Ok((pair, tl))
+}
+
+/// Bilinear height of the truth DEM at S-frame (north, east), `None` outside its grid.
+fn dem_height(dem: &Dem, north_m: f64, east_m: f64) -> Option<f64> {
+    let r = (dem.north_first_m - north_m) / dem.spacing_m;
+    let c = (east_m - dem.east_first_m) / dem.spacing_m;
+    if !(r >= 0.0 && c >= 0.0 && r <= (dem.rows - 1) as f64 && c <= (dem.cols - 1) as f64) {
+        return None;
+    }
+    let (r0, c0) =
+        ((r.floor() as usize).min(dem.rows.saturating_sub(2)), (c.floor() as usize).min(dem.cols.saturating_sub(2)));
+    let (fr, fc) = (r - r0 as f64, c - c0 as f64);
+    let at = |rr: usize, cc: usize| f64::from(dem.elevation_m[rr.min(dem.rows - 1) * dem.cols + cc.min(dem.cols - 1)]);
+    let top = at(r0, c0) * (1.0 - fc) + at(r0, c0 + 1) * fc;
+    let bottom = at(r0 + 1, c0) * (1.0 - fc) + at(r0 + 1, c0 + 1) * fc;
+    let h = top * (1.0 - fr) + bottom * fr;
+    h.is_finite().then_some(h)
+}
+
+/// Scores a site's DTM (site frame) against the truth DEM (S frame), the site placed in S by
+/// `t_s_site_true` (axes parallel): `h_site(n, e) = h_S(n + x₀, e + y₀) + z₀`. Cells outside the
+/// truth DEM are left out (as no data) and counted in the returned number.
+fn score_site(dtm: &Dtm, dem: &Dem, t_s_site_true: &Vector3<f64>, min_range_m: f64) -> (mapping::dtm::DtmScore, usize) {
+    let mut masked = dtm.clone();
+    let mut outside = 0usize;
+    for level in &mut masked.levels {
+        let g = level.raster.grid.clone();
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let k = row * g.cols + col;
+                if level.raster.data[k].is_finite() {
+                    let (n, e) = g.cell_centre(col, row);
+                    if dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).is_none() {
+                        level.raster.data[k] = f32::NAN;
+                        outside += 1;
+                    }
+                }
+            }
+        }
+    }
+    let score = score_dtm(&masked, min_range_m, |n, e| {
+        dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
+    });
+    (score, outside)
+}
+
+/// Combines per-band RMSEs (weighted by their cell counts).
+fn combine(scores: &[mapping::dtm::DtmScore]) -> Option<mapping::dtm::DtmScore> {
+    let first = scores.first()?;
+    let mut bands = first.bands.clone();
+    for b in &mut bands {
+        let (mut sq, mut n, mut total) = (0.0, 0usize, 0usize);
+        for s in scores {
+            if let Some(x) = s.bands.iter().find(|x| x.from_m == b.from_m) {
+                if x.cells > 0 {
+                    sq += x.rmse_m * x.rmse_m * x.cells as f64;
+                }
+                n += x.cells;
+                total += x.cells_total;
+            }
+        }
+        b.rmse_m = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
+        b.cells = n;
+        b.cells_total = total;
+    }
+    let n: usize = bands.iter().map(|b| b.cells).sum();
+    let sq: f64 = bands.iter().filter(|b| b.cells > 0).map(|b| b.rmse_m * b.rmse_m * b.cells as f64).sum();
+    let coverage = scores.iter().map(|s| s.coverage).sum::<f64>() / scores.len() as f64;
+    Some(mapping::dtm::DtmScore { rmse_m: if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN }, bands, coverage })
+}
+
+/// The onboard solution's image poses as a [`PoseSource`].
+pub fn onboard_poses(solution: &onboard_sapp::OnboardSolution) -> PoseSource {
+    solution.image_poses.iter().map(|(id, p)| (id.clone(), p.t_site_rover.iso)).collect()
+}
+
+/// Maps the sites of `ds` whose panoramas have poses in `poses`, writes their products under
+/// `out_dir/mapping/`, and scores them against `truth` when present. Never fails: a site that
+/// cannot be mapped is a warning, and a dataset without panoramas or poses gives an empty section
+/// that says why.
+pub fn run(
+    ds: &Dataset,
+    poses: &PoseSource,
+    pose_source: &str,
+    truth: Option<&Truth>,
+    out_dir: &Path,
+    config: &MappingConfig,
+) -> MappingStageReport {
+    let mut report = MappingStageReport { pose_source: pose_source.to_string(), ..MappingStageReport::default() };
+    if !ds.manifest.images.iter().any(|i| i.purpose == ImagePurpose::Panorama) {
+        report.warnings.push("mapping skipped: the dataset has no panorama images".into());
+        return report;
+    }
+    if poses.is_empty() {
+        report.warnings.push(format!("mapping skipped: no rover poses from {pose_source}"));
+        return report;
+    }
+    let sites = panorama_pairs(ds, poses, &mut report.warnings);
+    if sites.is_empty() {
+        report.warnings.push("mapping skipped: no panorama stereo pair with rover poses".into());
+        return report;
+    }
+    let (chosen, left_out) = choose_sites(sites, config.max_sites);
+    if !left_out.is_empty() {
+        report.warnings.push(format!("sites {left_out:?} not mapped (at most {:?} sites)", config.max_sites));
+    }
+    let mast = MastHead::mer().ok();
+    let dem = truth.and_then(|t| t.dem.as_ref());
+    let true_sites: BTreeMap<u32, Vector3<f64>> = truth
+        .and_then(|t| t.summary.as_ref())
+        .map(|s| s.sites.iter().map(|x| (x.id, x.t_s_site.to_isometry().translation.vector)).collect())
+        .unwrap_or_default();
+    let mut scores = Vec::new();
+    let mut seams = Vec::new();
+    let mut build_s = 0.0;
+    for site in chosen {
+        let mut pairs_in = site.pairs.clone();
+        pairs_in.sort_by(|a, b| mast_elevation_deg(a.0).total_cmp(&mast_elevation_deg(b.0)));
+        let available = pairs_in.len();
+        if let Some(cap) = config.max_pairs_per_site {
+            pairs_in.truncate(cap);
+        }
+        let mut pairs = Vec::new();
+        let mut t_site_rover = None;
+        for (l, r) in &pairs_in {
+            match load_pair(ds, poses, l, r) {
+                Ok((p, t)) => {
+                    t_site_rover.get_or_insert(t);
+                    pairs.push(p);
+                }
+                Err(e) => report.warnings.push(format!("site {}: pair {} left out: {e}", site.site, l.id)),
+            }
+        }
+        let Some(t_site_rover) = t_site_rover else {
+            report.warnings.push(format!("site {}: no pair could be read", site.site));
+            continue;
+        };
+        let centre = (t_site_rover.translation.x, t_site_rover.translation.y);
+        let pivot_rover = mast.as_ref().map_or(Vector3::new(0.0, 0.0, -1.5), |m| Vector3::from(m.pivot_rover_m));
+        let pivot = t_site_rover * Point3::from(pivot_rover);
+        let mut site_config = config.site.clone();
+        site_config.mosaic = mosaic_config(&pairs);
+        let frame = format!("site {} frame (axes parallel to S)", site.site);
+        let maps: SiteMaps = match map_site(&pairs, centre, &pivot.coords, &frame, &site_config) {
+            Ok(m) => m,
+            Err(e) => {
+                report.warnings.push(format!("site {}: not mapped: {e}", site.site));
+                continue;
+            }
+        };
+        let rel = format!("mapping/site_{:04}", site.site);
+        if let Err(e) = write_site(&maps, &out_dir.join(&rel)) {
+            report.warnings.push(format!("site {}: products not written: {e}", site.site));
+            continue;
+        }
+        let seam = maps.mosaic.as_ref().and_then(|m| m.seam_rms_px());
+        if let Some(m) = &maps.mosaic {
+            let n = m.seams.len();
+            if let Some(s) = seam {
+                seams.push((s, n));
+            }
+        }
+        let mut site_report = MappingReport {
+            sites: 1,
+            mosaic_seam_px: seam,
+            dtm_build_s: Some(maps.stats.match_s + maps.stats.grid_s),
+            ..MappingReport::default()
+        };
+        build_s += maps.stats.match_s + maps.stats.grid_s;
+        match (dem, true_sites.get(&site.site)) {
+            (Some(dem), Some(t_s_site)) => {
+                let (score, outside) = score_site(&maps.dtm, dem, t_s_site, config.min_score_range_m);
+                if outside > 0 {
+                    report
+                        .warnings
+                        .push(format!("site {}: {outside} DTM cells outside the truth DEM were not scored", site.site));
+                }
+                site_report = site_report.with_dtm_score(&score);
+                scores.push(score);
+            }
+            (None, _) if truth.is_some() => report.warnings.push("no truth DEM: DTMs not scored".into()),
+            (Some(_), None) => report.warnings.push(format!("site {}: no true site pose: DTM not scored", site.site)),
+            _ => {}
+        }
+        report.pairs_used += pairs.len();
+        report.sites_mapped.push(site.site);
+        report.per_site.push(SiteMapping {
+            site: site.site,
+            pairs_used: pairs.len(),
+            pairs_available: available,
+            stats: maps.stats,
+            report: site_report,
+            products: rel,
+        });
+    }
+    report.warnings.dedup();
+    if let Some(s) = combine(&scores) {
+        report.summary = std::mem::take(&mut report.summary).with_dtm_score(&s);
+        report.scoring = Some(
+            "each site's DTM (site frame) placed in S by the truth summary's t_s_site, against truth/dem.f32 \
+             (bilinear); cells nearer than the minimum range and outside the truth DEM left out"
+                .into(),
+        );
+    }
+    let (sq, n) = seams.iter().fold((0.0, 0usize), |(sq, n), &(s, k)| (sq + s * s * k as f64, n + k));
+    report.summary.mosaic_seam_px = (n > 0).then(|| (sq / n as f64).sqrt());
+    report.summary.sites = report.sites_mapped.len();
+    report.summary.dtm_build_s = (!report.sites_mapped.is_empty()).then_some(build_s);
+    // The orthophoto's offset needs a true orthoimage, which the dataset's truth does not hold.
+    if !report.sites_mapped.is_empty() {
+        report.warnings.push(
+            "ortho_offset_m not measured: the dataset's truth holds no orthoimage of the ground (only the DEM)".into(),
+        );
+    }
+    report
+}
