@@ -100,12 +100,8 @@ impl RangeImage {
             .map_err(|e| bad(e.to_string()))?;
         let layer = &image.layer_data;
         let (width, height) = (layer.size.width(), layer.size.height());
-        let channel = layer
-            .channel_data
-            .list
-            .iter()
-            .find(|c| c.name.eq("Z"))
-            .ok_or_else(|| bad("no channel Z".into()))?;
+        let channel =
+            layer.channel_data.list.iter().find(|c| c.name.eq("Z")).ok_or_else(|| bad("no channel Z".into()))?;
         let range_m: Vec<f32> = channel.sample_data.values_as_f32().collect();
         if range_m.len() != width * height {
             return Err(bad(format!("{} values for {width}×{height}", range_m.len())));

@@ -58,6 +58,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
+    let mut mapping_poses = crate::stages::mapping::PoseSource::new();
     let mut onboard_solution = None;
     let mut stages = Vec::new();
     let pb = progress("onboard");
@@ -74,6 +75,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     });
     let (attitude, onboard_station_errors, onboard_warnings) = match onboard {
         Ok(onboard) => {
+            mapping_poses = crate::stages::mapping::onboard_poses(&onboard.solution);
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
@@ -156,6 +158,15 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     } else {
         StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64())
     });
+    let t_map = Instant::now();
+    let mapping_config = crate::stages::mapping::MappingConfig::default();
+    let mapping = crate::stages::mapping::run(&ds, &mapping_poses, "onboard", truth.as_ref(), out_dir, &mapping_config);
+    timings.insert("mapping".to_string(), t_map.elapsed().as_secs_f64());
+    let skipped = mapping.warnings.iter().find(|w| w.starts_with("mapping skipped")).cloned();
+    stages.push(match skipped {
+        Some(why) => StageStatus::new("mapping", "skipped", why, t_map.elapsed().as_secs_f64()),
+        None => StageStatus::new("mapping", "ran", "", t_map.elapsed().as_secs_f64()),
+    });
     let report = Report {
         scenario: m.scenario.clone(),
         traverse_length_m,
@@ -185,6 +196,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         tiepoints: None,
         vo,
         stages,
+        mapping: Some(mapping),
     };
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let path = out_dir.join("report.json");

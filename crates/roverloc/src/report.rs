@@ -94,4 +94,7 @@ pub struct Report {
     /// Which stages ran, were skipped or failed, and why (`pipeline::StageStatus`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub stages: Vec<crate::pipeline::StageStatus>,
+    /// Landing-site maps: DTM, orthophoto and mosaic per site, scored (`stages::mapping`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mapping: Option<crate::stages::mapping::MappingStageReport>,
 }

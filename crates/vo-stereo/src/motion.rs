@@ -98,6 +98,7 @@ fn mahalanobis2(p: &PointPair, r: &Rotation3<f64>, t: &Vector3<f64>) -> f64 {
 
 /// Gauss–Newton on Eq. 3 over `pairs` from `(r, t)`; returns the solution, its normal matrix and
 /// the χ² at the solution.
+#[allow(clippy::type_complexity)]
 fn gauss_newton(
     pairs: &[&PointPair],
     mut r: Rotation3<f64>,
@@ -199,10 +200,10 @@ pub fn estimate_motion(pairs: &[PointPair], cfg: &MotionConfig) -> Result<Motion
     let covariance = cov * chi2_per_dof.max(1.0);
     let rot_sigma = (0..3).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
     let tr_sigma = (3..6).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
-    if !(rot_sigma <= cfg.max_rotation_sigma_rad) {
+    if rot_sigma.is_nan() || rot_sigma > cfg.max_rotation_sigma_rad {
         return Err(VoError::PoorGeometry { reason: format!("rotation σ {:.3}° too large", rot_sigma.to_degrees()) });
     }
-    if !(tr_sigma <= cfg.max_translation_sigma_m) {
+    if tr_sigma.is_nan() || tr_sigma > cfg.max_translation_sigma_m {
         return Err(VoError::PoorGeometry { reason: format!("translation σ {:.1} cm too large", tr_sigma * 100.0) });
     }
     let q = UnitQuaternion::from_rotation_matrix(&r);

@@ -192,7 +192,7 @@ pub fn vo_step(
     let d = nalgebra::Vector6::new(d_rot.x, d_rot.y, d_rot.z, d_tr.x, d_tr.y, d_tr.z);
     let chi2 =
         (motion.covariance + prior.covariance).try_inverse().map_or(f64::INFINITY, |w| (d.transpose() * w * d)[0]);
-    if !(chi2 <= cfg.max_prior_chi2) {
+    if chi2.is_nan() || chi2 > cfg.max_prior_chi2 {
         return Err(VoError::InconsistentWithOdometry { chi2 });
     }
     Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len() })

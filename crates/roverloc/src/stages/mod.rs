@@ -1,6 +1,7 @@
 //! The pipeline's stages, one file each.
 
 pub mod ba;
+pub mod mapping;
 pub mod onboard;
 pub mod radio;
 pub mod tiepoints;
