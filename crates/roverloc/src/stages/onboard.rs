@@ -210,6 +210,8 @@ mod tests {
             image_poses: Vec::new(),
             dem: None,
             radio: None,
+            camera_models: Vec::new(),
+            range_dir: None,
         };
         let fix = |t: f64, heading: f64| AttitudeFix {
             drive_index: 0,

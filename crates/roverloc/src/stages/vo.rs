@@ -17,6 +17,9 @@ use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector
 use serde::Serialize;
 use vo_stereo::{MotionPrior, StereoPair, VoConfig, vo_step};
 
+/// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres).
+type Chain = (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64);
+
 /// Consecutive pairs farther apart than this (by odometry) are not a VO step.
 pub const MAX_STEP_M: f64 = 2.0;
 
@@ -175,7 +178,7 @@ pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
     let mut att = 0.0;
     let mut n = 0usize;
     // Chains: (vo pose, odometry pose, true pose, true length).
-    let mut chains: BTreeMap<usize, (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64)> = BTreeMap::new();
+    let mut chains: BTreeMap<usize, Chain> = BTreeMap::new();
     for s in steps {
         let (Some(a), Some(b)) = (pose(&s.prev), pose(&s.next)) else { continue };
         let true_step = a.inverse() * b;
@@ -204,7 +207,7 @@ pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
     }
     let length: f64 = chains.values().map(|c| c.3).sum();
     if length > 0.0 {
-        let err = |f: fn(&(Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64)) -> Isometry3<f64>| {
+        let err = |f: fn(&Chain) -> Isometry3<f64>| {
             chains.values().map(|c| (f(c).translation.vector - c.2.translation.vector).norm()).sum::<f64>() / length
                 * 100.0
         };
@@ -246,6 +249,7 @@ mod tests {
             rover_poses: vec![],
             image_poses: vec![pose("a", 0.0), pose("b", 1.0), pose("c", 1.5)],
             dem: None,
+            radio: None,
             camera_models: vec![],
             range_dir: None,
         };
