@@ -303,11 +303,11 @@ fn mapping(r: &Value, rows: &mut Vec<Row>) {
         .or_else(|| m.get("dtm_rmse_m_0_5"))
         .and_then(Value::as_f64)
         .or_else(|| {
-            // A list of bands: the first is 0–5 m.
-            m.get("dtm_rmse_by_range_m")
-                .and_then(Value::as_array)
-                .and_then(|a| a.first())
-                .and_then(|b| b.as_f64().or_else(|| b.get("rmse_m").and_then(Value::as_f64)))
+            // A list of bands (`stages::mapping`: `dtm_rmse_by_range`, each `from_m`, `to_m`,
+            // `rmse_m`): the one starting at 0 m, else the first.
+            let bands = m.get("dtm_rmse_by_range").or_else(|| m.get("dtm_rmse_by_range_m"))?.as_array()?;
+            let first = bands.iter().find(|b| b.get("from_m").and_then(Value::as_f64) == Some(0.0)).or(bands.first())?;
+            first.as_f64().or_else(|| first.get("rmse_m").and_then(Value::as_f64))
         });
     let name = "mapping: DTM RMSE within 5 m of the rover (≤ 2 cm)";
     match band {
