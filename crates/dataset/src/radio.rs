@@ -209,27 +209,8 @@ pub fn ephemeris_to_csv(states: &[StateRecord]) -> String {
 }
 
 fn rows<'a>(text: &'a str, file: &str, header: &str) -> Result<Vec<(usize, Vec<&'a str>)>> {
-    let bad = |line: usize, message: String| DatasetError::Csv { file: file.to_string(), line, message };
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, first)) if first.trim() == header => {}
-        Some((_, first)) => return Err(bad(1, format!("header {first:?} is not {header:?}"))),
-        None => return Err(bad(1, "empty file (no header)".into())),
-    }
-    let width = header.split(',').count();
-    let mut out = Vec::new();
-    for (i, line) in lines {
-        let line = line.trim();
-        if line.is_empty() {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != width {
-            return Err(bad(i + 1, format!("{} fields, expected {width}", fields.len())));
-        }
-        out.push((i + 1, fields));
-    }
-    Ok(out)
+    // The same header, width and line-number checks as every other telemetry CSV.
+    crate::telemetry::table(text, file, header).map(|t| t.rows)
 }
 
 fn number(file: &str, line: usize, header: &str, fields: &[&str], k: usize) -> Result<f64> {

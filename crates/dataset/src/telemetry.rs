@@ -153,12 +153,12 @@ pub fn image_truth_to_csv(samples: &[ImagePoseTruth]) -> String {
 }
 
 /// A parsed CSV file: its data lines, each with its 1-based line number and fields.
-struct Table<'a> {
+pub(crate) struct Table<'a> {
     file: String,
-    rows: Vec<(usize, Vec<&'a str>)>,
+    pub(crate) rows: Vec<(usize, Vec<&'a str>)>,
 }
 
-fn table<'a>(text: &'a str, file: &str, header: &str) -> Result<Table<'a>> {
+pub(crate) fn table<'a>(text: &'a str, file: &str, header: &str) -> Result<Table<'a>> {
     let mut lines = text.lines().enumerate();
     let bad = |line: usize, message: String| DatasetError::Csv { file: file.to_string(), line, message };
     match lines.next() {
