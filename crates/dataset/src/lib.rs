@@ -50,6 +50,6 @@ pub mod truth;
 pub mod write;
 
 pub use error::{DatasetError, Result};
-pub use load::{Dataset, Truth};
+pub use load::{Dataset, LoadProblem, Truth};
 pub use manifest::{Manifest, PoseRecord};
 pub use write::DatasetWriter;

@@ -163,6 +163,96 @@ impl Dataset {
         Ok(Self { root: root.to_path_buf(), manifest, imu, encoders, sun, radio })
     }
 
+    /// Loads what can be used of the dataset at `root`: like [`Dataset::load`], but a file that
+    /// is missing or cannot be read — an image (absent, not a PNG, the wrong size, or one that
+    /// does not decode), a telemetry table, the radio files — is left out and named in the
+    /// returned problems instead of failing the whole load: an image is dropped with the
+    /// references to it (its partner becomes a single image, landmark sightings in it go), a
+    /// telemetry table is empty, the radio section absent. The manifest itself must parse and
+    /// hold together (ids, times, numbers); its errors still fail the load.
+    pub fn load_salvaging(root: &Path) -> Result<(Self, Vec<LoadProblem>)> {
+        let manifest_path = root.join(MANIFEST_FILE);
+        let text = read_text(&manifest_path)?;
+        let mut manifest: Manifest = ron::from_str(&text)
+            .map_err(|e| DatasetError::Ron { file: manifest_path.display().to_string(), message: e.to_string() })?;
+        let mut problems = Vec::new();
+        drop_unreadable_images(root, &mut manifest, &mut problems);
+        let cx = Ctx { root, file: MANIFEST_FILE };
+        let telemetry = &mut manifest.telemetry;
+        for (what, file) in
+            [("imu", &mut telemetry.imu), ("encoders", &mut telemetry.encoders), ("sun", &mut telemetry.sun)]
+        {
+            if let Some(rel) = file.as_ref()
+                && let Err(e) = cx.exists(&format!("telemetry.{what}"), rel)
+            {
+                problems.push(LoadProblem {
+                    file: rel.clone(),
+                    what: format!("telemetry.{what}"),
+                    message: e.to_string(),
+                });
+                *file = None;
+            }
+        }
+        if let Some(radio) = &manifest.radio {
+            let files = [&radio.tracking, &radio.earth_ephemeris, &radio.mars_ephemeris];
+            let missing = files
+                .into_iter()
+                .chain(radio.orbiters.iter().map(|o| &o.ephemeris))
+                .find_map(|rel| cx.exists("radio", rel).err().map(|e| (rel.clone(), e)));
+            if let Some((rel, e)) = missing {
+                problems.push(LoadProblem { file: rel, what: "radio".into(), message: e.to_string() });
+                manifest.radio = None;
+            }
+        }
+        validate_manifest(root, &manifest)?;
+        let table =
+            |what: &str, file: &mut Option<String>, problems: &mut Vec<LoadProblem>| -> Option<(String, String)> {
+                let rel = file.clone()?;
+                match read_text(&root.join(&rel)) {
+                    Ok(text) => Some((rel, text)),
+                    Err(e) => {
+                        problems.push(LoadProblem { file: rel, what: what.into(), message: e.to_string() });
+                        *file = None;
+                        None
+                    }
+                }
+            };
+        let parsed = |what: &str, r: Result<()>, file: &mut Option<String>, problems: &mut Vec<LoadProblem>| {
+            if let Err(e) = r {
+                problems.push(LoadProblem {
+                    file: file.clone().unwrap_or_default(),
+                    what: what.into(),
+                    message: e.to_string(),
+                });
+                *file = None;
+            }
+        };
+        let t = &mut manifest.telemetry;
+        let (mut imu, mut encoders, mut sun) = (Vec::new(), Vec::new(), Vec::new());
+        if let Some((f, text)) = table("telemetry.imu", &mut t.imu, &mut problems) {
+            let r = imu_from_csv(&text, &f).map(|v| imu = v);
+            parsed("telemetry.imu", r, &mut t.imu, &mut problems);
+        }
+        if let Some((f, text)) = table("telemetry.encoders", &mut t.encoders, &mut problems) {
+            let r = encoders_from_csv(&text, &f).map(|v| encoders = v);
+            parsed("telemetry.encoders", r, &mut t.encoders, &mut problems);
+        }
+        if let Some((f, text)) = table("telemetry.sun", &mut t.sun, &mut problems) {
+            let r = sun_from_csv(&text, &f).map(|v| sun = v);
+            parsed("telemetry.sun", r, &mut t.sun, &mut problems);
+        }
+        let radio = match manifest.radio.as_ref().map(|r| crate::radio::load_radio(root, r)).transpose() {
+            Ok(radio) => radio,
+            Err(e) => {
+                let file = manifest.radio.as_ref().map(|r| r.tracking.clone()).unwrap_or_default();
+                problems.push(LoadProblem { file, what: "radio".into(), message: e.to_string() });
+                manifest.radio = None;
+                None
+            }
+        };
+        Ok((Self { root: root.to_path_buf(), manifest, imu, encoders, sun, radio }, problems))
+    }
+
     /// Whether the dataset carries truth.
     pub fn has_truth(&self) -> bool {
         self.manifest.truth.is_some()
@@ -210,6 +300,54 @@ impl Dataset {
     /// The absolute path of a file named in the manifest.
     pub fn path(&self, relative: &str) -> PathBuf {
         self.root.join(relative)
+    }
+}
+
+/// A file of the dataset that [`Dataset::load_salvaging`] left out, and why.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LoadProblem {
+    /// The file, relative to the dataset root.
+    pub file: String,
+    /// What it was (`image "nav_s00_00001_l"`, `telemetry.sun`, `radio`).
+    pub what: String,
+    /// Why it could not be used.
+    pub message: String,
+}
+
+/// Drops from `m` every image whose file is missing, not the size of its camera, or does not
+/// decode, with the references to it; each is named in `problems`.
+fn drop_unreadable_images(root: &Path, m: &mut Manifest, problems: &mut Vec<LoadProblem>) {
+    let cx = Ctx { root, file: MANIFEST_FILE };
+    let sizes: HashMap<String, [usize; 2]> = m.cameras.iter().map(|c| (c.id.clone(), [c.width, c.height])).collect();
+    let mut dropped = HashSet::new();
+    for img in &m.images {
+        let record = format!("image {:?}", img.id);
+        let check = || -> std::result::Result<(), String> {
+            let path = cx.exists(&record, &img.file).map_err(|e| e.to_string())?;
+            let h = png_header(&path).map_err(|e| e.to_string())?;
+            if let Some(&[w, hgt]) = sizes.get(&img.camera)
+                && (h.width != w || h.height != hgt)
+            {
+                return Err(format!("{}×{} pixels, its camera {:?} has {w}×{hgt}", h.width, h.height, img.camera));
+            }
+            camera::image::read_png(&path).map(|_| ()).map_err(|e| format!("does not decode: {e}"))
+        };
+        if let Err(message) = check() {
+            problems.push(LoadProblem { file: img.file.clone(), what: record, message });
+            dropped.insert(img.id.clone());
+        }
+    }
+    if dropped.is_empty() {
+        return;
+    }
+    m.images.retain(|i| !dropped.contains(&i.id));
+    for img in &mut m.images {
+        if img.stereo_partner.as_ref().is_some_and(|p| dropped.contains(p)) {
+            img.stereo_partner = None;
+        }
+    }
+    for l in &mut m.landmarks {
+        l.surface.retain(|s| !dropped.contains(&s.image));
     }
 }
 

@@ -233,6 +233,25 @@ pub struct CameraNoiseConfig {
     /// Error of the camera models given in the dataset: 1-σ pointing error of each mast frame, mrad
     /// (the pan/tilt encoders and the calibration); the images are rendered with the true pointing.
     pub pointing_sigma_mrad: f64,
+    /// Error of the geometric calibration behind the recorded camera models, drawn once per camera
+    /// and dataset (absent: the recorded intrinsics are exact).
+    #[serde(default)]
+    pub calibration: Option<CalibrationErrorConfig>,
+}
+
+/// The error a real geometric calibration leaves (1-σ), drawn once per camera and dataset: the
+/// images are rendered through the true cameras, the dataset's models carry these errors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationErrorConfig {
+    /// Relative error of each eye's focal length, parts per million.
+    pub focal_sigma_ppm: f64,
+    /// Error of each eye's principal point per axis, pixels of the full-size sensor (1024²).
+    pub principal_point_sigma_px: f64,
+    /// Error of each stereo pair's baseline length, millimetres.
+    pub baseline_sigma_mm: f64,
+    /// Error of the right eye's rotation relative to the left, per axis, mrad.
+    pub stereo_rotation_sigma_mrad: f64,
 }
 
 /// Orbital-product noise.
@@ -468,7 +487,16 @@ impl Scenario {
             ("noise.orbital.georeference_sigma_m", self.noise.orbital.georeference_sigma_m),
             ("noise.orbital.landmark_pick_sigma_px", self.noise.orbital.landmark_pick_sigma_px),
             ("noise.orbital.surface_pick_sigma_px", self.noise.orbital.surface_pick_sigma_px),
-        ] {
+        ]
+        .into_iter()
+        .chain(self.noise.camera.calibration.iter().flat_map(|c| {
+            [
+                ("noise.camera.calibration.focal_sigma_ppm", c.focal_sigma_ppm),
+                ("noise.camera.calibration.principal_point_sigma_px", c.principal_point_sigma_px),
+                ("noise.camera.calibration.baseline_sigma_mm", c.baseline_sigma_mm),
+                ("noise.camera.calibration.stereo_rotation_sigma_mrad", c.stereo_rotation_sigma_mrad),
+            ]
+        })) {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(field, v.to_string(), "must be zero or positive"));
             }

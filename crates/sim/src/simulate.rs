@@ -113,6 +113,66 @@ struct Cameras {
     hazcam: MerCameraSpec,
     pancam: MerCameraSpec,
     mast: MastHead,
+    /// The cameras as their calibration knows them (the recorded models).
+    recorded: RecordedCameras,
+}
+
+/// One stereo camera as its calibration knows it: each eye's specification (focal length,
+/// principal point and baseline in error) and the right eye's rotation error about its centre.
+#[derive(Debug, Clone)]
+struct CalibratedPair {
+    eyes: [MerCameraSpec; 2],
+    right_rotation: nalgebra::UnitQuaternion<f64>,
+}
+
+impl CalibratedPair {
+    /// The pair with the calibration error `config` drawn from `rng`, from the full-size
+    /// specification `full`, read out at `n × n` pixels.
+    fn draw(
+        full: &MerCameraSpec,
+        n: usize,
+        config: Option<&crate::scenario::CalibrationErrorConfig>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self, SimError> {
+        let mut normal = || -> f64 { rng.sample(StandardNormal) };
+        let Some(c) = config else {
+            let spec = full.resized(n, n)?;
+            return Ok(Self { eyes: [spec.clone(), spec], right_rotation: nalgebra::UnitQuaternion::identity() });
+        };
+        let baseline_error_m = normal() * c.baseline_sigma_mm * 1e-3;
+        let mut eye = || -> Result<MerCameraSpec, SimError> {
+            let mut e = full.clone();
+            e.principal_distance_m *= 1.0 + normal() * c.focal_sigma_ppm * 1e-6;
+            e.principal_point_px[0] += normal() * c.principal_point_sigma_px;
+            e.principal_point_px[1] += normal() * c.principal_point_sigma_px;
+            e.stereo_baseline_m += baseline_error_m;
+            Ok(e.resized(n, n)?)
+        };
+        let eyes = [eye()?, eye()?];
+        let s = c.stereo_rotation_sigma_mrad * 1e-3;
+        let axis = Vector3::new(normal() * s, normal() * s, normal() * s);
+        Ok(Self { eyes, right_rotation: nalgebra::UnitQuaternion::from_scaled_axis(axis) })
+    }
+
+    /// `model`, the model of `eye` built from this pair's specification, with the right eye's
+    /// rotation error applied about its centre.
+    fn finish(&self, eye: Eye, model: CameraModel) -> CameraModel {
+        if eye == Eye::Left {
+            return model;
+        }
+        let c = model.centre();
+        let about_centre = Isometry3::from_parts(nalgebra::Translation3::from(c), self.right_rotation)
+            * Isometry3::from_parts(nalgebra::Translation3::from(-c), nalgebra::UnitQuaternion::identity());
+        model.transformed(&about_centre)
+    }
+}
+
+/// Every camera as its calibration knows it.
+#[derive(Debug, Clone)]
+struct RecordedCameras {
+    navcam: CalibratedPair,
+    hazcam: CalibratedPair,
+    pancam: CalibratedPair,
 }
 
 const NAVCAM_L: &str = "navcam_left";
@@ -170,16 +230,17 @@ impl Mission<'_> {
         let sigma = self.scenario.noise.camera.pointing_sigma_mrad * 1e-3;
         let daz: f64 = self.pointing_rng.sample::<f64, _>(StandardNormal) * sigma;
         let del: f64 = self.pointing_rng.sample::<f64, _>(StandardNormal) * sigma;
-        let (spec, ids, prefix) = if pancam {
-            (&self.cameras.pancam, [PANCAM_L, PANCAM_R], "pan")
+        let (spec, calibrated, ids, prefix) = if pancam {
+            (&self.cameras.pancam, &self.cameras.recorded.pancam, [PANCAM_L, PANCAM_R], "pan")
         } else {
-            (&self.cameras.navcam, [NAVCAM_L, NAVCAM_R], "nav")
+            (&self.cameras.navcam, &self.cameras.recorded.navcam, [NAVCAM_L, NAVCAM_R], "nav")
         };
         let n = self.jobs.len();
         let base = format!("{prefix}_s{site:02}_{n:05}");
         for (k, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let true_model = self.cameras.mast.model_for(spec, eye, az_rad, el_rad)?;
-            let recorded = self.cameras.mast.model_for(spec, eye, az_rad + daz, el_rad + del)?;
+            let recorded = calibrated
+                .finish(eye, self.cameras.mast.model_for(&calibrated.eyes[k], eye, az_rad + daz, el_rad + del)?);
             let side = if k == 0 { "l" } else { "r" };
             let other = if k == 0 { "r" } else { "l" };
             self.jobs.push(ImageJob {
@@ -214,12 +275,14 @@ impl Mission<'_> {
         let base = format!("fhaz_s{site:02}_{n:05}");
         for (k, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let model = self.cameras.hazcam.body_model(eye)?;
+            let calibrated = &self.cameras.recorded.hazcam;
+            let recorded = calibrated.finish(eye, calibrated.eyes[k].body_model(eye)?);
             let (side, other) = if k == 0 { ("l", "r") } else { ("r", "l") };
             self.jobs.push(ImageJob {
                 id: format!("{base}_{side}"),
                 camera: [HAZCAM_L, HAZCAM_R][k],
                 true_model_rover: model,
-                recorded_model_rover: model,
+                recorded_model_rover: recorded,
                 t_s_rover: *pose,
                 tdb_s,
                 sol,
@@ -712,11 +775,24 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let hazcam_size = scene.imaging.visual_odometry.as_ref().and_then(|v| v.image_size_px).unwrap_or(size);
     let resize_to = |c: MerCamera, n: usize| -> Result<MerCameraSpec, SimError> { Ok(c.spec()?.resized(n, n)?) };
     let resize = |c: MerCamera| resize_to(c, size);
+    // The calibration error of every camera, from its own stream of the camera seed (the
+    // pointing draws keep theirs).
+    let mut calibration_rng = ChaCha8Rng::seed_from_u64(derive_seed(scenario.seed, seeds::CAMERA));
+    calibration_rng.set_stream(2);
+    let calibration = scenario.noise.camera.calibration.as_ref();
+    let mut calibrated =
+        |c: MerCamera, n: usize| CalibratedPair::draw(&c.spec()?, n, calibration, &mut calibration_rng);
+    let recorded = RecordedCameras {
+        navcam: calibrated(MerCamera::Navcam, size)?,
+        hazcam: calibrated(MerCamera::FrontHazcam, hazcam_size)?,
+        pancam: calibrated(MerCamera::Pancam, size)?,
+    };
     let cameras = Cameras {
         navcam: resize(MerCamera::Navcam)?,
         hazcam: resize_to(MerCamera::FrontHazcam, hazcam_size)?,
         pancam: resize(MerCamera::Pancam)?,
         mast: MastHead::mer()?,
+        recorded,
     };
     let mut mission = Mission {
         scenario,

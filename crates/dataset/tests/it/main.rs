@@ -217,3 +217,42 @@ fn a_malformed_manifest_names_its_position() {
     assert!(t.contains("dataset.ron") && t.contains("1:"), "{t}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn salvaging_leaves_out_what_cannot_be_read_and_names_it() {
+    // Intact: nothing is left out and the dataset equals the strict load's.
+    let dir = temp_dir("salvage-ok");
+    let root = write_valid(&dir);
+    let (ds, problems) = Dataset::load_salvaging(&root).unwrap();
+    assert!(problems.is_empty(), "{problems:?}");
+    assert_eq!(ds.manifest, Dataset::load(&root).unwrap().manifest);
+    std::fs::remove_dir_all(dir).unwrap();
+
+    // A truncated image (its header intact, its data cut) and a missing IMU table.
+    let dir = temp_dir("salvage");
+    let root = write_valid(&dir);
+    let bytes = std::fs::read(root.join("images/a_r.png")).unwrap();
+    std::fs::write(root.join("images/a_r.png"), &bytes[..bytes.len() / 2]).unwrap();
+    std::fs::remove_file(root.join("telemetry/imu.csv")).unwrap();
+    assert!(Dataset::load(&root).is_err(), "the strict load must still refuse it");
+    let (ds, problems) = Dataset::load_salvaging(&root).unwrap();
+    assert_eq!(problems.len(), 2, "{problems:?}");
+    assert!(problems.iter().any(|p| p.file == "images/a_r.png" && p.what.contains("a_r")), "{problems:?}");
+    assert!(problems.iter().any(|p| p.file == "telemetry/imu.csv" && p.what == "telemetry.imu"), "{problems:?}");
+    // The image went with the reference to it; its partner is kept as a single image.
+    assert_eq!(ds.manifest.images.len(), 1);
+    assert_eq!(ds.manifest.images[0].id, "a_l");
+    assert_eq!(ds.manifest.images[0].stereo_partner, None);
+    assert!(ds.imu.is_empty() && ds.manifest.telemetry.imu.is_none());
+
+    // A malformed table (a bad number) is left out with its line named.
+    std::fs::write(root.join("telemetry/imu.csv"), "tdb_s,dt_s\nnot,numbers\n").unwrap();
+    let (ds, problems) = Dataset::load_salvaging(&root).unwrap();
+    let p = problems.iter().find(|p| p.what == "telemetry.imu").unwrap();
+    assert!(p.message.contains("imu.csv"), "{p:?}");
+    assert!(ds.imu.is_empty());
+    // A broken manifest still fails: there is nothing to salvage without it.
+    std::fs::write(root.join("dataset.ron"), "(format_version: 1,").unwrap();
+    assert!(Dataset::load_salvaging(&root).is_err());
+    std::fs::remove_dir_all(dir).unwrap();
+}

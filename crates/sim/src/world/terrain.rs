@@ -128,6 +128,10 @@ pub(crate) struct Terrain {
     extra_slope: f64,
     /// Upper bound of the terrain height without the hills, metres.
     pub height_bound_no_hills_m: f64,
+    /// The generated surface's full-detail height at the lander (the S origin), subtracted from
+    /// every sample: the lander stands on the ground, so the terrain passes through the S
+    /// origin, as the S frame of a real mission is defined at a lander resting on the surface.
+    datum_m: f64,
 }
 
 /// Streams of the RNGs used here (see `World::generate`).
@@ -193,7 +197,7 @@ impl Terrain {
         let extra_slope = ripple_slope + s.smoothing * mask_slope * relief.value_bound_from(smooth_from);
         let height_bound_no_hills_m =
             relief.value_bound_from(0) + ripples.as_ref().map_or(0.0, |rp| rp.height_m) + craters.height_bound_m;
-        Self {
+        let mut terrain = Self {
             relief,
             smooth_from,
             smoothing: s.smoothing,
@@ -204,7 +208,17 @@ impl Terrain {
             craters,
             extra_slope,
             height_bound_no_hills_m,
+            datum_m: 0.0,
+        };
+        // The lander (the S origin) rests on the surface: shift the whole surface so that it
+        // passes through the origin. A constant shift keeps every slope and level residual; the
+        // ceiling rises with a negative datum.
+        let datum = terrain.height(0.0, 0.0);
+        if datum.is_finite() {
+            terrain.datum_m = datum;
+            terrain.height_bound_no_hills_m -= datum.min(0.0);
         }
+        terrain
     }
 
     /// Sand weight in [0, 1] (0: no sand, 1: sand).
@@ -272,7 +286,7 @@ impl Terrain {
         if c.cell.is_none() {
             free_radius_m = free_radius_m.min(self.craters.distance_to_grid(n, e));
         }
-        TerrainSample { height_m: h, slope_bound: slope, cell: c.cell, free_radius_m }
+        TerrainSample { height_m: h - self.datum_m, slope_bound: slope, cell: c.cell, free_radius_m }
     }
 
     /// Gradient `(∂h/∂n, ∂h/∂e)` of the full-detail terrain by central differences over ±0.25 mm.
@@ -346,6 +360,25 @@ mod tests {
             for (l, lv) in t.levels.iter().enumerate() {
                 let s = t.sample(n, e, l);
                 assert!((s.height_m - full).abs() <= lv.residual_m, "level {l}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_surface_passes_through_the_lander_and_stays_under_the_ceiling() {
+        for seed in [21, 22, 23] {
+            let config = WorldConfig::default();
+            let t = terrain(&config, seed);
+            assert!(t.height(0.0, 0.0).abs() < 1e-9, "seed {seed}: {} m at the lander", t.height(0.0, 0.0));
+            // The shift is a real one (the generated relief is not zero there by chance) and
+            // every sample stays under the ray caster's ceiling.
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            for _ in 0..5_000 {
+                let n = rng.random_range(-900.0..900.0);
+                let e = rng.random_range(-900.0..900.0);
+                let s = t.sample(n, e, t.finest());
+                let hills: f64 = t.hills.iter().map(|h| h.height(n, e).max(0.0)).sum();
+                assert!(s.height_m <= t.height_bound_no_hills_m + hills + 1e-9, "seed {seed} at ({n}, {e})");
             }
         }
     }

@@ -92,6 +92,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_another_site() {
     let truth = ds.load_truth().unwrap().unwrap();
     assert_eq!(truth.image_poses.len(), ds.manifest.images.len());
     check_vo_imaging_and_range_truth(&s, &ds, &truth);
+    check_calibration_error_and_datum(&ds, &truth);
     // The rover arrived near its AutoNav goal: within the goal tolerance plus 5 % of the path for
     // slip and odometry error, with no drive halted.
     let summary = truth.summary.unwrap();
@@ -140,6 +141,36 @@ fn check_vo_imaging_and_range_truth(s: &Scenario, ds: &dataset::Dataset, truth: 
         }
     }
     assert!(ground > 100 && on as f64 > 0.95 * ground as f64, "{on} of {ground} range pixels on the ground");
+}
+
+/// The recorded Hazcam models (body-fixed, no pointing error) differ from the true ones by one
+/// calibration error per camera: the same pixel offset in every image of a camera, another in its
+/// partner; and the rover starts on the ground under the S origin (the lander rests on the surface).
+fn check_calibration_error_and_datum(ds: &dataset::Dataset, truth: &dataset::Truth) {
+    let site0 = truth.summary.as_ref().unwrap().sites.iter().find(|s| s.id == 0).unwrap();
+    let z = site0.t_s_site.position_m[2];
+    assert!(z.abs() < 0.05, "the rover starts {z} m below the S origin");
+    let p = Vector3::new(3.0, 0.4, 0.5);
+    let offset = |camera: &str| -> Vec<nalgebra::Vector2<f64>> {
+        ds.manifest
+            .images
+            .iter()
+            .filter(|i| i.camera == camera)
+            .map(|i| {
+                let t = truth.camera_model(&i.id).unwrap().model_rover;
+                i.model_rover.project(&p).unwrap().coords - t.project(&p).unwrap().coords
+            })
+            .collect()
+    };
+    let (left, right) = (offset("front_hazcam_left"), offset("front_hazcam_right"));
+    assert!(left.len() >= 2 && right.len() == left.len());
+    for d in left.iter().chain(&right) {
+        // 48² images: the stated 1-σ errors are hundredths of a pixel here; 0.5 px is far out.
+        assert!(d.norm() > 1e-7 && d.norm() < 0.5, "calibration offset {d}");
+    }
+    assert!(left.iter().all(|d| (d - left[0]).norm() < 1e-9), "one draw per camera: {left:?}");
+    assert!(right.iter().all(|d| (d - right[0]).norm() < 1e-9), "one draw per camera: {right:?}");
+    assert!((left[0] - right[0]).norm() > 1e-9, "each eye has its own error");
 }
 
 #[test]
