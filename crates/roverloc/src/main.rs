@@ -365,6 +365,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 report.traverse_length_m,
                 out.join("report.json").display()
             );
+            for p in &d.left_out {
+                eprintln!("roverloc: left out {} ({}): {}", p.file, p.what, p.message);
+            }
+            for s in report.stages.iter().filter(|s| s.status != "ran") {
+                eprintln!("roverloc: stage {} {}: {}", s.name, s.status, s.reason);
+            }
             Ok(ExitCode::SUCCESS)
         }
     }

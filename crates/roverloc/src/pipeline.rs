@@ -46,7 +46,10 @@ fn progress(stage: &str) -> indicatif::ProgressBar {
 pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let mut timings = BTreeMap::new();
     let t0 = Instant::now();
-    let ds = Dataset::load(dataset_dir).with_context(|| format!("loading dataset {}", dataset_dir.display()))?;
+    // What cannot be read (a missing or corrupted image, a telemetry table) is left out and
+    // named; the stages run on the rest.
+    let (ds, left_out) =
+        Dataset::load_salvaging(dataset_dir).with_context(|| format!("loading dataset {}", dataset_dir.display()))?;
     timings.insert("load".to_string(), t0.elapsed().as_secs_f64());
 
     // Truth is read for scoring only; nothing above this line or in any stage sees it.
@@ -61,6 +64,17 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let mut mapping_poses = crate::stages::mapping::PoseSource::new();
     let mut onboard_solution = None;
     let mut stages = Vec::new();
+    stages.push(StageStatus::new(
+        "load",
+        "ran",
+        if left_out.is_empty() {
+            String::new()
+        } else {
+            let files: Vec<&str> = left_out.iter().map(|p| p.file.as_str()).collect();
+            format!("left out {} unreadable file(s): {}", left_out.len(), files.join(", "))
+        },
+        t0.elapsed().as_secs_f64(),
+    ));
     let pb = progress("onboard");
     let onboard = crate::stages::onboard::run(&ds, truth.as_ref());
     pb.finish_and_clear();
@@ -150,13 +164,18 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         Some(_) => StageStatus::new("radio", "ran", "", t2.elapsed().as_secs_f64()),
     });
     let t_vo = Instant::now();
-    let vo_steps = crate::stages::vo::run(&ds)?;
-    let vo = (!vo_steps.is_empty()).then(|| crate::stages::vo::score(&vo_steps, truth.as_ref()));
+    let vo_steps = crate::stages::vo::run(&ds);
+    let vo = match &vo_steps {
+        Ok(steps) if !steps.is_empty() => Some(crate::stages::vo::score(steps, truth.as_ref())),
+        _ => None,
+    };
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
-    stages.push(if vo_steps.is_empty() {
-        StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)
-    } else {
-        StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64())
+    stages.push(match &vo_steps {
+        Ok(steps) if steps.is_empty() => {
+            StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)
+        }
+        Ok(_) => StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64()),
+        Err(e) => StageStatus::new("vo", "failed", format!("{e:#}"), t_vo.elapsed().as_secs_f64()),
     });
     let t_map = Instant::now();
     let mapping_config = crate::stages::mapping::MappingConfig::default();
@@ -191,6 +210,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             landmarks: m.landmarks.len(),
             has_truth: truth.is_some(),
             slip,
+            left_out,
         },
         radio,
         tiepoints: None,

@@ -51,6 +51,10 @@ pub struct DatasetSummary {
     pub has_truth: bool,
     /// Slip by soil, from truth (empty without truth).
     pub slip: Vec<SlipSummary>,
+    /// Files the run could not use and left out (a missing or corrupted image, a telemetry
+    /// table), each with why; the stages ran on the rest.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub left_out: Vec<dataset::LoadProblem>,
 }
 
 /// The whole report.

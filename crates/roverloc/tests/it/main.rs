@@ -156,7 +156,9 @@ fn simulate_then_run_writes_the_report_contract() {
     s.scene.imaging.landing_extra_tiers_deg.clear();
     s.scene.traverse.truncate(1);
     s.scene.traverse[0].legs.truncate(1);
-    s.scene.traverse[0].legs[0].commands = vec![sim::rover::DriveCommand::GoTo { north_m: 3.0, east_m: 2.0 }];
+    // A sun sighting first, as quick's legs begin: the onboard heading needs it.
+    s.scene.traverse[0].legs[0].commands =
+        vec![sim::rover::DriveCommand::SunSighting, sim::rover::DriveCommand::GoTo { north_m: 3.0, east_m: 2.0 }];
     // Quick's first leg takes VO pairs: small ones here.
     if let Some(vo) = s.scene.imaging.visual_odometry.as_mut() {
         vo.image_size_px = Some(64);
@@ -206,5 +208,94 @@ fn simulate_then_run_writes_the_report_contract() {
     // A missing dataset is named.
     let bad = roverloc(&["run", dir.join("nope").to_str().unwrap(), "--out", run.to_str().unwrap()], "");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("nope"));
+    damaged_datasets_are_run_as_far_as_they_go(&dir, &ds);
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Copies a dataset directory.
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
+/// Runs `roverloc run` on a damaged copy of the dataset and returns its report.
+fn run_damaged(
+    dir: &std::path::Path,
+    ds: &std::path::Path,
+    name: &str,
+    damage: impl FnOnce(&std::path::Path),
+) -> serde_json::Value {
+    let copy = dir.join(name);
+    copy_dir(ds, &copy);
+    damage(&copy);
+    let run = dir.join(format!("{name}-run"));
+    let out = roverloc(&["run", copy.to_str().unwrap(), "--out", run.to_str().unwrap()], "");
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{name}: {stderr}");
+    assert!(run.join("report.html").is_file() && !run.join("report.json.tmp").exists(), "{name}");
+    serde_json::from_slice(&std::fs::read(run.join("report.json")).unwrap()).unwrap()
+}
+
+fn stage<'a>(report: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("{name}: {}", report["stages"]))
+}
+
+/// Issue 14: a corrupted image, a missing telemetry file, a sol with no overlapping images — the
+/// run says what it left out or skipped and still produces what it can.
+fn damaged_datasets_are_run_as_far_as_they_go(dir: &std::path::Path, ds: &std::path::Path) {
+    let manifest = dataset::Dataset::load(ds).unwrap().manifest;
+    let victim = manifest.images.iter().find(|i| i.camera == "navcam_right").unwrap().clone();
+
+    // A truncated Navcam image and no sun sightings: the image is left out; without a heading
+    // the onboard estimate fails and says why; radio and VO still run.
+    let report = run_damaged(dir, ds, "damaged", |root| {
+        let bytes = std::fs::read(root.join(&victim.file)).unwrap();
+        std::fs::write(root.join(&victim.file), &bytes[..bytes.len() / 3]).unwrap();
+        std::fs::remove_file(root.join("telemetry/sun.csv")).unwrap();
+    });
+    let left_out = report["dataset"]["left_out"].as_array().unwrap();
+    let files: Vec<&str> = left_out.iter().map(|p| p["file"].as_str().unwrap()).collect();
+    assert!(files.contains(&victim.file.as_str()) && files.contains(&"telemetry/sun.csv"), "{files:?}");
+    assert!(stage(&report, "load")["reason"].as_str().unwrap().contains(&victim.file));
+    let onboard = stage(&report, "onboard");
+    assert_eq!(onboard["status"], "failed", "{onboard}");
+    assert!(onboard["reason"].as_str().unwrap().contains("sun sighting"), "{onboard}");
+    assert_eq!(stage(&report, "bundle")["status"], "skipped");
+    assert_eq!(stage(&report, "radio")["status"], "ran");
+    assert!(report["radio"]["fixes"].as_array().is_some_and(|f| !f.is_empty()));
+    assert!(report["localization"].get("onboard").is_none());
+
+    // The first sol (the landing panorama) keeps a single image, which overlaps nothing: every
+    // stage still runs on the rest, and the stations are still scored.
+    let lonely_sol = manifest.images.iter().map(|i| i.sol).min().unwrap();
+    let report = run_damaged(dir, ds, "lonely", |root| {
+        let mut m = manifest.clone();
+        let keep = m.images.iter().find(|i| i.sol == lonely_sol && i.camera == "navcam_left").unwrap().id.clone();
+        m.images.retain(|i| i.sol != lonely_sol || i.id == keep);
+        for i in &mut m.images {
+            if i.id == keep {
+                i.stereo_partner = None;
+            }
+        }
+        std::fs::write(root.join("dataset.ron"), dataset::write::manifest_to_ron(&m).unwrap()).unwrap();
+    });
+    assert!(report["dataset"].get("left_out").is_none(), "{}", report["dataset"]);
+    for name in ["onboard", "bundle", "radio"] {
+        assert_eq!(stage(&report, name)["status"], "ran", "{}", report["stages"]);
+    }
+    assert!(report["localization"]["onboard"]["stations"].as_array().is_some_and(|s| s.len() == 2));
+    assert!(report["localization"]["ba_integrated"]["stations"].as_array().is_some_and(|s| !s.is_empty()));
 }
