@@ -2,9 +2,11 @@
 //! [`serde_json::Value`] so that it follows whatever sections the stages wrote (a missing section
 //! is said to be missing; an unknown one is shown as a table of its fields).
 //!
-//! Self-contained: the plots are inline SVG drawn here (no font or plotting library), written also
-//! beside the report as `plan_view.svg`, `error_vs_distance.svg` and `attitude.svg`; PNG images
-//! that a stage left under the run directory (DTM, orthophoto, mosaics) are embedded as base64.
+//! Self-contained: the plots are inline SVG drawn here (no plotting library), written also beside
+//! the report as `plan_view.svg`, `error_vs_distance.svg` and `attitude.svg`, and as PNG of the
+//! same names rasterised from the SVG by `resvg` at twice the size (text in the system's sans-serif
+//! font; a machine with no font at all gets the PNG without its labels). PNG images that a stage
+//! left under the run directory (DTM, orthophoto, mosaics) are embedded as base64.
 //!
 //! # Conventions
 //!
@@ -15,6 +17,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
+
+/// The plots, as written beside the report.
+const PLOT_NAMES: [&str; 3] = ["plan_view.svg", "error_vs_distance.svg", "attitude.svg"];
 
 /// Solutions in the order the paper builds them, with their plot colours.
 const SOLUTIONS: [(&str, &str, &str); 4] = [
@@ -124,12 +129,49 @@ pub fn write(report: &Value, run_dir: &Path) -> std::io::Result<PathBuf> {
         images.push((name, std::fs::read(&path)?));
     }
     let r = render(report, &images);
+    let fonts = plot_fonts();
     for (name, svg) in &r.plots {
         write_atomic(&run_dir.join(name), svg.as_bytes())?;
+        let png = svg_to_png(svg, &fonts, 2.0).map_err(|e| std::io::Error::other(format!("plot {name}: {e}")))?;
+        write_atomic(&run_dir.join(name).with_extension("png"), &png)?;
     }
     let path = run_dir.join("report.html");
     write_atomic(&path, r.html.as_bytes())?;
     Ok(path)
+}
+
+/// The system's fonts, with the generic `sans-serif` family mapped to one that exists (DejaVu Sans,
+/// Liberation Sans or any sans face), so that the plots' labels render on a bare Linux machine.
+fn plot_fonts() -> std::sync::Arc<resvg::usvg::fontdb::Database> {
+    let mut db = resvg::usvg::fontdb::Database::new();
+    db.load_system_fonts();
+    let families: Vec<String> =
+        db.faces().flat_map(|f| f.families.iter().map(|(name, _)| name.clone())).collect::<Vec<_>>();
+    let pick = ["DejaVu Sans", "Liberation Sans", "Arial", "Helvetica"]
+        .iter()
+        .find(|want| families.iter().any(|f| f == *want))
+        .map(|s| (*s).to_string())
+        .or_else(|| families.iter().find(|f| f.contains("Sans") && !f.contains("Mono")).cloned())
+        .or_else(|| families.first().cloned());
+    if let Some(family) = pick {
+        db.set_sans_serif_family(family);
+    }
+    std::sync::Arc::new(db)
+}
+
+/// Rasterises an SVG at `scale` times its size into PNG bytes.
+fn svg_to_png(svg: &str, fonts: &std::sync::Arc<resvg::usvg::fontdb::Database>, scale: f32) -> Result<Vec<u8>, String> {
+    let db = fonts.clone();
+    let font = resvg::usvg::FontdbResolver::new(move || db);
+    let resolvers = resvg::usvg::Resolvers { font: &font, ..Default::default() };
+    let tree = resvg::usvg::Tree::from_str(svg, &resvg::usvg::Options::default(), &resolvers)
+        .map_err(|e| format!("SVG: {e}"))?;
+    let size = tree.size();
+    let (w, h) = ((size.width() * scale).ceil() as u32, (size.height() * scale).ceil() as u32);
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(w.max(1), h.max(1)).ok_or_else(|| format!("a {w}×{h} canvas"))?;
+    pixmap.fill(resvg::tiny_skia::Color::WHITE);
+    resvg::render(&tree, resvg::tiny_skia::Transform::from_scale(scale, scale), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(|e| format!("PNG: {e}"))
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -146,7 +188,10 @@ fn collect_pngs(root: &Path, dir: &Path, out: &mut Vec<(String, PathBuf)>) -> st
             collect_pngs(root, &p, out)?;
         } else if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
             let name = p.strip_prefix(root).unwrap_or(&p).display().to_string();
-            out.push((name, p));
+            // The plots' own PNGs are the inline SVGs again.
+            if !PLOT_NAMES.iter().any(|plot| name == plot.replace(".svg", ".png")) {
+                out.push((name, p));
+            }
         }
     }
     Ok(())
@@ -958,6 +1003,39 @@ mod tests {
         // The VO estimate at site 2 is 10 m east of truth: 10/100 of the truth's 100 m from the origin.
         let scale = dx.hypot(dy) / 50.0;
         assert!(((est[3].0 - b.0) - 10.0 * scale).abs() < 0.05 && (est[3].1 - b.1).abs() < 0.05);
+    }
+
+    #[test]
+    fn the_plots_are_written_as_png_too_with_their_labels() {
+        let dir = std::env::temp_dir().join(format!("roverloc-html-png-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        write(&report(), &dir).unwrap();
+        let dark = |png: &[u8]| -> (u32, u32, usize) {
+            let p = resvg::tiny_skia::Pixmap::decode_png(png).unwrap();
+            (p.width(), p.height(), p.pixels().iter().filter(|c| c.red() < 128 && c.green() < 128).count())
+        };
+        for name in PLOT_NAMES {
+            let svg = std::fs::read_to_string(dir.join(name)).unwrap();
+            let png = std::fs::read(dir.join(name.replace(".svg", ".png"))).unwrap();
+            let (w, h, ink) = dark(&png);
+            // Twice the SVG's size.
+            let width: f64 = svg.split("width=\"").nth(1).unwrap().split('"').next().unwrap().parse().unwrap();
+            assert_eq!(w, (2.0 * width).ceil() as u32, "{name}");
+            assert!(h > 100 && ink > 200, "{name}: {ink} dark pixels of {w}×{h}");
+            // The labels are drawn: without fonts the same plot has fewer dark pixels (when this
+            // machine has a font at all).
+            let fonts = plot_fonts();
+            if fonts.faces().next().is_some() {
+                let bare = std::sync::Arc::new(resvg::usvg::fontdb::Database::new());
+                let (_, _, ink_bare) = dark(&svg_to_png(&svg, &bare, 2.0).unwrap());
+                assert!(ink > ink_bare + 100, "{name}: {ink} dark pixels with text, {ink_bare} without");
+            }
+        }
+        // A second write does not embed the plots' PNGs as images of the run.
+        let html = std::fs::read_to_string(write(&report(), &dir).unwrap()).unwrap();
+        assert!(!html.contains("plan_view.png"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
