@@ -1,7 +1,8 @@
 //! The observation model the estimator assumes: tabulated ephemerides (cubic Hermite between
 //! states), Earth stations turned by the Earth rotation angle (the dataset's convention), Mars
 //! turned by the dataset's rotation model (perturbed by the consider parameters), light time iterated
-//! on both legs, a troposphere of 2.4 m zenith with the Chao dry mapping (the world's differs).
+//! on both legs, a troposphere of 2.4 m zenith with the Chao dry mapping (the world's differs: its
+//! error is a consider parameter of the solution, mapped with Chao's wet mapping).
 
 use dataset::radio::{C_M_S, LinkKind, RadioData, StateRecord, TrackingRecord};
 use mars_frames::rotation::RotationModel;
@@ -71,13 +72,49 @@ pub fn earth_rotation_angle(tdb_s: f64, dut1_s: f64) -> Result<f64> {
 }
 
 /// Consider parameters of one evaluation: the rotation-model offsets (pole RA, pole Dec, W0 in
-/// degrees, rate in degrees/day) and an orbiter position offset in RTN, metres.
+/// degrees, rate in degrees/day), an orbiter position offset in RTN, a once-per-revolution
+/// along-track orbiter error, and a zenith troposphere error, metres.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Perturbation {
     /// Rotation-model offsets.
     pub rotation: [f64; 4],
     /// Orbiter offset, radial / along-track / cross-track, m.
     pub orbiter_rtn_m: [f64; 3],
+    /// Once-per-revolution along-track orbiter error: the amplitudes of `cos` and `sin` of
+    /// `periodic.rate_rad_s · (t − periodic.epoch_tdb_s)`, m.
+    pub orbiter_periodic_m: [f64; 2],
+    /// The phase reference of `orbiter_periodic_m`.
+    pub periodic: Periodic,
+    /// Error of the zenith troposphere delay (the wet part, Chao's wet mapping), m.
+    pub zenith_delay_m: f64,
+}
+
+/// The argument of a once-per-revolution term: `rate_rad_s · (t − epoch_tdb_s)`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Periodic {
+    /// Reference time, TDB s.
+    pub epoch_tdb_s: f64,
+    /// The orbit's angular rate, rad/s.
+    pub rate_rad_s: f64,
+}
+
+impl Perturbation {
+    /// The same perturbation with every offset negated (the phase reference kept).
+    pub fn negated(&self) -> Self {
+        Self {
+            rotation: self.rotation.map(|v| -v),
+            orbiter_rtn_m: self.orbiter_rtn_m.map(|v| -v),
+            orbiter_periodic_m: self.orbiter_periodic_m.map(|v| -v),
+            periodic: self.periodic,
+            zenith_delay_m: -self.zenith_delay_m,
+        }
+    }
+}
+
+/// Chao's (1974) mapping of a zenith delay to elevation `el` (radians) with coefficients `a`, `b`:
+/// dry (0.00143, 0.0445) and wet (0.00035, 0.017).
+pub fn chao_mapping(el: f64, a: f64, b: f64) -> f64 {
+    1.0 / (el.sin() + a / (el.tan() + b))
 }
 
 /// Everything needed to predict an observable.
@@ -127,6 +164,20 @@ impl<'a> Geometry<'a> {
         &self.model
     }
 
+    /// The angular rate of orbiter `id`'s orbit at `t` (|r × v| / |r|²), rad/s.
+    pub fn orbiter_rate_rad_s(&self, id: &str, t: f64) -> Result<f64> {
+        let k = self
+            .data
+            .section
+            .orbiters
+            .iter()
+            .position(|o| o.id == id)
+            .ok_or_else(|| RadioNavError::Unknown { what: "orbiter", id: id.into() })?;
+        let (r, v) = self.orbiters[k].at(t)?;
+        let rate = r.cross(&v).norm() / r.norm_squared();
+        if rate.is_finite() && rate > 0.0 { Ok(rate) } else { Err(RadioNavError::Singular { what: "orbiter rate" }) }
+    }
+
     /// The model's ICRF → body-fixed matrix at `t` under a rotation perturbation.
     pub fn m_mbf_icrf(&self, t: f64, model: &RotationModel) -> Result<nalgebra::Matrix3<f64>> {
         Ok(model.m_mbf_icrf(mars_frames::time::epoch_from_tdb_seconds(t)?))
@@ -159,7 +210,7 @@ impl<'a> Geometry<'a> {
                     .iter()
                     .position(|o| o.id == pass.station)
                     .ok_or_else(|| RadioNavError::Unknown { what: "orbiter", id: pass.station.clone() })?;
-                self.uhf_round_trip(t, &self.orbiters[k], p_mbf, &model, &pert.orbiter_rtn_m)
+                self.uhf_round_trip(t, &self.orbiters[k], p_mbf, &model, pert)
             } else {
                 let st = self
                     .data
@@ -168,7 +219,7 @@ impl<'a> Geometry<'a> {
                     .iter()
                     .find(|s| s.id == pass.station)
                     .ok_or_else(|| RadioNavError::Unknown { what: "station", id: pass.station.clone() })?;
-                self.xband_round_trip(t, &st.position_m, p_mbf, &model)
+                self.xband_round_trip(t, &st.position_m, p_mbf, &model, pert.zenith_delay_m)
             }
         };
         Ok(match obs.kind {
@@ -182,7 +233,14 @@ impl<'a> Geometry<'a> {
         Ok(Vector3::new(c * itrf[0] - s * itrf[1], s * itrf[0] + c * itrf[1], itrf[2]))
     }
 
-    fn xband_round_trip(&self, t: f64, station: &[f64; 3], p_mbf: &Vector3<f64>, model: &RotationModel) -> Result<f64> {
+    fn xband_round_trip(
+        &self,
+        t: f64,
+        station: &[f64; 3],
+        p_mbf: &Vector3<f64>,
+        model: &RotationModel,
+        zenith_error_m: f64,
+    ) -> Result<f64> {
         let sta = |t: f64| -> Result<Vector3<f64>> { Ok(self.earth.at(t)?.0 + self.station_icrf(station, t)?) };
         let lander = |t: f64| -> Result<Vector3<f64>> {
             Ok(self.mars.at(t)?.0 + self.m_mbf_icrf(t, model)?.transpose() * p_mbf)
@@ -200,7 +258,8 @@ impl<'a> Geometry<'a> {
         }
         let up = (r_b - sta(tt)?).norm();
         let el = ((r_b - r_rx).normalize().dot(&self.station_icrf(station, t)?.normalize())).asin().max(0.05);
-        let tropo = ZENITH_DELAY_M / (el.sin() + 0.00143 / (el.tan() + 0.0445));
+        let tropo = ZENITH_DELAY_M * chao_mapping(el, 0.00143, 0.0445)
+            + if zenith_error_m == 0.0 { 0.0 } else { zenith_error_m * chao_mapping(el, 0.00035, 0.017) };
         Ok((up + down + 2.0 * tropo) / C_M_S)
     }
 
@@ -210,14 +269,22 @@ impl<'a> Geometry<'a> {
         orbiter: &Ephemeris,
         p_mbf: &Vector3<f64>,
         model: &RotationModel,
-        rtn: &[f64; 3],
+        pert: &Perturbation,
     ) -> Result<f64> {
+        let rtn = &pert.orbiter_rtn_m;
+        let [ac, as_] = pert.orbiter_periodic_m;
         let orb = |t: f64| -> Result<Vector3<f64>> {
             let (r, v) = orbiter.at(t)?;
             let rh = r.normalize();
             let nh = r.cross(&v).normalize();
             let th = nh.cross(&rh);
-            Ok(r + rh * rtn[0] + th * rtn[1] + nh * rtn[2])
+            let along = if ac == 0.0 && as_ == 0.0 {
+                0.0
+            } else {
+                let (sn, cs) = (pert.periodic.rate_rad_s * (t - pert.periodic.epoch_tdb_s)).sin_cos();
+                ac * cs + as_ * sn
+            };
+            Ok(r + rh * rtn[0] + th * (rtn[1] + along) + nh * rtn[2])
         };
         let lander = |t: f64| -> Result<Vector3<f64>> { Ok(self.m_mbf_icrf(t, model)?.transpose() * p_mbf) };
         let r_rx = orb(t)?;

@@ -9,7 +9,7 @@ use mars_frames::shape::Planetocentric;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::error::{RadioNavError, Result};
-use crate::model::{Geometry, Perturbation};
+use crate::model::{Geometry, Periodic, Perturbation};
 
 /// The shortest X-band Doppler pass that carries the diurnal signature, s.
 pub const MIN_XBAND_PASS_S: f64 = 3_600.0;
@@ -46,12 +46,41 @@ pub struct SolveConfig {
     pub doppler_bias_sigma_hz: f64,
     /// Gauss–Newton iterations at most.
     pub max_iterations: usize,
+    /// 1-σ of the zenith troposphere delay the model misses (a seasonal model's wet-delay error),
+    /// one consider parameter per station, m.
+    pub zenith_delay_sigma_m: f64,
+    /// RMS of the orbiter's once-per-revolution along-track error as a fraction of the stated
+    /// ephemeris σ (each of its cos and sin amplitudes, one pair per orbiter and sol).
+    pub orbiter_periodic_fraction: f64,
 }
 
 impl Default for SolveConfig {
     fn default() -> Self {
-        Self { prior_sigma_m: 1_000.0, doppler_sigma_scale: 1.2, doppler_bias_sigma_hz: 1.0, max_iterations: 12 }
+        Self {
+            prior_sigma_m: 1_000.0,
+            doppler_sigma_scale: 1.2,
+            doppler_bias_sigma_hz: 1.0,
+            max_iterations: 12,
+            zenith_delay_sigma_m: ZENITH_DELAY_SIGMA_M,
+            orbiter_periodic_fraction: ORBITER_PERIODIC_FRACTION,
+        }
     }
+}
+
+/// Default of [`SolveConfig::zenith_delay_sigma_m`], m.
+pub const ZENITH_DELAY_SIGMA_M: f64 = 0.06;
+/// Default of [`SolveConfig::orbiter_periodic_fraction`].
+pub const ORBITER_PERIODIC_FRACTION: f64 = 0.2;
+
+/// Which observables a consider parameter acts on.
+#[derive(Debug, Clone, PartialEq)]
+enum Scope {
+    /// Every one (the rotation model).
+    All,
+    /// The UHF passes of one orbiter on one sol.
+    Orbit(OrbitGroup),
+    /// The X-band passes of one station.
+    Station(String),
 }
 
 /// A position fix with its covariance.
@@ -197,35 +226,64 @@ pub fn solve(
     let has_range = obs.iter().any(|o| o.kind == LinkKind::XbandRange);
     let n = 3 + bias_col.len() + usize::from(has_range);
     let range_col = n - 1;
-    // Consider parameters: rotation (4) and the orbiter RTN offset per (orbiter, sol) (3 each).
+    // Consider parameters: rotation (4), per (orbiter, sol) an RTN offset (3) and a
+    // once-per-revolution along-track pair (2), per station a zenith delay (1).
     let ru = section.rotation_uncertainty;
-    let mut consider: Vec<(Perturbation, f64, Option<OrbitGroup>)> = Vec::new();
+    let mut consider: Vec<(Perturbation, Scope)> = Vec::new();
     for (k, s) in [ru.pole_ra_deg, ru.pole_dec_deg, ru.prime_meridian_deg, ru.rate_deg_per_day].into_iter().enumerate()
     {
         if s > 0.0 {
             let mut p = Perturbation::default();
             p.rotation[k] = s;
-            consider.push((p, s, None));
+            consider.push((p, Scope::All));
         }
     }
+    let pass_of = |id: u32| section.passes.iter().find(|r| r.id == id);
+    let group_of = |o: &TrackingRecord| -> Option<OrbitGroup> {
+        pass_of(o.pass).filter(|r| r.band == "uhf").map(|r| (r.station.clone(), r.sol))
+    };
     let mut orbit_groups: Vec<OrbitGroup> = Vec::new();
-    for &p in &passes {
-        if let Some(rec) = section.passes.iter().find(|r| r.id == p && r.band == "uhf")
-            && !orbit_groups.contains(&(rec.station.clone(), rec.sol))
-        {
-            orbit_groups.push((rec.station.clone(), rec.sol));
+    let mut stations: Vec<String> = Vec::new();
+    for rec in passes.iter().filter_map(|&p| pass_of(p)) {
+        let group = (rec.station.clone(), rec.sol);
+        if rec.band == "uhf" && !orbit_groups.contains(&group) {
+            orbit_groups.push(group);
+        } else if rec.band != "uhf" && !stations.contains(&rec.station) {
+            stations.push(rec.station.clone());
         }
     }
     for g in &orbit_groups {
-        let sigma = section.orbiters.iter().find(|o| o.id == g.0).map_or(0.0, |o| o.ephemeris_sigma_m) / 3f64.sqrt();
+        let stated = section.orbiters.iter().find(|o| o.id == g.0).map_or(0.0, |o| o.ephemeris_sigma_m);
+        let sigma = stated / 3f64.sqrt();
         for k in 0..3 {
             let mut p = Perturbation::default();
             p.orbiter_rtn_m[k] = sigma;
-            consider.push((p, sigma, Some(g.clone())));
+            consider.push((p, Scope::Orbit(g.clone())));
+        }
+        let in_group: Vec<f64> = obs.iter().filter(|o| group_of(o).as_ref() == Some(g)).map(|o| o.tdb_s).collect();
+        let periodic_sigma = config.orbiter_periodic_fraction * stated;
+        if let (Some(&t0), Some(&t1)) = (in_group.first(), in_group.last())
+            && periodic_sigma > 0.0
+        {
+            let epoch = 0.5 * (t0 + t1);
+            let periodic = Periodic { epoch_tdb_s: epoch, rate_rad_s: geo.orbiter_rate_rad_s(&g.0, t0)? };
+            for k in 0..2 {
+                let mut p = Perturbation { periodic, ..Perturbation::default() };
+                p.orbiter_periodic_m[k] = periodic_sigma;
+                consider.push((p, Scope::Orbit(g.clone())));
+            }
         }
     }
-    let group_of = |o: &TrackingRecord| -> Option<OrbitGroup> {
-        section.passes.iter().find(|r| r.id == o.pass && r.band == "uhf").map(|r| (r.station.clone(), r.sol))
+    if config.zenith_delay_sigma_m > 0.0 {
+        for st in &stations {
+            let p = Perturbation { zenith_delay_m: config.zenith_delay_sigma_m, ..Perturbation::default() };
+            consider.push((p, Scope::Station(st.clone())));
+        }
+    }
+    let in_scope = |o: &TrackingRecord, scope: &Scope| match scope {
+        Scope::All => true,
+        Scope::Orbit(g) => group_of(o).as_ref() == Some(g),
+        Scope::Station(st) => pass_of(o.pass).is_some_and(|r| r.band != "uhf" && &r.station == st),
     };
     let sigma_of = |o: &TrackingRecord| {
         if o.kind == LinkKind::XbandRange { o.sigma } else { o.sigma * config.doppler_sigma_scale }
@@ -303,15 +361,13 @@ pub fn solve(
     let cov_x = normal.clone().cholesky().ok_or(RadioNavError::Singular { what: "radio fix" })?.inverse();
     // Consider: S = P Hᵀ W B, P_c = P + S C Sᵀ (B columns scaled by σ, so C = I).
     let mut b = DMatrix::zeros(m, consider.len());
-    for (j, (pert, _, group)) in consider.iter().enumerate() {
+    for (j, (pert, scope)) in consider.iter().enumerate() {
+        let minus = pert.negated();
         for (i, o) in obs.iter().enumerate() {
-            if group.is_some() && group_of(o) != *group {
+            if !in_scope(o, scope) {
                 continue;
             }
             let w = 1.0 / sigma_of(o);
-            let mut minus = *pert;
-            minus.rotation.iter_mut().for_each(|v| *v = -*v);
-            minus.orbiter_rtn_m.iter_mut().for_each(|v| *v = -*v);
             b[(i, j)] = (geo.predict(o, &p, pert)? - geo.predict(o, &p, &minus)?) / 2.0 * w;
         }
     }

@@ -5,7 +5,7 @@ use dataset::radio::{LinkKind, RadioData, TrackingRecord};
 use mars_frames::rotation::RotationModel;
 use nalgebra::Vector3;
 use radio_nav::{Fix, Geometry, SolveConfig, solve};
-use sim::radio::{RadioInput, RadioOutput, RadioPlan, RadioSol, simulate_radio};
+use sim::radio::{RadioInput, RadioNoise, RadioOutput, RadioPlan, RadioSol, simulate_radio};
 
 pub const LANDING_UTC: &str = "2004-01-04T04:35:00Z";
 
@@ -14,8 +14,12 @@ pub fn lander_mbf() -> Vector3<f64> {
 }
 
 pub fn simulate(seed: u64, xband_passes: u32, uhf_passes: u32) -> RadioOutput {
-    let plan =
-        RadioPlan { sols: vec![RadioSol { sol: 1, xband_passes, range: true, uhf_passes }], noise: Default::default() };
+    simulate_with(seed, xband_passes, uhf_passes, RadioNoise::default())
+}
+
+/// As [`simulate`] with an error model of one's own (the draws stay the same when a σ is zeroed).
+pub fn simulate_with(seed: u64, xband_passes: u32, uhf_passes: u32, noise: RadioNoise) -> RadioOutput {
+    let plan = RadioPlan { sols: vec![RadioSol { sol: 1, xband_passes, range: true, uhf_passes }], noise };
     let model = RotationModel::li2004();
     let p = lander_mbf();
     let antenna = move |_t: f64| Some(p);
