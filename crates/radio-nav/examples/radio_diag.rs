@@ -57,7 +57,15 @@ fn main() {
     let mut sum_m2 = [0.0f64; 4];
     let mut zz = [[0.0f64; 3]; 4];
     for seed in first..first + count {
-        let out = simulate_with(seed, 1, 2, noise);
+        let sols: u32 = std::env::var("SOLS").map_or(1, |v| v.parse().unwrap());
+        let xpasses: u32 = std::env::var("XPASSES").map_or(1, |v| v.parse().unwrap());
+        let plan = sim::radio::RadioPlan {
+            sols: (1..=sols)
+                .map(|sol| sim::radio::RadioSol { sol, xband_passes: xpasses, range: true, uhf_passes: 2 })
+                .collect(),
+            noise,
+        };
+        let out = simulate_plan(seed, &plan);
         let mut d = data(&out);
         if let Ok(mode) = std::env::var("MYORB") {
             // Own orbiter error on true tables (run with orbs=0): constant RTN of 10/√3 m each,
@@ -85,6 +93,9 @@ fn main() {
         let mut cfg = SolveConfig::default();
         if let Ok(f) = std::env::var("PERIODIC") {
             cfg.orbiter_periodic_fraction = f.parse().unwrap();
+        }
+        if let Ok(f) = std::env::var("DRIFT") {
+            cfg.range_drift_sigma_m_per_sol = f.parse().unwrap();
         }
         if let Ok(f) = std::env::var("ZENITH") {
             cfg.zenith_delay_sigma_m = f.parse().unwrap();

@@ -52,6 +52,9 @@ pub struct SolveConfig {
     /// RMS of the orbiter's once-per-revolution along-track error as a fraction of the stated
     /// ephemeris σ (each of its cos and sin amplitudes, one pair per orbiter and sol).
     pub orbiter_periodic_fraction: f64,
+    /// Prior σ of the drift of the range bias (the Earth–Mars ephemeris error is "nearly"
+    /// constant), m per sol.
+    pub range_drift_sigma_m_per_sol: f64,
 }
 
 impl Default for SolveConfig {
@@ -63,6 +66,7 @@ impl Default for SolveConfig {
             max_iterations: 12,
             zenith_delay_sigma_m: ZENITH_DELAY_SIGMA_M,
             orbiter_periodic_fraction: ORBITER_PERIODIC_FRACTION,
+            range_drift_sigma_m_per_sol: RANGE_DRIFT_SIGMA_M_PER_SOL,
         }
     }
 }
@@ -71,6 +75,11 @@ impl Default for SolveConfig {
 pub const ZENITH_DELAY_SIGMA_M: f64 = 0.06;
 /// Default of [`SolveConfig::orbiter_periodic_fraction`].
 pub const ORBITER_PERIODIC_FRACTION: f64 = 0.2;
+
+/// Default of [`SolveConfig::range_drift_sigma_m_per_sol`], m/sol.
+pub const RANGE_DRIFT_SIGMA_M_PER_SOL: f64 = 1.0;
+/// A Mars solar day, s.
+pub const SOL_S: f64 = 88_775.244;
 
 /// Which observables a consider parameter acts on.
 #[derive(Debug, Clone, PartialEq)]
@@ -224,8 +233,12 @@ pub fn solve(
         bias_col.push((p, 3 + bias_col.len()));
     }
     let has_range = obs.iter().any(|o| o.kind == LinkKind::XbandRange);
-    let n = 3 + bias_col.len() + usize::from(has_range);
-    let range_col = n - 1;
+    // The range bias and its drift (per sol, from the mid time of the range points).
+    let n = 3 + bias_col.len() + 2 * usize::from(has_range);
+    let (range_col, drift_col) = (n.saturating_sub(2), n.saturating_sub(1));
+    let range_times: Vec<f64> = obs.iter().filter(|o| o.kind == LinkKind::XbandRange).map(|o| o.tdb_s).collect();
+    let range_mid_s = range_times.first().zip(range_times.last()).map_or(0.0, |(a, b)| 0.5 * (a + b));
+    let drift_sols = |t: f64| (t - range_mid_s) / SOL_S;
     // Consider parameters: rotation (4), per (orbiter, sol) an RTN offset (3) and a
     // once-per-revolution along-track pair (2), per station a zenith delay (1).
     let ru = section.rotation_uncertainty;
@@ -300,6 +313,7 @@ pub fn solve(
     }
     if has_range {
         prior_info[range_col] = section.ephemeris_range_sigma_m.powi(-2);
+        prior_info[drift_col] = config.range_drift_sigma_m_per_sol.powi(-2);
     }
     let x_prior = x.clone();
     let m = obs.len();
@@ -317,7 +331,7 @@ pub fn solve(
             let w = 1.0 / sigma_of(o);
             let pred = geo.predict(o, &p, &zero)?;
             let bias = if o.kind == LinkKind::XbandRange {
-                x[range_col]
+                x[range_col] + x[drift_col] * drift_sols(o.tdb_s)
             } else {
                 bias_col.iter().find(|(pp, _)| *pp == o.pass).map_or(0.0, |&(_, c)| x[c])
             };
@@ -331,6 +345,7 @@ pub fn solve(
             }
             if o.kind == LinkKind::XbandRange {
                 h[(i, range_col)] = w;
+                h[(i, drift_col)] = w * drift_sols(o.tdb_s);
             } else if let Some(&(_, c)) = bias_col.iter().find(|(pp, _)| *pp == o.pass) {
                 h[(i, c)] = w;
             }

@@ -20,11 +20,16 @@ pub fn simulate(seed: u64, xband_passes: u32, uhf_passes: u32) -> RadioOutput {
 /// As [`simulate`] with an error model of one's own (the draws stay the same when a σ is zeroed).
 pub fn simulate_with(seed: u64, xband_passes: u32, uhf_passes: u32, noise: RadioNoise) -> RadioOutput {
     let plan = RadioPlan { sols: vec![RadioSol { sol: 1, xband_passes, range: true, uhf_passes }], noise };
+    simulate_plan(seed, &plan)
+}
+
+/// The tracking of any plan of the lander at rest.
+pub fn simulate_plan(seed: u64, plan: &RadioPlan) -> RadioOutput {
     let model = RotationModel::li2004();
     let p = lander_mbf();
     let antenna = move |_t: f64| Some(p);
     let landing = mars_frames::time::parse_utc(LANDING_UTC).unwrap().to_tdb_seconds();
-    simulate_radio(&plan, &RadioInput { landing_tdb_s: landing, model: &model, antenna_mbf: &antenna, seed })
+    simulate_radio(plan, &RadioInput { landing_tdb_s: landing, model: &model, antenna_mbf: &antenna, seed })
 }
 
 pub fn data(out: &RadioOutput) -> RadioData {
