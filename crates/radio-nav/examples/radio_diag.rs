@@ -68,26 +68,8 @@ fn main() {
         let out = simulate_plan(seed, &plan);
         let mut d = data(&out);
         if let Ok(mode) = std::env::var("MYORB") {
-            // Own orbiter error on true tables (run with orbs=0): constant RTN of 10/√3 m each,
-            // optionally a once-per-revolution along-track term of 2 m σ.
-            use rand::SeedableRng;
-            use rand_distr::{Distribution, StandardNormal};
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 77);
-            let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
-            let c = [g() * 10.0 / 3f64.sqrt(), g() * 10.0 / 3f64.sqrt(), g() * 10.0 / 3f64.sqrt()];
-            let rev = if mode == "rev" { 2.0 * g() } else { 0.0 };
-            let t0 = out.orbiter[0].tdb_s;
-            d.section.orbiters[0].ephemeris_sigma_m = 10.0;
-            for s in &mut d.orbiters[0] {
-                let r = nalgebra::Vector3::from(s.position_m);
-                let v = nalgebra::Vector3::from(s.velocity_m_s);
-                let rh = r.normalize();
-                let nh = r.cross(&v).normalize();
-                let th = nh.cross(&rh);
-                let n = (sim::radio::MARS_GM / r.norm().powi(3)).sqrt();
-                let dd = rh * c[0] + th * (c[1] + rev * (n * (s.tdb_s - t0)).sin()) + nh * c[2];
-                s.position_m = (r + dd).into();
-            }
+            // Own orbiter error on true tables (run with orbs=0).
+            own_orbiter_error(&mut d, seed, 10.0, if mode == "rev" { 2.0 } else { 0.0 });
         }
         let geo = Geometry::new(&d, RotationModel::li2004());
         let mut cfg = SolveConfig::default();

@@ -34,24 +34,69 @@ fn one_seed_meets_the_papers_figures() {
 }
 
 #[test]
-fn the_covariance_holds_the_errors_over_20_seeds() {
-    // Share of fixes inside their 95 % ellipsoid (χ²₃ = 7.815); 60 fixes, so a true 95 % gives
-    // 0.95 ± 0.03 (1σ binomial): accept 0.85–1.0.
-    let mut inside = 0;
-    let mut total = 0;
-    for seed in 100..120 {
+fn the_covariance_holds_the_errors_per_method_over_40_seeds() {
+    // Per method, the share of fixes inside their 95 % ellipsoid (χ²₃ = 7.815) over seeds 100–139.
+    // n independent fixes of a true 95 % give 0.95 ± √(0.95·0.05/n) (binomial); we accept the band
+    // at 3σ: for n = 40, 0.847–1.0 (34/40 at least). Before the troposphere and the orbiter's
+    // once-per-revolution error were considered, UHF held 0.83 and X-band Doppler 0.90 on fresh
+    // seeds (`docs/notes/radio-nav.md`). A fix the solver refuses (a weak UHF geometry) is not a
+    // fix; at most two per method may be refused.
+    let mut inside = [0usize; 4];
+    let mut made = [0usize; 4];
+    for seed in 100..140 {
         let out = simulate(seed, 1, 2);
-        let f = fixes(&data(&out));
-        for fix in [&f.xband_doppler, &f.xband_doppler_range, &f.uhf_doppler] {
-            total += 1;
-            if mahalanobis2(fix, &lander_mbf()) < 7.815 {
-                inside += 1;
+        for (k, fix) in try_fixes(&data(&out)).into_iter().enumerate() {
+            match fix {
+                Ok(f) => {
+                    made[k] += 1;
+                    inside[k] += usize::from(mahalanobis2(&f, &lander_mbf()) < CHI2_3_95);
+                }
+                Err(RadioNavError::Unobservable { .. }) => {}
+                Err(e) => panic!("seed {seed} {}: {e}", METHODS[k]),
             }
         }
     }
-    let share = f64::from(inside) / f64::from(total);
-    println!("inside the 95 % ellipsoid: {inside}/{total} = {share:.3}");
-    assert!((0.85..=1.0).contains(&share), "{share}");
+    for k in 0..4 {
+        let share = inside[k] as f64 / made[k] as f64;
+        let (lo, hi) = share_band(made[k]);
+        println!(
+            "{}: inside the 95 % ellipsoid {}/{} = {share:.3} (band {lo:.3}–{hi:.3})",
+            METHODS[k], inside[k], made[k]
+        );
+        assert!(made[k] >= 38, "{}: {} of 40 fixes made", METHODS[k], made[k]);
+        assert!((lo..=hi).contains(&share), "{}: {share} outside {lo}..{hi}", METHODS[k]);
+    }
+}
+
+#[test]
+fn the_uhf_covariance_holds_a_once_per_revolution_orbiter_error() {
+    // Two UHF passes with white noise far below the orbiter's error (1e-4 Hz), so that the fix's
+    // error is the orbiter's: a constant RTN offset (10 m 3-D) and a once-per-revolution
+    // along-track term of 2 m σ, drawn by the test on true tables. The share inside the 95 %
+    // ellipsoid over 60 seeds must lie in 0.95 ± 3·√(0.95·0.05/60) = 0.866–1.0; with the constant
+    // offset alone in the consider covariance it is 51/60 = 0.85 on these seeds.
+    let noise = sim::radio::RadioNoise { uhf_sigma_hz: 1e-4, orbiter_ephemeris_sigma_m: 0.0, ..Default::default() };
+    let (mut inside, mut made) = (0usize, 0usize);
+    for seed in 100..160 {
+        let out = simulate_with(seed, 0, 2, noise);
+        let mut d = data(&out);
+        own_orbiter_error(&mut d, seed, 10.0, 2.0);
+        let geo = Geometry::new(&d, RotationModel::li2004());
+        let uhf = select(&d, |t| t.kind == LinkKind::UhfDoppler);
+        match solve(&geo, &uhf, &prior(), &SolveConfig::default()) {
+            Ok(f) => {
+                made += 1;
+                inside += usize::from(mahalanobis2(&f, &lander_mbf()) < CHI2_3_95);
+            }
+            Err(RadioNavError::Unobservable { .. }) => {}
+            Err(e) => panic!("seed {seed}: {e}"),
+        }
+    }
+    let share = inside as f64 / made as f64;
+    let (lo, hi) = share_band(made);
+    println!("uhf_doppler, orbiter error only: inside {inside}/{made} = {share:.3} (band {lo:.3}–{hi:.3})");
+    assert!(made >= 57, "{made} of 60 fixes made");
+    assert!((lo..=hi).contains(&share), "{share} outside {lo}..{hi}");
 }
 
 #[test]
