@@ -152,6 +152,11 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     let t_vo = Instant::now();
     let vo_steps = crate::stages::vo::run(&ds)?;
     let vo = (!vo_steps.is_empty()).then(|| crate::stages::vo::score(&vo_steps, truth.as_ref()));
+    // `localization.vo`: the onboard solution with VO's motion where VO ran.
+    if let Some(onboard) = onboard_solution.as_ref().filter(|_| !vo_steps.is_empty()) {
+        let vo_solution = crate::stages::vo::solution(&ds, onboard, &vo_steps);
+        localization.extend(crate::stages::vo::score_stations(&vo_solution, truth.as_ref()).map(|s| ("vo".into(), s)));
+    }
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
     stages.push(if vo_steps.is_empty() {
         StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)

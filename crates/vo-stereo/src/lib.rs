@@ -1,16 +1,17 @@
 //! `vo-stereo`: stereo visual odometry along drives, after the "Visual Odometry" section of Li et
 //! al. (2004).
 //!
-//! Per step between two front-Hazcam pairs: Förstner features with a minimum spacing in the earlier
-//! left image ([`features`]); their stereo matches along the epipolar curve, refined by
-//! least-squares matching, and triangulated with a 3-D covariance from the pixel noise through the
-//! models' Jacobians ([`stereo`]); each point predicted into the later left image from the
-//! odometry motion and its covariance, found by a correlation search over the predicted window
-//! with the template pre-warped by the predicted affine map, refined by affine least-squares
-//! matching (the paper's Eq. 1–2, [`matching`]) and triangulated again in the later pair; the
-//! motion by RANSAC on 3-point sets and then the maximum-likelihood estimate of Eq. 3 by
-//! Gauss–Newton, with its 6×6 covariance ([`motion`]). A step that cannot give a trustworthy
-//! motion fails by name ([`VoError`]); the caller keeps the odometry motion then.
+//! Per step between two front-Hazcam pairs: Förstner features (the `tiepoints` operator) with a
+//! minimum spacing in the earlier left image ([`features`]); their stereo matches along the
+//! epipolar curve, refined by the `tiepoints` least-squares matching, and triangulated with a 3-D
+//! covariance from the pixel noise through the models' Jacobians ([`stereo`]); each point
+//! predicted into the later left image from the odometry motion and its covariance, found by a
+//! coarse-to-fine correlation search ([`pyramid`]) over the predicted `k`-σ ellipse with the
+//! template pre-warped by the predicted affine map, refined by affine least-squares matching (the
+//! paper's Eq. 1–2) and triangulated again in the later pair ([`step`]); the motion by RANSAC on
+//! 3-point sets and then the maximum-likelihood estimate of Eq. 3 by Gauss–Newton, with its 6×6
+//! covariance ([`motion`]). A step that cannot give a trustworthy motion fails by name
+//! ([`VoError`]); the caller keeps the odometry motion then.
 //!
 //! # Conventions
 //!
@@ -22,14 +23,17 @@
 //! the first pixel. Derivations: `docs/notes/vo.md`.
 
 pub mod features;
-pub mod matching;
 pub mod motion;
+pub mod pyramid;
 pub mod step;
 pub mod stereo;
 
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
-pub use step::{MotionPrior, StereoPair, VoStep, stereo_points, vo_step};
+pub use step::{
+    MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, select_points, stereo_points, track, vo_step,
+    vo_step_traced,
+};
 pub use stereo::{StereoConfig, StereoPoint};
 
 /// Why a step gave no motion (the caller falls back to odometry).
@@ -59,6 +63,12 @@ pub enum VoError {
         /// What is poorly determined.
         reason: String,
     },
+    /// The input cannot be processed (image too small for a window, settings out of range).
+    #[error("bad input: {what}")]
+    BadInput {
+        /// What is wrong, and where.
+        what: String,
+    },
     /// The motion disagrees with the odometry beyond both uncertainties.
     #[error("motion inconsistent with odometry (χ² = {chi2:.1})")]
     InconsistentWithOdometry {
@@ -80,6 +90,13 @@ pub struct VoConfig {
     pub search_sigmas: f64,
     /// Largest half side of the tracking window, pixels.
     pub max_search_px: usize,
+    /// Levels of the tracking pyramid (1 = no pyramid).
+    pub pyramid_levels: usize,
+    /// Smallest side of a pyramid level, pixels (coarser levels lose the texture a template needs).
+    pub pyramid_min_side_px: usize,
+    /// Largest half side of the correlation window at the coarsest level searched, pixels: the
+    /// search starts at the level where the prediction's window fits in it.
+    pub coarse_radius_px: usize,
     /// Largest Mahalanobis² (6 dof) between the VO motion and the odometry prior.
     pub max_prior_chi2: f64,
 }
@@ -95,7 +112,8 @@ impl VoConfig {
                 window_half_px: ((3.0 * s).round() as usize).clamp(1, 3),
                 min_roundness: 0.4,
                 min_weight_fraction: 0.5,
-                min_spacing_px: (40.0 * s).max(6.0),
+                min_spacing_px: (0.025 * size_px as f64).max(4.0),
+                candidate_spacing_px: (0.0125 * size_px as f64).max(2.0),
                 border_px: template_half_px + 4,
                 max_features: 200,
             },
@@ -116,6 +134,9 @@ impl VoConfig {
             },
             search_sigmas: 3.0,
             max_search_px: ((160.0 * s).round() as usize).max(8),
+            pyramid_levels: 4,
+            pyramid_min_side_px: 128,
+            coarse_radius_px: 6,
             max_prior_chi2: 40.0,
         }
     }

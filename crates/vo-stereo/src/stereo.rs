@@ -1,9 +1,8 @@
 //! Stereo matching along the epipolar curve and triangulation with a 3-D covariance.
 
-use camera::{CameraModel, GrayImage};
+use camera::{CameraModel, GrayImage, Interpolation};
 use nalgebra::{Matrix2, Matrix3, Matrix4, Matrix4x3, Point2, Vector3, Vector4};
-
-use crate::matching::{Template, lsm, ncc};
+use tiepoints::{LsmConfig, Template, least_squares_match};
 
 /// Settings of the stereo matcher.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,6 +18,21 @@ pub struct StereoConfig {
     pub min_sigma_px: f64,
     /// Largest left-right disagreement of a match, pixels.
     pub max_lr_px: f64,
+}
+
+impl StereoConfig {
+    /// The least-squares matching settings of this matcher (template, correlation floor; at most
+    /// 3 px from the correlation peak, scale within 1.5×).
+    pub fn lsm(&self) -> LsmConfig {
+        LsmConfig {
+            template_radius_px: self.template_half_px,
+            max_iterations: 30,
+            convergence_px: 0.02,
+            max_shift_px: 3.0,
+            max_scale_change: 1.5,
+            min_ncc: self.min_ncc,
+        }
+    }
 }
 
 /// A feature matched in both images of a pair and triangulated.
@@ -58,8 +72,7 @@ fn epipolar_search(
             scores.push(-1.0);
             continue;
         };
-        let score =
-            Template::sample(right, &px, &Matrix2::identity(), template.half).map_or(-1.0, |t| ncc(template, &t));
+        let score = template.ncc_at(right, &px).unwrap_or(-1.0);
         scores.push(score);
         if best.is_none_or(|(_, s, _)| score > s) {
             best = Some((px, score, inv));
@@ -90,29 +103,26 @@ pub fn match_and_triangulate(
     cfg: &StereoConfig,
 ) -> Option<StereoPoint> {
     let half = cfg.template_half_px;
-    let template = Template::sample(left, left_px, &Matrix2::identity(), half)?;
+    let template = Template::sample(left, left_px, half, &Matrix2::identity(), Interpolation::Bilinear)?;
     let ray = left_model.unproject(left_px).ok()?;
     let (px0, score, _) = epipolar_search(&template, right, right_model, &ray.origin, &ray.direction, cfg)?;
     if score < cfg.min_ncc {
         return None;
     }
-    let m = lsm(&template, right, &px0, &Matrix2::identity(), 3.0)?;
-    if m.ncc < cfg.min_ncc {
-        return None;
-    }
+    let lsm_cfg = cfg.lsm();
+    let m = least_squares_match(left, left_px, right, &px0, &Matrix2::identity(), &lsm_cfg).ok()?;
     // Left–right check: the matched right patch matched back into the left.
-    let back_t = Template::sample(right, &m.pixel, &Matrix2::identity(), half)?;
     let a_inv = m.affine.try_inverse()?;
-    let back = lsm(&back_t, left, left_px, &a_inv, 3.0)?;
-    if (back.pixel - left_px).norm() > cfg.max_lr_px {
+    let back = least_squares_match(right, &m.position, left, left_px, &a_inv, &lsm_cfg).ok()?;
+    if (back.position - left_px).norm() > cfg.max_lr_px {
         return None;
     }
     let floor = Matrix2::identity() * cfg.min_sigma_px.powi(2);
     // The feature's own position carries the floor; the match adds LSM's estimate.
     let cov_l = floor;
     let cov_r = floor + m.covariance_px2;
-    triangulate(left_model, right_model, left_px, &m.pixel, &cov_l, &cov_r, cfg.range_m)
-        .map(|(position, covariance)| StereoPoint { left_px: *left_px, right_px: m.pixel, position, covariance })
+    triangulate(left_model, right_model, left_px, &m.position, &cov_l, &cov_r, cfg.range_m)
+        .map(|(position, covariance)| StereoPoint { left_px: *left_px, right_px: m.position, position, covariance })
 }
 
 /// The point seen at `pl` in the left and `pr` in the right image: the least-squares intersection

@@ -6,16 +6,27 @@
 //! a covariance of 10 % of the distance (plus 1 cm) per axis and 1° per rotation axis. A step that
 //! fails keeps the prior. Consecutive pairs form a chain while the prior moves less than
 //! [`MAX_STEP_M`].
+//!
+//! [`solution`] turns the steps into a solution of the onboard estimator's type
+//! (`onboard_sapp::OnboardSolution`: every image's `t_s_rover` with its covariance, the IMU
+//! samples, the site frames) with VO's motion in place of the wheels' where VO converged and the
+//! onboard motion with the odometry prior's covariance where it failed; its stations are scored
+//! as `localization.vo` by [`score_stations`], exactly as `localization.onboard`. A later stage
+//! (the bundle adjustment) can take it as its prior in place of the onboard solution:
+//! `let prior = stages::vo::solution(&ds, &onboard, &stages::vo::run(&ds)?);`.
 
 use std::collections::BTreeMap;
 
+use crate::score::{LocalizationScore, StationEstimate, StationTruth};
 use anyhow::{Context, Result};
 use camera::GrayImage;
 use dataset::manifest::{ImagePurpose, ImageRecord};
 use dataset::{Dataset, Truth};
-use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use mars_frames::{Pose, S, Site};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use onboard_sapp::{OnboardSolution, PoseWithCov};
 use serde::Serialize;
-use vo_stereo::{MotionPrior, StereoPair, VoConfig, vo_step};
+use vo_stereo::{MotionPrior, StepTrace, StereoPair, VoConfig, vo_step_traced};
 
 /// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres).
 type Chain = (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64);
@@ -38,6 +49,8 @@ pub struct StepResult {
     pub tracked: usize,
     /// Index of the chain the step belongs to.
     pub chain: usize,
+    /// How far the step got (features, stereo points, tracking losses).
+    pub trace: StepTrace,
 }
 
 /// The `vo` section of the report.
@@ -89,11 +102,8 @@ fn odometry_prior(ds: &Dataset, t0: f64, t1: f64) -> Option<MotionPrior> {
     let d = revs * std::f64::consts::TAU * rover.wheel_radius_m;
     let half = UnitQuaternion::from_scaled_axis(q.scaled_axis() * 0.5);
     let t = half * Vector3::new(d, 0.0, 0.0);
-    let (sr, st) = (1f64.to_radians(), 0.1 * d.abs() + 0.01);
-    Some(MotionPrior {
-        t_prev_next: Isometry3::from_parts(Translation3::from(t), q),
-        covariance: Matrix6::from_diagonal(&Vector6::new(sr * sr, sr * sr, sr * sr, st * st, st * st, st * st)),
-    })
+    let t_prev_next = Isometry3::from_parts(Translation3::from(t), q);
+    Some(MotionPrior { t_prev_next, covariance: odometry_covariance(&t_prev_next) })
 }
 
 fn read(ds: &Dataset, img: &ImageRecord) -> Result<GrayImage> {
@@ -132,7 +142,7 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
         let cfg = VoConfig::for_image_size(al.width());
         let prev = StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &ar.model_rover };
         let next = StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &br.model_rover };
-        let step = vo_step(&prev, &next, &prior, &cfg);
+        let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
         out.push(StepResult {
             prev: a.id.clone(),
             next: b.id.clone(),
@@ -140,6 +150,7 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
             tracked: step.as_ref().map_or(0, |s| s.tracked),
             vo: step.map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
             chain,
+            trace,
         });
         cache = Some((b.id.clone(), bl, brr));
     }
@@ -218,10 +229,264 @@ pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
     report
 }
 
+/// A correction of the onboard solution from a VO image on: `t_s_rover(VO) = correction ·
+/// t_s_rover(onboard)` for every pose at or after `tdb_s` (until the next entry), with the 6×6
+/// covariance `[δθ; δp]` (S frame, rad², m²) of the VO pose there and the onboard covariance at
+/// the same instant (so that the onboard's growth after it can be added).
+#[derive(Debug, Clone, Copy)]
+struct Correction {
+    tdb_s: f64,
+    correction: Isometry3<f64>,
+    cov_vo: Matrix6<f64>,
+    onboard_pos_cov: Matrix3<f64>,
+    onboard_heading_var: f64,
+    onboard_tilt_var: f64,
+}
+
+/// The 6×6 `[δθ; δp]` covariance of an onboard pose (rotation: tilt² about the S axes x, y and
+/// heading² about z; no correlation kept between them and the position).
+fn onboard_cov6(p: &PoseWithCov) -> Matrix6<f64> {
+    let mut c = Matrix6::zeros();
+    let t2 = p.tilt_sigma_rad.powi(2);
+    c[(0, 0)] = t2;
+    c[(1, 1)] = t2;
+    c[(2, 2)] = p.heading_sigma_rad.powi(2);
+    c.fixed_view_mut::<3, 3>(3, 3).copy_from(&p.position_cov_s_m2);
+    c
+}
+
+/// `p` moved by the correction in force at `p`'s time (the latest at or before `tdb_s`).
+fn apply(corrections: &[Correction], tdb_s: f64, p: &PoseWithCov) -> PoseWithCov {
+    let k = corrections.partition_point(|c| c.tdb_s <= tdb_s);
+    let Some(c) = k.checked_sub(1).map(|k| &corrections[k]) else { return *p };
+    let iso = c.correction * p.t_s_rover.iso;
+    // Onboard growth since the correction's instant, added to VO's covariance there.
+    let growth = p.position_cov_s_m2 - c.onboard_pos_cov;
+    let pos_cov = c.cov_vo.fixed_view::<3, 3>(3, 3).into_owned() + growth;
+    let heading_var = c.cov_vo[(2, 2)] + (p.heading_sigma_rad.powi(2) - c.onboard_heading_var).max(0.0);
+    let tilt_var = c.cov_vo[(0, 0)].max(c.cov_vo[(1, 1)]) + (p.tilt_sigma_rad.powi(2) - c.onboard_tilt_var).max(0.0);
+    PoseWithCov {
+        t_s_rover: Pose::from_isometry(iso),
+        position_cov_s_m2: 0.5 * (pos_cov + pos_cov.transpose()),
+        heading_sigma_rad: heading_var.max(0.0).sqrt(),
+        tilt_sigma_rad: tilt_var.max(0.0).sqrt(),
+        ..*p
+    }
+}
+
+/// The onboard solution with VO's motion in place of the wheels' where VO ran: the
+/// `localization.vo` solution, and a prior the bundle adjustment can start from.
+///
+/// Along each chain of `steps` the rover pose at every VO image is the previous one composed with
+/// the step's motion: VO's where the step converged, else the onboard solution's own motion
+/// between the two images with the odometry prior's covariance (10 % of the distance + 1 cm per
+/// axis, 1° per rotation axis — what a failed step falls back to). The covariance is propagated
+/// through the composition (`Σ_k = F Σ_{k−1} Fᵀ + G Σ_step Gᵀ`, see `docs/notes/vo.md`). Every
+/// other pose of the solution (images, IMU samples, site origins) at or after a VO image is moved
+/// by that image's correction `t_s_rover(VO) · t_s_rover(onboard)⁻¹`, its covariance VO's at
+/// the image plus the onboard growth since. Poses before the first VO image are the onboard ones.
+/// Site frames keep their axes parallel to S; `t_site_rover` and `t_parent_site` follow.
+pub fn solution(ds: &Dataset, onboard: &OnboardSolution, steps: &[StepResult]) -> OnboardSolution {
+    let time_of: BTreeMap<&str, f64> = ds.manifest.images.iter().map(|i| (i.id.as_str(), i.tdb_s)).collect();
+    solution_at_times(&time_of, onboard, steps)
+}
+
+/// [`solution`] with the image times given by id.
+fn solution_at_times(
+    time_of: &BTreeMap<&str, f64>,
+    onboard: &OnboardSolution,
+    steps: &[StepResult],
+) -> OnboardSolution {
+    let mut corrections: Vec<Correction> = Vec::new();
+    // The running VO pose and covariance at the last VO image of the current chain.
+    let mut current: Option<(usize, String, Isometry3<f64>, Matrix6<f64>)> = None;
+    for s in steps {
+        let (Some(&t_prev), Some(&t_next)) = (time_of.get(s.prev.as_str()), time_of.get(s.next.as_str())) else {
+            continue;
+        };
+        let (Some(on_prev), Some(on_next)) = (onboard.image_poses.get(&s.prev), onboard.image_poses.get(&s.next))
+        else {
+            continue;
+        };
+        let (pose_prev, cov_prev) = match &current {
+            Some((chain, id, pose, cov)) if *chain == s.chain && *id == s.prev => (*pose, *cov),
+            _ => {
+                // A chain starts from the (corrected) onboard pose at its first image.
+                let p = apply(&corrections, t_prev, on_prev);
+                (p.t_s_rover.iso, onboard_cov6(&p))
+            }
+        };
+        let (motion, cov_m) = match &s.vo {
+            Ok((m, c)) => (*m, *c),
+            Err(_) => (on_prev.t_s_rover.iso.inverse() * on_next.t_s_rover.iso, odometry_covariance(&s.prior)),
+        };
+        let r = pose_prev.rotation.to_rotation_matrix().into_inner();
+        let rt = r * motion.translation.vector;
+        let mut f = Matrix6::identity();
+        f.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-rt.cross_matrix()));
+        let mut g = Matrix6::zeros();
+        g.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+        g.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+        let cov = f * cov_prev * f.transpose() + g * cov_m * g.transpose();
+        let cov = 0.5 * (cov + cov.transpose());
+        let pose = pose_prev * motion;
+        corrections.push(Correction {
+            tdb_s: t_next,
+            correction: pose * on_next.t_s_rover.iso.inverse(),
+            cov_vo: cov,
+            onboard_pos_cov: on_next.position_cov_s_m2,
+            onboard_heading_var: on_next.heading_sigma_rad.powi(2),
+            onboard_tilt_var: on_next.tilt_sigma_rad.powi(2),
+        });
+        current = Some((s.chain, s.next.clone(), pose, cov));
+    }
+    corrections.sort_by(|a, b| a.tdb_s.total_cmp(&b.tdb_s));
+    let mut out = onboard.clone();
+    // Site origins: the rover position at the site's start, moved like a pose at that time.
+    let mut sites = out.sites.clone();
+    for site in sites.values_mut() {
+        let k = corrections.partition_point(|c| c.tdb_s <= site.tdb_s);
+        let Some(c) = k.checked_sub(1).map(|k| &corrections[k]) else { continue };
+        let p = c.correction * nalgebra::Point3::from(site.t_s_site.translation());
+        site.t_s_site = Pose::from_parts(UnitQuaternion::identity(), p.coords);
+        let growth = site.position_cov_s_m2 - c.onboard_pos_cov;
+        let cov = c.cov_vo.fixed_view::<3, 3>(3, 3).into_owned() + growth;
+        site.position_cov_s_m2 = 0.5 * (cov + cov.transpose());
+    }
+    let parents: BTreeMap<u32, Pose<S, Site>> = sites.iter().map(|(id, s)| (*id, s.t_s_site)).collect();
+    for site in sites.values_mut() {
+        site.t_parent_site = match site.parent.and_then(|p| parents.get(&p)) {
+            Some(parent) => parent.inverse() * site.t_s_site,
+            None => site.t_s_site.relabel(),
+        };
+    }
+    let rebase = |p: PoseWithCov| -> PoseWithCov {
+        match parents.get(&p.site) {
+            Some(site) => PoseWithCov { t_site_rover: (site.inverse() * p.t_s_rover).relabel(), ..p },
+            None => p,
+        }
+    };
+    for (id, p) in out.image_poses.iter_mut() {
+        if let Some(&t) = time_of.get(id.as_str()) {
+            *p = rebase(apply(&corrections, t, p));
+        }
+    }
+    for s in out.samples.iter_mut() {
+        s.pose = rebase(apply(&corrections, s.tdb_s, &s.pose));
+    }
+    out.sites = sites;
+    let converged = steps.iter().filter(|s| s.vo.is_ok()).count();
+    out.warnings.push(format!(
+        "visual odometry: {converged} of {} steps replaced the wheels' motion; the other steps kept it",
+        steps.len()
+    ));
+    out
+}
+
+/// The odometry prior's covariance of a step of `prior` (as [`run`] gives VO): 10 % of the
+/// distance plus 1 cm per axis, 1° per rotation axis.
+pub fn odometry_covariance(prior: &Isometry3<f64>) -> Matrix6<f64> {
+    let d = prior.translation.vector.norm();
+    let (sr, st) = (1f64.to_radians(), 0.1 * d + 0.01);
+    Matrix6::from_diagonal(&Vector6::new(sr * sr, sr * sr, sr * sr, st * st, st * st, st * st))
+}
+
+/// The stations (site origins) of `solution` scored against truth, exactly as
+/// `localization.onboard` is.
+pub fn score_stations(solution: &OnboardSolution, truth: Option<&Truth>) -> Option<LocalizationScore> {
+    let summary = truth?.summary.as_ref()?;
+    let estimates: Vec<StationEstimate> = solution
+        .sites
+        .values()
+        .map(|s| {
+            let p = s.t_s_site.translation();
+            StationEstimate { site: s.id, position_s_m: [p.x, p.y, p.z], sigma_m: Some(s.sigma_m()) }
+        })
+        .collect();
+    let truths: Vec<StationTruth> = summary
+        .sites
+        .iter()
+        .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
+        .collect();
+    Some(crate::score::score(&estimates, &truths))
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    fn onboard_pose(x: f64, site: u32, pos_var: f64) -> PoseWithCov {
+        let t_s_rover = Pose::from_parts(UnitQuaternion::identity(), Vector3::new(x, 0.0, 0.0));
+        PoseWithCov {
+            t_s_rover,
+            t_site_rover: Pose::identity(),
+            site,
+            position_cov_s_m2: Matrix3::identity() * pos_var,
+            heading_sigma_rad: 0.0,
+            tilt_sigma_rad: 0.0,
+            distance_m: x,
+        }
+    }
+
+    /// Onboard images a, b, c along +x at 1 m spacing (VO images) and d 1 m later; VO measured
+    /// a→b as 1.1 m and failed on b→c. The VO solution puts b at 1.1 m, c one onboard metre
+    /// further (2.1 m), and moves d and the site begun there by the same 0.1 m; c's covariance is
+    /// VO's step plus the odometry prior's (0.11 m)² per axis, and d adds the onboard growth.
+    #[test]
+    fn vo_solution_replaces_the_wheels_where_vo_converged_and_falls_back_honestly() {
+        let mut image_poses = BTreeMap::new();
+        for (id, x, var) in [("a", 0.0, 0.0), ("b", 1.0, 0.01), ("c", 2.0, 0.02), ("d", 3.0, 0.06)] {
+            image_poses.insert(id.to_string(), onboard_pose(x, if id == "d" { 1 } else { 0 }, var));
+        }
+        let site = |id: u32, x: f64, t: f64, var: f64| onboard_sapp::SiteEstimate {
+            id,
+            parent: id.checked_sub(1),
+            t_s_site: Pose::from_parts(UnitQuaternion::identity(), Vector3::new(x, 0.0, 0.0)),
+            t_parent_site: Pose::identity(),
+            position_cov_s_m2: Matrix3::identity() * var,
+            distance_m: x,
+            tdb_s: t,
+        };
+        let onboard = OnboardSolution {
+            samples: Vec::new(),
+            image_poses,
+            sites: [(0, site(0, 0.0, -1.0, 0.0)), (1, site(1, 3.0, 3.0, 0.06))].into_iter().collect(),
+            attitude_fixes: Vec::new(),
+            warnings: Vec::new(),
+        };
+        let times: BTreeMap<&str, f64> = [("a", 0.0), ("b", 1.0), ("c", 2.0), ("d", 3.0)].into_iter().collect();
+        let vo_cov = Matrix6::from_diagonal(&Vector6::new(1e-10, 1e-10, 1e-10, 1e-6, 1e-6, 1e-6));
+        let step = |prev: &str, next: &str, vo| StepResult {
+            prev: prev.into(),
+            next: next.into(),
+            prior: Isometry3::translation(1.0, 0.0, 0.0),
+            vo,
+            tracked: 40,
+            chain: 0,
+            trace: StepTrace::default(),
+        };
+        let steps = vec![
+            step("a", "b", Ok((Isometry3::translation(1.1, 0.0, 0.0), vo_cov))),
+            step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
+        ];
+        let sol = solution_at_times(&times, &onboard, &steps);
+        let x = |id: &str| sol.image_poses[id].t_s_rover.translation();
+        assert!((x("a") - Vector3::zeros()).norm() < 1e-12);
+        assert!((x("b") - Vector3::new(1.1, 0.0, 0.0)).norm() < 1e-12);
+        assert!((x("c") - Vector3::new(2.1, 0.0, 0.0)).norm() < 1e-12);
+        assert!((x("d") - Vector3::new(3.1, 0.0, 0.0)).norm() < 1e-12);
+        assert!((sol.sites[&1].t_s_site.translation() - Vector3::new(3.1, 0.0, 0.0)).norm() < 1e-12);
+        assert!((sol.sites[&1].t_parent_site.translation() - Vector3::new(3.1, 0.0, 0.0)).norm() < 1e-12);
+        assert!(sol.image_poses["d"].t_site_rover.translation().norm() < 1e-12);
+        // Covariances: b = VO's 1e-6; c = 1e-6 + 0.11² (the fall-back's prior); d adds the
+        // onboard growth from c to d (0.06 − 0.02). Rotation terms are below 1e-9.
+        let var = |id: &str| sol.image_poses[id].position_cov_s_m2[(0, 0)];
+        assert!((var("b") - 1e-6).abs() < 1e-9, "{}", var("b"));
+        assert!((var("c") - (1e-6 + 0.11f64.powi(2))).abs() < 1e-9, "{}", var("c"));
+        assert!((var("d") - (1e-6 + 0.11f64.powi(2) + 0.04)).abs() < 1e-9, "{}", var("d"));
+        assert!((sol.sites[&1].position_cov_s_m2[(1, 1)] - var("d")).abs() < 1e-9);
+    }
 
     /// One converged step 1 cm off forward and one failed step: half the steps converge, the
     /// forward error is 1 cm, and the chain's end error is the 1 cm over its 1.5 m.
@@ -234,6 +499,7 @@ mod tests {
             vo,
             tracked: 40,
             chain: 0,
+            trace: StepTrace::default(),
         };
         let cov = Matrix6::identity() * 1e-4;
         let steps = vec![

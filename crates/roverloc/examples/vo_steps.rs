@@ -1,0 +1,74 @@
+//! Runs only the VO stage of `roverloc run` on a dataset and prints every step: features, stereo
+//! points, where tracking lost them, and the motion against truth; then the `vo` report section.
+//! A diagnostic, not a test.
+//!
+//! `cargo run --release -p roverloc --example vo_steps -- DATASET`
+#![allow(clippy::print_stdout, missing_docs)]
+
+use anyhow::{Context, Result};
+use dataset::Dataset;
+
+fn main() -> Result<()> {
+    let dir = std::env::args().nth(1).context("usage: vo_steps DATASET")?;
+    let ds = Dataset::load(std::path::Path::new(&dir))?;
+    let truth = ds.load_truth()?;
+    let t0 = std::time::Instant::now();
+    let steps = roverloc::stages::vo::run(&ds)?;
+    let dt = t0.elapsed().as_secs_f64();
+    let pose = |id: &str| truth.as_ref()?.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
+    for s in &steps {
+        let tr = &s.trace.tracking;
+        let truth_step = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b);
+        let err = match (&s.vo, truth_step) {
+            (Ok((m, c)), Some(t)) => {
+                let e = (m.translation.vector - t.translation.vector) * 100.0;
+                format!(
+                    "err {:+.1} {:+.1} {:+.1} cm (σ {:.1} {:.1} {:.1}) {:.2}°",
+                    e.x,
+                    e.y,
+                    e.z,
+                    c[(3, 3)].sqrt() * 100.0,
+                    c[(4, 4)].sqrt() * 100.0,
+                    c[(5, 5)].sqrt() * 100.0,
+                    (m.rotation * t.rotation.inverse()).angle().to_degrees()
+                )
+            }
+            (Err(e), _) => e.clone(),
+            _ => String::new(),
+        };
+        let true_len = truth_step.map_or(f64::NAN, |t| t.translation.vector.norm());
+        if let Some(t) = truth_step {
+            let (p, q) = (s.prior.translation.vector, t.translation.vector);
+            println!(
+                "  prior {:+.3} {:+.3} {:+.3} yaw {:+.2}° | truth {:+.3} {:+.3} {:+.3} yaw {:+.2}°",
+                p.x,
+                p.y,
+                p.z,
+                s.prior.rotation.euler_angles().2.to_degrees(),
+                q.x,
+                q.y,
+                q.z,
+                t.rotation.euler_angles().2.to_degrees()
+            );
+        }
+        println!(
+            "{} -> {} ({:.2} m): feat {} stereo {} | pred- {} out {} off {} weak {} lsm {} st {} ok {} | {err}",
+            s.prev,
+            s.next,
+            true_len,
+            s.trace.features,
+            s.trace.stereo_points,
+            tr.not_predicted,
+            tr.out_of_view,
+            tr.off_image,
+            tr.weak_correlation,
+            tr.lsm_failed,
+            tr.stereo_failed,
+            tr.tracked
+        );
+    }
+    let report = roverloc::stages::vo::score(&steps, truth.as_ref());
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    println!("VO stage {dt:.1} s for {} steps", steps.len());
+    Ok(())
+}
