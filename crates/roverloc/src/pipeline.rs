@@ -169,6 +169,13 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         Ok(steps) if !steps.is_empty() => Some(crate::stages::vo::score(steps, truth.as_ref())),
         _ => None,
     };
+    // `localization.vo`: the onboard solution with VO's motion where VO ran.
+    if let (Some(onboard), Ok(steps)) = (onboard_solution.as_ref(), &vo_steps)
+        && !steps.is_empty()
+    {
+        let vo_solution = crate::stages::vo::solution(&ds, onboard, steps);
+        localization.extend(crate::stages::vo::score_stations(&vo_solution, truth.as_ref()).map(|s| ("vo".into(), s)));
+    }
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
     stages.push(match &vo_steps {
         Ok(steps) if steps.is_empty() => {
