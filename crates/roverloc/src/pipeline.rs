@@ -112,6 +112,22 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         stages.push(StageStatus::new("bundle", "skipped", "no onboard solution to start from", 0.0));
     }
 
+    // Tie points scored against the true range images (the network of the bundle's images).
+    let mut tiepoints = None;
+    if let (Some(solution), Some(t)) = (&onboard_solution, truth.as_ref()) {
+        let t_tp = Instant::now();
+        let pb = progress("tie points");
+        let result = crate::stages::tiepoints::run(&ds, solution, t);
+        pb.finish_and_clear();
+        let dt = t_tp.elapsed().as_secs_f64();
+        stages.push(match &result {
+            Ok(Some(_)) => StageStatus::new("tiepoints", "ran", "", dt),
+            Ok(None) => StageStatus::new("tiepoints", "skipped", "no true range images to score against", dt),
+            Err(e) => StageStatus::new("tiepoints", "failed", format!("{e:#}"), dt),
+        });
+        tiepoints = result.ok().flatten();
+        timings.insert("tiepoints".to_string(), dt);
+    }
     let m = &ds.manifest;
     let mut images_per_camera = BTreeMap::new();
     for img in &m.images {
@@ -193,7 +209,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             slip,
         },
         radio,
-        tiepoints: None,
+        tiepoints,
         vo,
         stages,
         mapping: Some(mapping),

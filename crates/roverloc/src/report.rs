@@ -84,8 +84,7 @@ pub struct Report {
     /// Global localization: radio and orbital-landmark fixes, scored (`stages::radio`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub radio: Option<crate::stages::radio::RadioReport>,
-    /// Tie points scored against truth, per kind (absent until the truth carries the true camera
-    /// models and range images that scoring needs).
+    /// Tie points scored against truth, per kind (absent without true range images).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tiepoints: Option<crate::stages::tiepoints::TiepointsReport>,
     /// Visual odometry, when the dataset has VO pairs.

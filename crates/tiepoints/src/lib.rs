@@ -59,6 +59,7 @@ pub mod matching;
 pub mod ncc;
 pub mod network;
 pub mod score;
+pub mod xsite;
 
 pub use epipolar::{DepthRange, EpipolarSegment, OrientationUncertainty, epipolar_segment};
 pub use error::{Result, TiepointError};
@@ -66,11 +67,13 @@ pub use grid::{GridConfig, select_grid};
 pub use interest::{DistinctnessConfig, ForstnerConfig, InterestPoint, forstner, is_distinct, self_similarity};
 pub use lsm::{LsmConfig, LsmFailure, LsmMatch, least_squares_match};
 pub use matching::{
-    MatchConfig, PairMatches, PointMatch, Rejection, RejectionCounts, SearchRegion, View, match_epipolar, match_point,
+    MatchConfig, PairMatches, PointMatch, Rejection, RejectionCounts, SearchRegion, View, correlate, match_epipolar,
+    match_point, match_point_checked,
 };
 pub use ncc::{NccPeak, Template};
 pub use network::{
-    CrossSiteConfig, ImagePair, Network, NetworkConfig, NetworkImage, Observation, PairReport, PlanConfig, Tie,
-    TieKind, build_network, match_cross_site, plan_pairs, triangulate,
+    CrossSiteConfig, ImagePair, ImageRole, Network, NetworkConfig, NetworkImage, Observation, PairReport, PlanConfig,
+    Tie, TieKind, build_network, match_cross_site, plan_pairs, plan_pairs_with_roles, triangulate,
 };
 pub use score::{KindScore, OUTLIER_PX, TruthOfTie, score_ties};
+pub use xsite::{PoseConsistencyConfig, PoseCorrection, Pyramid, Seed, match_place_pair};

@@ -76,6 +76,9 @@ pub enum Rejection {
     Lsm(LsmFailure),
     /// The left–right check failed.
     LeftRight,
+    /// The match disagrees with the relative pose of the other matches of its pair (cross-site),
+    /// or its pair has too few consistent matches.
+    Inconsistent,
 }
 
 /// A matched point pair.
@@ -112,6 +115,9 @@ pub struct RejectionCounts {
     pub lsm: usize,
     /// See [`Rejection::LeftRight`].
     pub left_right: usize,
+    /// See [`Rejection::Inconsistent`].
+    #[serde(default)]
+    pub inconsistent: usize,
 }
 
 impl RejectionCounts {
@@ -124,12 +130,19 @@ impl RejectionCounts {
             Rejection::Ambiguous => self.ambiguous += 1,
             Rejection::Lsm(_) => self.lsm += 1,
             Rejection::LeftRight => self.left_right += 1,
+            Rejection::Inconsistent => self.inconsistent += 1,
         }
     }
 
     /// All rejections.
     pub fn total(&self) -> usize {
-        self.no_search_region + self.too_uncertain + self.low_correlation + self.ambiguous + self.lsm + self.left_right
+        self.no_search_region
+            + self.too_uncertain
+            + self.low_correlation
+            + self.ambiguous
+            + self.lsm
+            + self.left_right
+            + self.inconsistent
     }
 }
 
@@ -207,18 +220,19 @@ impl SearchRegion {
     }
 }
 
-/// A correlation-plus-LSM match of one point `p` of `image_a` over `region` of `image_b`, with
-/// `a0` the predicted affine map of offsets (A → B; identity for a stereo pair).
-pub fn match_point(
+/// The correlation search of one point `p` of `image_a` over `region` of `image_b`, with `a0` the
+/// predicted affine map of offsets (A → B; identity for a stereo pair): the template is A's patch
+/// resampled onto B's grid, `A(p + a0⁻¹ u)`; the peak must reach `min_ncc` and beat the runner-up
+/// by `min_ncc_margin`.
+pub fn correlate(
     image_a: &GrayImage,
     p: &Point2<f64>,
     image_b: &GrayImage,
     region: &SearchRegion,
     a0: &Matrix2<f64>,
     config: &MatchConfig,
-) -> Result<(NccPeak, LsmMatch), Rejection> {
+) -> Result<NccPeak, Rejection> {
     let r = config.ncc_radius_px;
-    // The template is A's patch resampled onto B's grid: A(p + a0⁻¹ u).
     let m = a0.try_inverse().ok_or(Rejection::NoSearchRegion)?;
     let template = Template::sample(image_a, p, r, &m, Interpolation::Bilinear).ok_or(Rejection::NoSearchRegion)?;
     let pixels = region.pixels(ImageSize::new(image_b.width(), image_b.height()), r);
@@ -229,8 +243,60 @@ pub fn match_point(
     if peak.second_ncc > peak.ncc - config.min_ncc_margin {
         return Err(Rejection::Ambiguous);
     }
+    Ok(peak)
+}
+
+/// A correlation-plus-LSM match of one point `p` of `image_a` over `region` of `image_b`, with
+/// `a0` the predicted affine map of offsets (A → B; identity for a stereo pair).
+pub fn match_point(
+    image_a: &GrayImage,
+    p: &Point2<f64>,
+    image_b: &GrayImage,
+    region: &SearchRegion,
+    a0: &Matrix2<f64>,
+    config: &MatchConfig,
+) -> Result<(NccPeak, LsmMatch), Rejection> {
+    let peak = correlate(image_a, p, image_b, region, a0, config)?;
     let lsm = least_squares_match(image_a, p, image_b, &peak.position, a0, &config.lsm).map_err(Rejection::Lsm)?;
     Ok((peak, lsm))
+}
+
+/// [`match_point`] followed by the left–right check: the match is searched back in A over the
+/// region `back` gives for it (with the inverse of the fitted affine map) and must land within
+/// `left_right_tolerance_px` of `p`. The one search loop of epipolar and cross-site matching.
+pub fn match_point_checked(
+    image_a: &GrayImage,
+    p: &Point2<f64>,
+    image_b: &GrayImage,
+    region: &SearchRegion,
+    a0: &Matrix2<f64>,
+    back: impl FnOnce(&Point2<f64>) -> Result<SearchRegion, Rejection>,
+    config: &MatchConfig,
+) -> Result<(NccPeak, LsmMatch), Rejection> {
+    let (peak, lsm) = match_point(image_a, p, image_b, region, a0, config)?;
+    let back_region = back(&lsm.position)?;
+    let inv = lsm.affine.try_inverse().ok_or(Rejection::LeftRight)?;
+    let (_, back_lsm) =
+        match_point(image_b, &lsm.position, image_a, &back_region, &inv, config).map_err(|_| Rejection::LeftRight)?;
+    if (back_lsm.position - p).norm() > config.left_right_tolerance_px {
+        return Err(Rejection::LeftRight);
+    }
+    Ok((peak, lsm))
+}
+
+impl PointMatch {
+    /// The match of point `index_a` at `pixel_a` from its correlation peak and LSM fit.
+    pub fn new(index_a: usize, pixel_a: Point2<f64>, peak: &NccPeak, lsm: &LsmMatch) -> Self {
+        Self {
+            index_a,
+            pixel_a,
+            pixel_b: lsm.position,
+            sigma_px: lsm.sigma_px,
+            ncc: peak.ncc,
+            lsm_ncc: lsm.ncc,
+            affine: lsm.affine,
+        }
+    }
 }
 
 /// Inputs of one image for matching: its pixels and its camera model in the frame shared with
@@ -277,28 +343,11 @@ pub fn match_epipolar(a: &View<'_>, b: &View<'_>, points_a: &[Point2<f64>], conf
     let mut out = PairMatches { candidates: points_a.len(), ..PairMatches::default() };
     let id = Matrix2::identity();
     for (index_a, p) in points_a.iter().enumerate() {
-        let result = epipolar_region(a, b, p, config)
-            .and_then(|region| match_point(a.image, p, b.image, &region, &id, config))
-            .and_then(|(peak, lsm)| {
-                let back = epipolar_region(b, a, &lsm.position, config)?;
-                let inv = lsm.affine.try_inverse().ok_or(Rejection::LeftRight)?;
-                let (_, back_lsm) = match_point(b.image, &lsm.position, a.image, &back, &inv, config)
-                    .map_err(|_| Rejection::LeftRight)?;
-                if (back_lsm.position - p).norm() > config.left_right_tolerance_px {
-                    return Err(Rejection::LeftRight);
-                }
-                Ok((peak, lsm))
-            });
+        let result = epipolar_region(a, b, p, config).and_then(|region| {
+            match_point_checked(a.image, p, b.image, &region, &id, |q| epipolar_region(b, a, q, config), config)
+        });
         match result {
-            Ok((peak, lsm)) => out.matches.push(PointMatch {
-                index_a,
-                pixel_a: *p,
-                pixel_b: lsm.position,
-                sigma_px: lsm.sigma_px,
-                ncc: peak.ncc,
-                lsm_ncc: lsm.ncc,
-                affine: lsm.affine,
-            }),
+            Ok((peak, lsm)) => out.matches.push(PointMatch::new(index_a, *p, &peak, &lsm)),
             Err(r) => out.rejected.add(r),
         }
     }

@@ -4,23 +4,26 @@
 //! several images — in the plain form the bundle adjustment reads.
 //!
 //! Intra- and inter-stereo pairs are matched along epipolar bands ([`match_epipolar`]). Cross-site
-//! pairs use view synthesis: each intra-stereo point of A (triangulated from A's pair through the
-//! predicted poses) is predicted in B, A's patch is warped by the Jacobian of the homography of the
-//! horizontal plane through the point, searched in a window sized from the poses' uncertainty, and
-//! the offsets are checked together by a robust affine fit before least-squares matching and the
-//! left–right check (see `docs/notes/tiepoints.md`).
+//! pairs are grouped by the two places they join and matched by view synthesis with one relative
+//! pose per pair of places ([`crate::xsite`]): each intra-stereo point of A (triangulated from A's
+//! pair through the predicted poses) is predicted in B, A's patch is warped by the local map of the
+//! horizontal plane through the point, searched (at a coarse level when the poses' σ is large)
+//! for a few peaks, and the peaks are explained by one 4-DOF correction of B's place before
+//! full-resolution least-squares matching, the left–right check and a final pose check (see
+//! `docs/notes/tiepoints.md`).
 
-use camera::{CameraModel, GrayImage, ImageSize, Interpolation};
-use nalgebra::{Isometry3, Matrix2, Point2, Vector3};
+use camera::{CameraModel, GrayImage, ImageSize};
+use nalgebra::{Isometry3, Point2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::epipolar::{OrientationUncertainty, focal_px};
+use crate::epipolar::OrientationUncertainty;
 use crate::error::{Result, TiepointError};
 use crate::grid::{GridConfig, select_grid};
 use crate::interest::{ForstnerConfig, forstner};
-use crate::matching::{MatchConfig, PairMatches, PointMatch, Rejection, RejectionCounts, SearchRegion, View};
-use crate::matching::{match_epipolar, match_point};
-use crate::ncc::{Template, search};
+use crate::matching::{MatchConfig, PairMatches, PointMatch, RejectionCounts, View, match_epipolar};
+use crate::xsite::{
+    PlacePairConfig, PlacePairImage, PoseConsistencyConfig, Pyramid, Seed, comparable, match_place_pair, plane_affine,
+};
 
 /// What kind of tie.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -106,6 +109,24 @@ impl Default for PlanConfig {
 /// (or two single images) the overlapping ones — inter-stereo from one place, cross-site between
 /// places. Overlap is judged on the rover-frame ground plane `z = 0` through the predicted poses.
 pub fn plan_pairs(images: &[NetworkImage<'_>], config: &PlanConfig) -> Vec<ImagePair> {
+    plan_pairs_with_roles(images, &[], config)
+}
+
+/// How an image takes part in pair planning ([`plan_pairs_with_roles`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ImageRole {
+    /// A panorama or site-link image: paired with every overlapping image.
+    Station,
+    /// An image along a drive (a visual-odometry Hazcam pair): paired with the next traverse
+    /// place in the list's (time) order and with the overlapping station images, so that the
+    /// chain of traverse places bridges the sites without pairing every image of a drive.
+    Traverse,
+}
+
+/// [`plan_pairs`] with a role per image (`roles[i]` of `images[i]`; missing roles are
+/// [`ImageRole::Station`]). Images are expected in time order.
+pub fn plan_pairs_with_roles(images: &[NetworkImage<'_>], roles: &[ImageRole], config: &PlanConfig) -> Vec<ImagePair> {
+    let role = |i: usize| roles.get(i).copied().unwrap_or(ImageRole::Station);
     let mut out = Vec::new();
     let firsts: Vec<usize> =
         (0..images.len()).filter(|&i| images[i].stereo_partner.is_none_or(|p| p > i || p >= images.len())).collect();
@@ -116,7 +137,17 @@ pub fn plan_pairs(images: &[NetworkImage<'_>], config: &PlanConfig) -> Vec<Image
     }
     let models: Vec<CameraModel> = images.iter().map(NetworkImage::model_s).collect();
     for (x, &i) in firsts.iter().enumerate() {
+        // The next traverse image after i that is not at i's place.
+        let next_traverse = firsts[x + 1..].iter().copied().find(|&j| {
+            role(j) == ImageRole::Traverse
+                && (images[i].t_s_rover.translation.vector - images[j].t_s_rover.translation.vector).norm()
+                    >= config.same_place_m
+        });
         for &j in &firsts[x + 1..] {
+            let both_traverse = role(i) == ImageRole::Traverse && role(j) == ImageRole::Traverse;
+            if both_traverse && Some(j) != next_traverse {
+                continue;
+            }
             let apart = (images[i].t_s_rover.translation.vector - images[j].t_s_rover.translation.vector).norm();
             let kind = if apart < config.same_place_m { TieKind::InterStereo } else { TieKind::CrossSite };
             let overlap = ground_overlap(&images[i], &models[i], &images[j], &models[j], config)
@@ -169,23 +200,17 @@ fn ground_point(model_s: &CameraModel, t_s_rover: &Isometry3<f64>, px: &Point2<f
     (t > 0.0).then(|| ray.at(t))
 }
 
-/// Settings of cross-site matching.
+/// Settings of cross-site matching (see [`crate::xsite`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CrossSiteConfig {
-    /// Half-size of the first, wide search window, in σ of the predicted displacement.
+    /// Half-size of the wide search window, in σ of the predicted displacement.
     pub window_sigmas: f64,
     /// The wide window is at least this, pixels.
     pub min_window_px: f64,
     /// ... and at most this, pixels.
     pub max_window_px: f64,
-    /// Smallest correlation of the wide search.
-    pub min_ncc: f64,
-    /// Inlier tolerance of the robust affine fit of predicted → found positions, pixels.
-    pub consistency_px: f64,
-    /// Fewest consistent points for a pair to be tied.
+    /// Fewest consistent ties for a pair of places to be tied.
     pub min_consistent: usize,
-    /// RANSAC trials of the affine fit.
-    pub ransac_trials: usize,
     /// Seeds are used only where both singular values of the predicted local map A → B lie in
     /// `[1/s, s]` (comparable resolution).
     pub max_scale_ratio: f64,
@@ -195,6 +220,17 @@ pub struct CrossSiteConfig {
     pub seed_cells: usize,
     /// Seeds per cell.
     pub seeds_per_cell: usize,
+    /// Images whose predicted rover positions are closer than this are one place, metres.
+    pub same_place_m: f64,
+    /// The relative position σ of two places is at most this share of the distance between
+    /// them (plus `drift_floor_m`): onboard drift grows with the drive, and two places close in
+    /// the drive are not off by the sum of their absolute σ.
+    pub drift_fraction: f64,
+    /// See `drift_fraction`, metres.
+    pub drift_floor_m: f64,
+    /// The coarse search and the pose consistency.
+    #[serde(default)]
+    pub consistency: PoseConsistencyConfig,
 }
 
 impl Default for CrossSiteConfig {
@@ -202,15 +238,16 @@ impl Default for CrossSiteConfig {
         Self {
             window_sigmas: 3.0,
             min_window_px: 6.0,
-            max_window_px: 80.0,
-            min_ncc: 0.7,
-            consistency_px: 3.0,
-            min_consistent: 5,
-            ransac_trials: 300,
+            max_window_px: 100.0,
+            min_consistent: 6,
             max_scale_ratio: 3.0,
             ncc_radius_px: 7,
-            seed_cells: 6,
-            seeds_per_cell: 3,
+            seed_cells: 8,
+            seeds_per_cell: 2,
+            same_place_m: 0.05,
+            drift_fraction: 0.1,
+            drift_floor_m: 0.05,
+            consistency: PoseConsistencyConfig::default(),
         }
     }
 }
@@ -334,15 +371,7 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
         let result = match pair.kind {
             TieKind::IntraStereo => match_epipolar(&va, &vb, pts, &config.intra),
             TieKind::InterStereo => match_epipolar(&va, &vb, pts, &config.inter),
-            TieKind::CrossSite => {
-                let seeds = cross_site_seeds(images, &models, pair.a, pair.b, config)?;
-                let rel = OrientationUncertainty {
-                    position_sigma_m: a.pose_sigma.position_sigma_m.hypot(b.pose_sigma.position_sigma_m),
-                    attitude_sigma_rad: a.pose_sigma.attitude_sigma_rad.hypot(b.pose_sigma.attitude_sigma_rad),
-                };
-                let matching = MatchConfig { ncc_radius_px: config.cross_site.ncc_radius_px, ..config.intra };
-                match_cross_site(&va, &vb, &seeds, &rel, &matching, &config.cross_site)
-            }
+            TieKind::CrossSite => continue,
         };
         reports.push(PairReport {
             image_a: a.id.clone(),
@@ -355,37 +384,120 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
         });
         ties.extend(result.matches.into_iter().map(|m| (pair.a, pair.b, m, pair.kind)));
     }
+    // Cross-site pairs, grouped by the pair of places they join: one relative pose for each group.
+    let place = places(images, config.cross_site.same_place_m);
+    let mut groups: std::collections::BTreeMap<(usize, usize), Vec<&ImagePair>> = std::collections::BTreeMap::new();
+    for p in pairs.iter().filter(|p| p.kind == TieKind::CrossSite) {
+        groups.entry((place[p.a], place[p.b])).or_default().push(p);
+    }
+    let mut pyramids: Vec<Option<Pyramid>> = vec![None; images.len()];
+    for p in groups.values().flatten() {
+        for i in [p.a, p.b] {
+            if pyramids[i].is_none() {
+                pyramids[i] = Some(Pyramid::new(images[i].image, config.cross_site.consistency.max_level));
+            }
+        }
+    }
+    let cs = &config.cross_site;
+    let matching = MatchConfig { ncc_radius_px: cs.ncc_radius_px, ..config.intra };
+    let place_config = PlacePairConfig {
+        matching: &matching,
+        consistency: &cs.consistency,
+        window_sigmas: cs.window_sigmas,
+        min_window_px: cs.min_window_px,
+        max_window_px: cs.max_window_px,
+        max_scale_ratio: cs.max_scale_ratio,
+        min_consistent: cs.min_consistent,
+    };
+    for group in groups.values() {
+        let mut inputs = Vec::with_capacity(group.len());
+        for p in group {
+            let seeds = cross_site_seeds(images, &models, p.a, p.b, config)?;
+            let (Some(pa), Some(pb)) = (pyramids[p.a].as_ref(), pyramids[p.b].as_ref()) else { continue };
+            let view = PlacePairImage {
+                image_a: images[p.a].image,
+                pyramid_a: pa,
+                model_a: &models[p.a],
+                image_b: images[p.b].image,
+                pyramid_b: pb,
+                model_b: &models[p.b],
+            };
+            inputs.push((view, seeds));
+        }
+        let (first_a, first_b) = (&images[group[0].a], &images[group[0].b]);
+        let apart = (first_a.t_s_rover.translation.vector - first_b.t_s_rover.translation.vector).norm();
+        let rel = OrientationUncertainty {
+            position_sigma_m: first_a
+                .pose_sigma
+                .position_sigma_m
+                .hypot(first_b.pose_sigma.position_sigma_m)
+                .min(cs.drift_floor_m + cs.drift_fraction * apart),
+            attitude_sigma_rad: first_a.pose_sigma.attitude_sigma_rad.hypot(first_b.pose_sigma.attitude_sigma_rad),
+        };
+        let result = match_place_pair(&inputs, first_b.t_s_rover.translation.vector, &rel, &place_config);
+        for (p, r) in group.iter().zip(result.pairs) {
+            reports.push(PairReport {
+                image_a: images[p.a].id.clone(),
+                image_b: images[p.b].id.clone(),
+                kind: p.kind,
+                candidates: r.candidates,
+                matches: r.matches.len(),
+                rejected: r.rejected,
+                sigma_px_median: r.median_sigma_px(),
+            });
+            ties.extend(r.matches.into_iter().map(|m| (p.a, p.b, m, p.kind)));
+        }
+    }
     Ok(assemble(images, ties, reports))
+}
+
+/// Place index of every image: images whose predicted rover positions lie within `same_place_m`
+/// of a place's first image belong to it.
+fn places(images: &[NetworkImage<'_>], same_place_m: f64) -> Vec<usize> {
+    let mut firsts: Vec<Vector3<f64>> = Vec::new();
+    images
+        .iter()
+        .map(|im| {
+            let p = im.t_s_rover.translation.vector;
+            if let Some(k) = firsts.iter().position(|q| (q - p).norm() < same_place_m) {
+                k
+            } else {
+                firsts.push(p);
+                firsts.len() - 1
+            }
+        })
+        .collect()
 }
 
 /// The seeds of a cross-site pair: A's Förstner points where the predicted local map A → B has
 /// comparable resolution (judged on A's rover-frame ground plane), grid-selected, each with its
-/// 3-D point triangulated from A's stereo pair (or, for a single image, on the ground plane).
+/// 3-D point triangulated from A's stereo pair and the depth σ of that triangulation (or, for a
+/// single image, on the ground plane, with a depth σ of a tenth of the distance).
 fn cross_site_seeds(
     images: &[NetworkImage<'_>],
     models: &[CameraModel],
     a: usize,
     b: usize,
     config: &NetworkConfig,
-) -> Result<Vec<(Point2<f64>, Vector3<f64>)>> {
+) -> Result<Vec<Seed>> {
     let img = &images[a];
     let cs = &config.cross_site;
-    let comparable = |p: &Point2<f64>| {
-        ground_point(&models[a], &img.t_s_rover, p)
-            .and_then(|x| plane_affine(&models[a], &models[b], p, &x))
-            .is_some_and(|m| {
-                let sv = m.svd(false, false).singular_values;
-                sv.min() >= 1.0 / cs.max_scale_ratio && sv.max() <= cs.max_scale_ratio
-            })
+    let size_b = images[b].size();
+    let zone_ok = |p: &Point2<f64>| {
+        ground_point(&models[a], &img.t_s_rover, p).is_some_and(|x| {
+            models[b].project(&x).is_ok_and(|q| size_b.contains(&q))
+                && plane_affine(&models[a], &models[b], p, &x).is_some_and(|m| comparable(&m, cs.max_scale_ratio))
+        })
     };
     let all = forstner(img.image, &config.forstner)?;
-    let zone: Vec<_> = all.into_iter().filter(|p| comparable(&p.position)).collect();
+    let zone: Vec<_> = all.into_iter().filter(|p| zone_ok(&p.position)).collect();
     let picked = select_grid(
         img.image,
         &zone,
         &GridConfig { cells: cs.seed_cells, per_cell: cs.seeds_per_cell, ..config.grid },
     )?;
     let pts: Vec<Point2<f64>> = picked.iter().map(|p| p.position).collect();
+    let origin = models[a].centre();
     if let Some(partner) = img.stereo_partner.filter(|&p| p < images.len()) {
         let va = View { image: img.image, model: &models[a] };
         let vp = View { image: images[partner].image, model: &models[partner] };
@@ -393,10 +505,29 @@ fn cross_site_seeds(
         Ok(stereo
             .matches
             .iter()
-            .filter_map(|m| Some((m.pixel_a, triangulate(&models[a], &m.pixel_a, &models[partner], &m.pixel_b)?)))
+            .filter_map(|m| {
+                let x = triangulate(&models[a], &m.pixel_a, &models[partner], &m.pixel_b)?;
+                // Depth σ: the triangulation again with the match moved by its σ (at least
+                // 0.2 px) along the baseline's image direction (sample).
+                let s = m.sigma_px.max(0.2);
+                let moved = [Point2::new(m.pixel_b.x + s, m.pixel_b.y), Point2::new(m.pixel_b.x - s, m.pixel_b.y)];
+                let d0 = (x - origin).norm();
+                let sd = moved
+                    .iter()
+                    .filter_map(|q| triangulate(&models[a], &m.pixel_a, &models[partner], q))
+                    .map(|y| ((y - origin).norm() - d0).abs())
+                    .fold(0.0, f64::max);
+                Some(Seed { pixel: m.pixel_a, point_m: x, depth_sigma_m: if sd > 0.0 { sd } else { 0.1 * d0 } })
+            })
             .collect())
     } else {
-        Ok(pts.iter().filter_map(|p| Some((*p, ground_point(&models[a], &img.t_s_rover, p)?))).collect())
+        Ok(pts
+            .iter()
+            .filter_map(|p| {
+                let x = ground_point(&models[a], &img.t_s_rover, p)?;
+                Some(Seed { pixel: *p, point_m: x, depth_sigma_m: 0.1 * (x - origin).norm() })
+            })
+            .collect())
     }
 }
 
@@ -421,51 +552,8 @@ pub fn triangulate(
     (t1 > 0.0 && t2 > 0.0).then(|| 0.5 * (ra.at(t1) + rb.at(t2)))
 }
 
-/// The local affine map A → B at `p` induced by the horizontal (S-frame) plane through `x`:
-/// the Jacobian of `p ↦ π_B(ray_A(p) ∩ plane)` by central differences of ±1 px.
-fn plane_affine(
-    model_a: &CameraModel,
-    model_b: &CameraModel,
-    p: &Point2<f64>,
-    x: &Vector3<f64>,
-) -> Option<Matrix2<f64>> {
-    let through = |q: Point2<f64>| -> Option<Point2<f64>> {
-        let ray = model_a.unproject(&q).ok()?;
-        if ray.direction.z.abs() < 1e-9 {
-            return None;
-        }
-        let t = (x.z - ray.origin.z) / ray.direction.z;
-        if t <= 0.0 {
-            return None;
-        }
-        model_b.project(&ray.at(t)).ok()
-    };
-    let dx = through(Point2::new(p.x + 1.0, p.y))? - through(Point2::new(p.x - 1.0, p.y))?;
-    let dy = through(Point2::new(p.x, p.y + 1.0))? - through(Point2::new(p.x, p.y - 1.0))?;
-    let m = Matrix2::from_columns(&[dx / 2.0, dy / 2.0]);
-    let s = m.determinant().abs().sqrt();
-    (s.is_finite() && s > 0.2 && s < 5.0).then_some(m)
-}
-
-/// Least-squares affine fit `found ≈ M · predicted + t` of point pairs (≥ 3).
-fn fit_affine(pairs: &[(Point2<f64>, Point2<f64>)]) -> Option<(Matrix2<f64>, nalgebra::Vector2<f64>)> {
-    if pairs.len() < 3 {
-        return None;
-    }
-    let mut ata = nalgebra::Matrix3::<f64>::zeros();
-    let mut atb = nalgebra::Matrix3x2::<f64>::zeros();
-    for (p, q) in pairs {
-        let row = Vector3::new(p.x, p.y, 1.0);
-        ata += row * row.transpose();
-        atb += row * nalgebra::RowVector2::new(q.x, q.y);
-    }
-    let sol = ata.try_inverse()? * atb;
-    let m = Matrix2::new(sol[(0, 0)], sol[(1, 0)], sol[(0, 1)], sol[(1, 1)]);
-    let t = nalgebra::Vector2::new(sol[(2, 0)], sol[(2, 1)]);
-    Some((m, t))
-}
-
-/// Cross-site matching of `seeds` (pixel of A, its 3-D point in the common frame) in B.
+/// Cross-site matching of `seeds` (pixel of A, its 3-D point in the common frame) in B alone:
+/// [`match_place_pair`] with this one image pair, the correction about B's camera centre.
 pub fn match_cross_site(
     a: &View<'_>,
     b: &View<'_>,
@@ -474,130 +562,28 @@ pub fn match_cross_site(
     matching: &MatchConfig,
     config: &CrossSiteConfig,
 ) -> PairMatches {
-    let mut out = PairMatches { candidates: seeds.len(), ..PairMatches::default() };
-    let size_b = ImageSize::new(b.image.width(), b.image.height());
-    let Some(f) = focal_px(b.model) else {
-        out.rejected.no_search_region = seeds.len();
-        return out;
+    let (pa, pb) =
+        (Pyramid::new(a.image, config.consistency.max_level), Pyramid::new(b.image, config.consistency.max_level));
+    let view = PlacePairImage {
+        image_a: a.image,
+        pyramid_a: &pa,
+        model_a: a.model,
+        image_b: b.image,
+        pyramid_b: &pb,
+        model_b: b.model,
     };
-    let r = matching.ncc_radius_px;
-    // Stage 1: predict, warp, search a wide window.
-    struct Seed {
-        p: Point2<f64>,
-        predicted: Point2<f64>,
-        affine: Matrix2<f64>,
-        found: Option<Point2<f64>>,
-    }
-    let mut prepared: Vec<Option<Seed>> = Vec::with_capacity(seeds.len());
-    for (p, x) in seeds {
-        let predicted = b.model.project(x).ok().filter(|q| size_b.contains(q));
-        // Only where B sees the ground at a resolution comparable to A's (both singular values of
-        // the local map within [1/s, s]): elsewhere a template cannot be compared.
-        let affine = plane_affine(a.model, b.model, p, x).filter(|m| {
-            let sv = m.svd(false, false).singular_values;
-            let (lo, hi) = (sv.min(), sv.max());
-            lo >= 1.0 / config.max_scale_ratio && hi <= config.max_scale_ratio
-        });
-        let (Some(predicted), Some(affine)) = (predicted, affine) else {
-            prepared.push(None);
-            continue;
-        };
-        let range = (x - b.model.centre()).norm();
-        let half =
-            (config.window_sigmas * relative.sigma_px(f, range)).clamp(config.min_window_px, config.max_window_px);
-        let found = affine
-            .try_inverse()
-            .and_then(|m| Template::sample(a.image, p, r, &m, Interpolation::Bilinear))
-            .and_then(|t| {
-                let pixels = SearchRegion::Window { centre: predicted, half_size_px: half }.pixels(size_b, r);
-                search(&t, b.image, &pixels, matching.exclusion_px)
-            });
-        let found = found
-            .filter(|pk| pk.ncc >= config.min_ncc && pk.second_ncc <= pk.ncc - matching.min_ncc_margin)
-            .map(|pk| pk.position);
-        prepared.push(Some(Seed { p: *p, predicted, affine, found }));
-    }
-    // Stage 2: a robust affine correction of the predictions (deterministic RANSAC over triples).
-    let hits: Vec<(Point2<f64>, Point2<f64>)> =
-        prepared.iter().flatten().filter_map(|s| s.found.map(|q| (s.predicted, q))).collect();
-    let inliers_of = |m: &Matrix2<f64>, t: &nalgebra::Vector2<f64>| -> Vec<(Point2<f64>, Point2<f64>)> {
-        hits.iter().filter(|(p, q)| (m * p.coords + t - q.coords).norm() <= config.consistency_px).copied().collect()
+    let seeds: Vec<Seed> = seeds.iter().map(|(p, x)| Seed { pixel: *p, point_m: *x, depth_sigma_m: 0.0 }).collect();
+    let place_config = PlacePairConfig {
+        matching,
+        consistency: &config.consistency,
+        window_sigmas: config.window_sigmas,
+        min_window_px: config.min_window_px,
+        max_window_px: config.max_window_px,
+        max_scale_ratio: config.max_scale_ratio,
+        min_consistent: config.min_consistent,
     };
-    let mut best: Option<(Matrix2<f64>, nalgebra::Vector2<f64>, usize)> = None;
-    let n = hits.len();
-    if n >= config.min_consistent.max(3) {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = |k: usize| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state % k as u64) as usize
-        };
-        for _ in 0..config.ransac_trials {
-            let (i, j, k) = (next(n), next(n), next(n));
-            if i == j || j == k || i == k {
-                continue;
-            }
-            let Some((m, t)) = fit_affine(&[hits[i], hits[j], hits[k]]) else { continue };
-            let count = inliers_of(&m, &t).len();
-            if best.is_none_or(|b| count > b.2) {
-                best = Some((m, t, count));
-            }
-        }
-        // A pure translation, from each hit, for degenerate layouts (points nearly collinear).
-        for &(p, q) in &hits {
-            let (m, t) = (Matrix2::identity(), q.coords - p.coords);
-            let count = inliers_of(&m, &t).len();
-            if best.is_none_or(|b| count > b.2) {
-                best = Some((m, t, count));
-            }
-        }
-    }
-    let correction = best.filter(|b| b.2 >= config.min_consistent).and_then(|(m, t, _)| {
-        let inl = inliers_of(&m, &t);
-        fit_affine(&inl).filter(|_| inl.len() >= 6).or(Some((m, t)))
-    });
-    let Some((m_corr, t_corr)) = correction else {
-        // No consistent set: nothing is accepted (a wrong tie across sites is worse than none).
-        for s in &prepared {
-            out.rejected.add(if s.is_some() { Rejection::LowCorrelation } else { Rejection::NoSearchRegion });
-        }
-        return out;
-    };
-    // Stage 3: every seed again, in a small window round the corrected prediction; LSM; left–right.
-    let small = config.consistency_px + 2.0;
-    for (index_a, s) in prepared.iter().enumerate() {
-        let Some(s) = s else {
-            out.rejected.add(Rejection::NoSearchRegion);
-            continue;
-        };
-        let centre = Point2::from(m_corr * s.predicted.coords + t_corr);
-        let region = SearchRegion::Window { centre, half_size_px: small };
-        let result = match_point(a.image, &s.p, b.image, &region, &s.affine, matching).and_then(|(peak, lsm)| {
-            let inv = lsm.affine.try_inverse().ok_or(Rejection::LeftRight)?;
-            let back_region =
-                SearchRegion::Window { centre: s.p, half_size_px: matching.left_right_tolerance_px + 2.0 };
-            let (_, back) = match_point(b.image, &lsm.position, a.image, &back_region, &inv, matching)
-                .map_err(|_| Rejection::LeftRight)?;
-            if (back.position - s.p).norm() > matching.left_right_tolerance_px {
-                return Err(Rejection::LeftRight);
-            }
-            Ok((peak, lsm))
-        });
-        match result {
-            Ok((peak, lsm)) => out.matches.push(PointMatch {
-                index_a,
-                pixel_a: s.p,
-                pixel_b: lsm.position,
-                sigma_px: lsm.sigma_px,
-                ncc: peak.ncc,
-                lsm_ncc: lsm.ncc,
-                affine: lsm.affine,
-            }),
-            Err(r) => out.rejected.add(r),
-        }
-    }
-    out
+    let mut r = match_place_pair(&[(view, seeds)], b.model.centre(), relative, &place_config);
+    r.pairs.pop().unwrap_or_default()
 }
 
 /// Merges the ties into tracks: observations of one image within `MERGE_PX` are one node; a

@@ -4,3 +4,4 @@
 
 mod analytic;
 mod rendered;
+mod xsite;
