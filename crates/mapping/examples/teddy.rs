@@ -33,6 +33,7 @@ fn main() -> anyhow::Result<()> {
         lc.max_iterations = it.parse()?;
         lc.affine = aff == "1";
         lc.weight_sigma_px = args.get(8).map_or(Ok(lc.weight_sigma_px), |s| s.parse())?;
+        lc.final_tolerance_px = args.get(9).map_or(Ok(lc.final_tolerance_px), |s| s.parse())?;
     }
     for lsm in [None, Some(lc)] {
         let mut best = f64::MAX;

@@ -262,6 +262,10 @@ pub struct DtmScore {
     /// Share of the area within the DTM's reach (cells nearer than the minimum range left out)
     /// that has data.
     pub coverage: f64,
+    /// The area within the DTM's reach that was scored, m² (the denominator of `coverage`).
+    pub area_total_m2: f64,
+    /// Of it, the area with data, m².
+    pub area_data_m2: f64,
 }
 
 /// The error in one range band.
@@ -283,7 +287,8 @@ pub struct RangeBand {
 pub const RANGE_BANDS_M: [(f64, f64); 4] = [(0.0, 5.0), (5.0, 15.0), (15.0, 40.0), (40.0, f64::INFINITY)];
 
 /// Scores each level's cells in the ranges it serves against `truth(north, east)` (metres, up).
-/// Cells nearer than `min_range_m` (under the rover, never seen by its cameras) are left out.
+/// Cells nearer than `min_range_m` (under the rover, never seen by its cameras) and cells where
+/// `truth` is not finite (outside the truth's grid) are left out of every figure.
 pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + Sync) -> DtmScore {
     let mut acc = [(0.0f64, 0usize, 0usize); 4];
     let (mut all, mut all_n) = (0.0, 0usize);
@@ -299,11 +304,17 @@ pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + 
                 if r < level.inner_range_m.max(min_range_m) || r >= level.outer_range_m {
                     continue;
                 }
+                // Where the truth has no height the cell is not scored at all (neither a miss
+                // nor a hit), so that a truth smaller than the DTM does not lower the coverage.
+                let t = truth(n, e);
+                if !t.is_finite() {
+                    continue;
+                }
                 let band = RANGE_BANDS_M.iter().position(|&(a, b)| r >= a && r < b).unwrap_or(3);
                 acc[band].2 += 1;
                 area_total += cell_area;
                 if let Some(h) = level.raster.get(col, row) {
-                    let err = f64::from(h) - truth(n, e);
+                    let err = f64::from(h) - t;
                     acc[band].0 += err * err;
                     acc[band].1 += 1;
                     all += err * err;
@@ -322,6 +333,8 @@ pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + 
             .map(|(&(a, b), (s, n, t))| RangeBand { from_m: a, to_m: b, rmse_m: rmse(s, n), cells: n, cells_total: t })
             .collect(),
         coverage: if area_total > 0.0 { area_data / area_total } else { 0.0 },
+        area_total_m2: area_total,
+        area_data_m2: area_data,
     }
 }
 

@@ -40,7 +40,8 @@ pub struct StereoPair {
 /// Options of [`triangulate_pair`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TriangulateConfig {
-    /// The dense matcher (its `num_disparities` is raised to cover `min_range_m`).
+    /// The dense matcher (its `num_disparities` is raised to cover `min_range_m`); by default
+    /// SGM with least-squares refinement.
     pub dense: DenseConfig,
     /// Nearest range to match, metres (sets the disparity search).
     pub min_range_m: f64,
@@ -52,7 +53,10 @@ pub struct TriangulateConfig {
 
 impl Default for TriangulateConfig {
     fn default() -> Self {
-        Self { dense: DenseConfig::default(), min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256 }
+        // Least-squares refinement on: it removes the parabola's pixel locking, which shows as
+        // range ripples in the DTM (on quick, 0–5 m RMSE 2.32 → 2.17 cm, 5–15 m 11.4 → 10.0 cm).
+        let dense = DenseConfig { lsm: Some(crate::lsm::LsmConfig::default()), ..DenseConfig::default() };
+        Self { dense, min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256 }
     }
 }
 

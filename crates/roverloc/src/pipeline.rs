@@ -58,7 +58,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     // A dataset the onboard estimator cannot use (no sun sighting, no telemetry) is still
     // summarised: the report says why there is no onboard solution.
     let mut localization = BTreeMap::new();
-    let mut mapping_poses = crate::stages::mapping::PoseSource::new();
+    let mut mapping_poses = crate::stages::mapping::MappingPoses::default();
     let mut onboard_solution = None;
     let mut stages = Vec::new();
     let pb = progress("onboard");
@@ -75,7 +75,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     });
     let (attitude, onboard_station_errors, onboard_warnings) = match onboard {
         Ok(onboard) => {
-            mapping_poses = crate::stages::mapping::onboard_poses(&onboard.solution);
+            mapping_poses = crate::stages::mapping::MappingPoses::from_onboard(&onboard.solution);
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
@@ -160,7 +160,9 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     });
     let t_map = Instant::now();
     let mapping_config = crate::stages::mapping::MappingConfig::default();
-    let mapping = crate::stages::mapping::run(&ds, &mapping_poses, "onboard", truth.as_ref(), out_dir, &mapping_config);
+    // The maps are built on the best poses there are: the bundle-adjusted ones when BA exposes its
+    // image poses (`MappingPoses::new`), else the onboard solution's.
+    let mapping = crate::stages::mapping::run(&ds, &mapping_poses, truth.as_ref(), out_dir, &mapping_config);
     timings.insert("mapping".to_string(), t_map.elapsed().as_secs_f64());
     let skipped = mapping.warnings.iter().find(|w| w.starts_with("mapping skipped")).cloned();
     stages.push(match skipped {

@@ -55,7 +55,15 @@ fn lsm_brings_a_slanted_plane_below_a_tenth_of_a_pixel() {
     let mut config = DenseConfig::default();
     config.sgm.num_disparities = 24;
     let (sgm_only, _) = dense_disparity(&left, &right, &DenseConfig { lsm: None, ..config }).unwrap();
-    config.lsm = Some(LsmConfig::default());
+    // The full five-unknown model (the affine disparity is what a slanted plane needs).
+    let full = LsmConfig {
+        affine: true,
+        half_window_px: 3,
+        max_iterations: 4,
+        final_tolerance_px: 0.01,
+        ..LsmConfig::default()
+    };
+    config.lsm = Some(full);
     let (refined, stats) = dense_disparity(&left, &right, &config).unwrap();
     // Score away from the left border (x < 12 has no match in the right image).
     let keep = |m: &[f32]| -> Vec<f32> {
@@ -71,6 +79,12 @@ fn lsm_brings_a_slanted_plane_below_a_tenth_of_a_pixel() {
     assert!(s1.mae_px < 0.1, "LSM MAE {} px (SGM alone {})", s1.mae_px, s0.mae_px);
     assert!(s1.mae_px < 0.6 * s0.mae_px, "LSM {} vs SGM {}", s1.mae_px, s0.mae_px);
     assert!(stats.lsm_refined_px > 0);
+    // The default reduced model (no shear along the line, one step) must still beat the parabola.
+    config.lsm = Some(LsmConfig::default());
+    let (reduced, _) = dense_disparity(&left, &right, &config).unwrap();
+    let s2 = score(&keep(&reduced.data), &t, 1.0);
+    assert!(s2.mae_px < s0.mae_px, "reduced LSM {} vs SGM {}", s2.mae_px, s0.mae_px);
+    assert!(s2.density > 0.9 && s2.bad_fraction < 0.01, "density {} bad {}", s2.density, s2.bad_fraction);
 }
 
 #[test]

@@ -2,10 +2,12 @@
 //! multi-resolution DTM, orthophoto and mosaic of `mapping`, written under
 //! `OUT/mapping/site_NNNN/`, and scored against the truth terrain.
 //!
-//! The rover pose of every image is a parameter ([`PoseSource`]: image id → `t_site_rover`), the
-//! onboard solution's today, the bundle-adjusted orientations when they exist. Within a site the
-//! rover stands still, so the panorama's camera models (given in the ROVER frame by the dataset)
-//! moved by `t_site_rover` are in the site frame, and so are the DTM and its products.
+//! The rover pose of every image is a parameter ([`MappingPoses`]: image id → site and
+//! `t_s_rover`, with each site's origin in S from the same estimator), filled from the onboard
+//! solution ([`MappingPoses::from_onboard`]) or from the bundle-adjusted image poses
+//! ([`MappingPoses::new`]). Within a site the rover stands still, so the panorama's camera models
+//! (given in the ROVER frame by the dataset) moved by `t_site_rover` are in the site frame, and so
+//! are the DTM and its products.
 //!
 //! Truth is read only by [`score_site`]: `truth/dem.f32` (the true terrain on an S-frame grid)
 //! and, to place a site frame in S, the truth summary's `t_s_site` (the site frame's axes are
@@ -35,6 +37,66 @@ use serde::Serialize;
 
 /// The rover pose of each image, `t_site_rover` in the image's site frame, by image id.
 pub type PoseSource = BTreeMap<String, Isometry3<f64>>;
+
+/// One image's rover pose, as an estimator has it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImagePose {
+    /// The site whose frame the image's products are built in.
+    pub site: u32,
+    /// The rover in S when the image was taken.
+    pub t_s_rover: Isometry3<f64>,
+}
+
+/// The poses the maps are built on: every image's rover pose in S and each site's origin in S
+/// (site frames have axes parallel to S), all from one estimator (onboard, bundle adjustment).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MappingPoses {
+    /// Where the poses come from (`onboard`, `bundle_adjusted`…), for the report.
+    pub source: String,
+    /// Rover pose by image id.
+    pub images: BTreeMap<String, ImagePose>,
+    /// Each site's origin in S, metres. A site left out has its frame at the rover's position
+    /// of its first image (lowest id).
+    pub site_origins_s_m: BTreeMap<u32, Vector3<f64>>,
+}
+
+impl MappingPoses {
+    /// Poses from any estimator: `images` (id → site, `t_s_rover`) and the site origins in S.
+    pub fn new(
+        source: impl Into<String>,
+        images: BTreeMap<String, ImagePose>,
+        site_origins_s_m: BTreeMap<u32, Vector3<f64>>,
+    ) -> Self {
+        Self { source: source.into(), images, site_origins_s_m }
+    }
+
+    /// The onboard solution's image poses and site origins.
+    pub fn from_onboard(solution: &onboard_sapp::OnboardSolution) -> Self {
+        let images = solution
+            .image_poses
+            .iter()
+            .map(|(id, p)| (id.clone(), ImagePose { site: p.site, t_s_rover: p.t_s_rover.iso }))
+            .collect();
+        let sites = solution.sites.iter().map(|(&id, s)| (id, s.t_s_site.iso.translation.vector)).collect();
+        Self::new("onboard", images, sites)
+    }
+
+    /// Every image's `t_site_rover` in its site's frame (axes parallel to S).
+    pub fn site_poses(&self) -> PoseSource {
+        let mut first: BTreeMap<u32, Vector3<f64>> = BTreeMap::new();
+        for p in self.images.values() {
+            first.entry(p.site).or_insert(p.t_s_rover.translation.vector);
+        }
+        self.images
+            .iter()
+            .filter_map(|(id, p)| {
+                let origin = self.site_origins_s_m.get(&p.site).or_else(|| first.get(&p.site))?;
+                let t = Isometry3::from_parts((p.t_s_rover.translation.vector - origin).into(), p.t_s_rover.rotation);
+                Some((id.clone(), t))
+            })
+            .collect()
+    }
+}
 
 /// Options of [`run`].
 #[derive(Debug, Clone, PartialEq)]
@@ -244,26 +306,24 @@ fn dem_height(dem: &Dem, north_m: f64, east_m: f64) -> Option<f64> {
 
 /// Scores a site's DTM (site frame) against the truth DEM (S frame), the site placed in S by
 /// `t_s_site_true` (axes parallel): `h_site(n, e) = h_S(n + x₀, e + y₀) + z₀`. Cells outside the
-/// truth DEM are left out (as no data) and counted in the returned number.
+/// truth DEM are not scored (neither in the RMSE nor in the coverage); the returned number counts
+/// those that had data.
 fn score_site(dtm: &Dtm, dem: &Dem, t_s_site_true: &Vector3<f64>, min_range_m: f64) -> (mapping::dtm::DtmScore, usize) {
-    let mut masked = dtm.clone();
     let mut outside = 0usize;
-    for level in &mut masked.levels {
-        let g = level.raster.grid.clone();
+    for level in &dtm.levels {
+        let g = &level.raster.grid;
         for row in 0..g.rows {
             for col in 0..g.cols {
-                let k = row * g.cols + col;
-                if level.raster.data[k].is_finite() {
+                if level.raster.data[row * g.cols + col].is_finite() {
                     let (n, e) = g.cell_centre(col, row);
                     if dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).is_none() {
-                        level.raster.data[k] = f32::NAN;
                         outside += 1;
                     }
                 }
             }
         }
     }
-    let score = score_dtm(&masked, min_range_m, |n, e| {
+    let score = score_dtm(dtm, min_range_m, |n, e| {
         dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
     });
     (score, outside)
@@ -290,13 +350,17 @@ fn combine(scores: &[mapping::dtm::DtmScore]) -> Option<mapping::dtm::DtmScore> 
     }
     let n: usize = bands.iter().map(|b| b.cells).sum();
     let sq: f64 = bands.iter().filter(|b| b.cells > 0).map(|b| b.rmse_m * b.rmse_m * b.cells as f64).sum();
-    let coverage = scores.iter().map(|s| s.coverage).sum::<f64>() / scores.len() as f64;
-    Some(mapping::dtm::DtmScore { rmse_m: if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN }, bands, coverage })
-}
-
-/// The onboard solution's image poses as a [`PoseSource`].
-pub fn onboard_poses(solution: &onboard_sapp::OnboardSolution) -> PoseSource {
-    solution.image_poses.iter().map(|(id, p)| (id.clone(), p.t_site_rover.iso)).collect()
+    // Coverage by area over all sites (each site's scored area is its own: cells outside the truth
+    // DEM are not scored).
+    let (data, total) = scores.iter().fold((0.0, 0.0), |(d, t), s| (d + s.area_data_m2, t + s.area_total_m2));
+    let coverage = if total > 0.0 { data / total } else { 0.0 };
+    Some(mapping::dtm::DtmScore {
+        rmse_m: if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN },
+        bands,
+        coverage,
+        area_total_m2: total,
+        area_data_m2: data,
+    })
 }
 
 /// Maps the sites of `ds` whose panoramas have poses in `poses`, writes their products under
@@ -305,12 +369,13 @@ pub fn onboard_poses(solution: &onboard_sapp::OnboardSolution) -> PoseSource {
 /// that says why.
 pub fn run(
     ds: &Dataset,
-    poses: &PoseSource,
-    pose_source: &str,
+    poses: &MappingPoses,
     truth: Option<&Truth>,
     out_dir: &Path,
     config: &MappingConfig,
 ) -> MappingStageReport {
+    let pose_source = poses.source.as_str();
+    let poses = &poses.site_poses();
     let mut report = MappingStageReport { pose_source: pose_source.to_string(), ..MappingStageReport::default() };
     if !ds.manifest.images.iter().any(|i| i.purpose == ImagePurpose::Panorama) {
         report.warnings.push("mapping skipped: the dataset has no panorama images".into());
@@ -438,4 +503,32 @@ pub fn run(
         );
     }
     report
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    #[test]
+    fn site_poses_move_s_poses_into_their_site_frames() {
+        let q = UnitQuaternion::from_euler_angles(0.01, -0.02, 1.3);
+        let at = |x: f64, y: f64, z: f64| Isometry3::from_parts(Vector3::new(x, y, z).into(), q);
+        let images = BTreeMap::from([
+            ("a".to_string(), ImagePose { site: 3, t_s_rover: at(60.0, 51.0, 2.0) }),
+            ("b".to_string(), ImagePose { site: 3, t_s_rover: at(60.5, 51.0, 2.0) }),
+            ("c".to_string(), ImagePose { site: 4, t_s_rover: at(80.0, 70.0, 1.0) }),
+            ("d".to_string(), ImagePose { site: 4, t_s_rover: at(81.0, 70.0, 1.0) }),
+        ]);
+        let origins = BTreeMap::from([(3, Vector3::new(59.0, 50.0, 2.5))]);
+        let p = MappingPoses::new("test", images, origins).site_poses();
+        // Site 3 has an origin: t_site_rover = t_s_rover − origin (axes parallel), attitude kept.
+        assert!((p["a"].translation.vector - Vector3::new(1.0, 1.0, -0.5)).norm() < 1e-12);
+        assert!((p["b"].translation.vector - Vector3::new(1.5, 1.0, -0.5)).norm() < 1e-12);
+        assert!(p["a"].rotation.angle_to(&q) < 1e-12);
+        // Site 4 has none: its frame sits at its first image's rover position.
+        assert!(p["c"].translation.vector.norm() < 1e-12);
+        assert!((p["d"].translation.vector - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+    }
 }

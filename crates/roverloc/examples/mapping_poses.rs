@@ -1,0 +1,120 @@
+//! Where a site DTM's error comes from: the mapping stage on the onboard poses, on the true poses,
+//! and on mixtures (true attitude with onboard positions, onboard attitude with true positions,
+//! one common onboard pose per site), scored against the truth DEM; plus the onboard attitude's
+//! spread within each site and its error against truth.
+//!
+//! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT]`
+#![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use dataset::Dataset;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use roverloc::stages::mapping::{ImagePose, MappingConfig, MappingPoses, run};
+
+/// Tilt (angle between the two rovers' down axes) and heading difference, degrees.
+fn tilt_heading_deg(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> (f64, f64) {
+    let z = Vector3::z();
+    let tilt = (a * z).angle(&(b * z)).to_degrees();
+    let x = Vector3::x();
+    let (xa, xb) = (a * x, b * x);
+    let mut dh = (xa.y.atan2(xa.x) - xb.y.atan2(xb.x)).to_degrees();
+    dh = (dh + 540.0).rem_euclid(360.0) - 180.0;
+    (tilt, dh)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let dir = PathBuf::from(args.get(1).expect("DATASET"));
+    let out = PathBuf::from(args.get(2).map_or("target/mapping_poses", String::as_str));
+    let ds = Dataset::load(&dir)?;
+    let truth = ds.load_truth()?.expect("a dataset with truth");
+    let summary = truth.summary.as_ref().expect("truth summary");
+    let onboard = roverloc::stages::onboard::run(&ds, Some(&truth))?.solution;
+    let est = MappingPoses::from_onboard(&onboard);
+    let true_pose: BTreeMap<&str, Isometry3<f64>> =
+        truth.image_poses.iter().map(|p| (p.image.as_str(), p.t_s_rover.to_isometry())).collect();
+    let true_sites: BTreeMap<u32, Vector3<f64>> =
+        summary.sites.iter().map(|s| (s.id, s.t_s_site.to_isometry().translation.vector)).collect();
+
+    // The onboard attitude at each site: spread over the site's images, error against truth.
+    let mut by_site: BTreeMap<u32, Vec<(&String, &ImagePose)>> = BTreeMap::new();
+    for (id, p) in &est.images {
+        by_site.entry(p.site).or_default().push((id, p));
+    }
+    for (site, imgs) in &by_site {
+        let first = imgs[0].1.t_s_rover.rotation;
+        let (mut spread, mut tilt, mut head) = (0.0f64, Vec::new(), Vec::new());
+        for (id, p) in imgs {
+            spread = spread.max(p.t_s_rover.rotation.angle_to(&first).to_degrees());
+            if let Some(t) = true_pose.get(id.as_str()) {
+                let (ti, h) = tilt_heading_deg(&p.t_s_rover.rotation, &t.rotation);
+                tilt.push(ti);
+                head.push(h);
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        println!(
+            "site {site}: {} images, onboard attitude spread {spread:.4} deg; error vs truth: tilt {:.3} deg, heading {:+.3} deg (means)",
+            imgs.len(),
+            mean(&tilt),
+            mean(&head)
+        );
+    }
+
+    let mix = |label: &str, f: &dyn Fn(&str, &ImagePose) -> Isometry3<f64>, sites: &BTreeMap<u32, Vector3<f64>>| {
+        let images = est
+            .images
+            .iter()
+            .filter(|(id, _)| true_pose.contains_key(id.as_str()))
+            .map(|(id, p)| (id.clone(), ImagePose { site: p.site, t_s_rover: f(id, p) }))
+            .collect();
+        MappingPoses::new(label, images, sites.clone())
+    };
+    let t = |id: &str| true_pose[id];
+    let first_of_site: BTreeMap<u32, Isometry3<f64>> = by_site.iter().map(|(s, v)| (*s, v[0].1.t_s_rover)).collect();
+    let variants = [
+        mix("onboard", &|_, p| p.t_s_rover, &est.site_origins_s_m),
+        mix("true", &|id, _| t(id), &true_sites),
+        mix(
+            "onboard position, true attitude",
+            &|id, p| Isometry3::from_parts(p.t_s_rover.translation, t(id).rotation),
+            &est.site_origins_s_m,
+        ),
+        mix(
+            "true position, onboard attitude",
+            &|id, p| Isometry3::from_parts(t(id).translation, p.t_s_rover.rotation),
+            &true_sites,
+        ),
+        mix("one onboard pose per site", &|_, p| first_of_site[&p.site], &est.site_origins_s_m),
+    ];
+    let config = MappingConfig::default();
+    let mut no_lsm = config.clone();
+    no_lsm.site.triangulate.dense.lsm = None;
+    let mut with_lsm = config.clone();
+    with_lsm.site.triangulate.dense.lsm = Some(mapping::lsm::LsmConfig::default());
+    println!("| poses | LSM | site | RMSE 0-5 m | 5-15 m | coverage |");
+    println!("|---|---|---|---|---|---|");
+    let runs = variants.iter().flat_map(|v| [(v, &with_lsm), (v, &no_lsm)]).take(if args.len() > 3 { 4 } else { 10 });
+    for (k, (poses, config)) in runs.enumerate() {
+        let r = run(&ds, poses, Some(&truth), &out.join(format!("v{k}")), config);
+        let lsm = if config.site.triangulate.dense.lsm.is_some() { "yes" } else { "no" };
+        for s in &r.per_site {
+            let band =
+                |from: f64| s.report.dtm_rmse_by_range.iter().find(|b| b.from_m == from).map_or(f64::NAN, |b| b.rmse_m);
+            println!(
+                "| {} | {lsm} | {} | {:.4} m | {:.4} m | {:.3} |",
+                poses.source,
+                s.site,
+                band(0.0),
+                band(5.0),
+                s.report.dtm_coverage.unwrap_or(f64::NAN)
+            );
+        }
+        for w in &r.warnings {
+            println!("  warning: {w}");
+        }
+    }
+    Ok(())
+}
