@@ -1,9 +1,10 @@
 //! Where a site DTM's error comes from: the mapping stage on the onboard poses, on the true poses,
-//! and on mixtures (true attitude with onboard positions, onboard attitude with true positions,
-//! one common onboard pose per site), scored against the truth DEM; plus the onboard attitude's
-//! spread within each site and its error against truth.
+//! and on mixtures (true attitude with onboard positions, onboard attitude with true positions),
+//! scored against the truth DEM; plus the onboard attitude's spread over each site's panorama and
+//! its error against truth.
 //!
-//! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT]`
+//! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude]`
+//! (`attitude`: only the attitude figures).
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -38,9 +39,16 @@ fn main() -> anyhow::Result<()> {
     let true_sites: BTreeMap<u32, Vector3<f64>> =
         summary.sites.iter().map(|s| (s.id, s.t_s_site.to_isometry().translation.vector)).collect();
 
-    // The onboard attitude at each site: spread over the site's images, error against truth.
+    // The onboard attitude at each site: spread over the site's panorama, error against truth.
+    let pano: std::collections::BTreeSet<&str> = ds
+        .manifest
+        .images
+        .iter()
+        .filter(|i| i.purpose == dataset::manifest::ImagePurpose::Panorama)
+        .map(|i| i.id.as_str())
+        .collect();
     let mut by_site: BTreeMap<u32, Vec<(&String, &ImagePose)>> = BTreeMap::new();
-    for (id, p) in &est.images {
+    for (id, p) in est.images.iter().filter(|(id, _)| pano.contains(id.as_str())) {
         by_site.entry(p.site).or_default().push((id, p));
     }
     for (site, imgs) in &by_site {
@@ -56,13 +64,16 @@ fn main() -> anyhow::Result<()> {
         }
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
         println!(
-            "site {site}: {} images, onboard attitude spread {spread:.4} deg; error vs truth: tilt {:.3} deg, heading {:+.3} deg (means)",
+            "site {site}: {} panorama images, onboard attitude spread {spread:.4} deg; error vs truth: tilt {:.3} deg, heading {:+.3} deg (means)",
             imgs.len(),
             mean(&tilt),
             mean(&head)
         );
     }
 
+    if args.get(3).map(String::as_str) == Some("attitude") {
+        return Ok(());
+    }
     let mix = |label: &str, f: &dyn Fn(&str, &ImagePose) -> Isometry3<f64>, sites: &BTreeMap<u32, Vector3<f64>>| {
         let images = est
             .images
@@ -73,7 +84,6 @@ fn main() -> anyhow::Result<()> {
         MappingPoses::new(label, images, sites.clone())
     };
     let t = |id: &str| true_pose[id];
-    let first_of_site: BTreeMap<u32, Isometry3<f64>> = by_site.iter().map(|(s, v)| (*s, v[0].1.t_s_rover)).collect();
     let variants = [
         mix("onboard", &|_, p| p.t_s_rover, &est.site_origins_s_m),
         mix("true", &|id, _| t(id), &true_sites),
@@ -87,7 +97,6 @@ fn main() -> anyhow::Result<()> {
             &|id, p| Isometry3::from_parts(t(id).translation, p.t_s_rover.rotation),
             &true_sites,
         ),
-        mix("one onboard pose per site", &|_, p| first_of_site[&p.site], &est.site_origins_s_m),
     ];
     let config = MappingConfig::default();
     let mut no_lsm = config.clone();
@@ -96,7 +105,7 @@ fn main() -> anyhow::Result<()> {
     with_lsm.site.triangulate.dense.lsm = Some(mapping::lsm::LsmConfig::default());
     println!("| poses | LSM | site | RMSE 0-5 m | 5-15 m | coverage |");
     println!("|---|---|---|---|---|---|");
-    let runs = variants.iter().flat_map(|v| [(v, &with_lsm), (v, &no_lsm)]).take(if args.len() > 3 { 4 } else { 10 });
+    let runs = variants.iter().flat_map(|v| [(v, &with_lsm), (v, &no_lsm)]);
     for (k, (poses, config)) in runs.enumerate() {
         let r = run(&ds, poses, Some(&truth), &out.join(format!("v{k}")), config);
         let lsm = if config.site.triangulate.dense.lsm.is_some() { "yes" } else { "no" };
