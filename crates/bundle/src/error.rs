@@ -64,6 +64,14 @@ pub enum BundleError {
         /// Observations whose projection failed.
         invalid: usize,
     },
+    /// The camera model does not support a term of the problem.
+    #[error("{what} (index {index}) are not supported by this camera model")]
+    Unsupported {
+        /// The term ("relative priors").
+        what: &'static str,
+        /// The index of the first such term.
+        index: usize,
+    },
     /// The sparse factorisation's symbolic step failed.
     #[error("sparse factorisation: {0}")]
     Sparse(String),

@@ -46,7 +46,7 @@ pub mod problem;
 pub mod solve;
 
 pub use error::{BundleError, Result};
-pub use problem::{CameraBlock, CameraPrior, Observation, PointPrior, Prediction, Problem};
+pub use problem::{CameraBlock, CameraPrior, Observation, PointPrior, Prediction, Problem, RelativePrior};
 pub use solve::{
     Covariance, Gauge, LinearSolver, Loss, Solution, SolverConfig, Summary, Termination, covariance, solve,
 };

@@ -38,6 +38,19 @@ pub trait CameraBlock<const D: usize>: Sync {
     /// The tangent `camera ⊖ mean` (so that `retract(mean, local(c, mean)) ≈ c`); used by priors,
     /// whose Jacobian is taken as the identity (exact at the mean).
     fn local(&self, camera: &SVector<f64, D>, mean: &SVector<f64, D>) -> SVector<f64, D>;
+    /// The residual of a relative prior ([`RelativePrior`]): how far the motion from camera
+    /// `from` to camera `to` is from `mean`, in a tangent whose covariance the prior states;
+    /// `None` (the default) for a parameterisation without relative motion (BAL's camera). Its
+    /// Jacobians are taken by central differences along [`Self::retract`].
+    fn relative(
+        &self,
+        from: &SVector<f64, D>,
+        to: &SVector<f64, D>,
+        mean: &SVector<f64, D>,
+    ) -> Option<SVector<f64, D>> {
+        let _ = (from, to, mean);
+        None
+    }
 }
 
 /// One image measurement.
@@ -71,6 +84,34 @@ impl<const D: usize> CameraPrior<D> {
     pub fn from_covariance(camera: usize, mean: SVector<f64, D>, covariance: &SMatrix<f64, D, D>) -> Result<Self> {
         let sqrt_info = sqrt_information(covariance).ok_or(BundleError::Singular { what: "prior", index: camera })?;
         Ok(Self { camera, mean, sqrt_info })
+    }
+}
+
+/// A Gaussian prior on the motion between two cameras (odometry, VO):
+/// `½ |sqrt_info · relative(from, to, mean)|²` with [`CameraBlock::relative`].
+#[derive(Debug, Clone, Copy)]
+pub struct RelativePrior<const D: usize> {
+    /// The camera the motion starts from.
+    pub from: usize,
+    /// The camera it ends at.
+    pub to: usize,
+    /// The measured motion, in the model's relative parameterisation.
+    pub mean: SVector<f64, D>,
+    /// An upper-triangular square root of the information matrix of the residual.
+    pub sqrt_info: SMatrix<f64, D, D>,
+}
+
+impl<const D: usize> RelativePrior<D> {
+    /// A relative prior from the measured motion and the covariance of its residual.
+    pub fn from_covariance(
+        from: usize,
+        to: usize,
+        mean: SVector<f64, D>,
+        covariance: &SMatrix<f64, D, D>,
+    ) -> Result<Self> {
+        let sqrt_info =
+            sqrt_information(covariance).ok_or(BundleError::Singular { what: "relative prior", index: to })?;
+        Ok(Self { from, to, mean, sqrt_info })
     }
 }
 
@@ -124,6 +165,8 @@ pub struct Problem<const D: usize, M> {
     pub camera_priors: Vec<CameraPrior<D>>,
     /// Point priors (control points with σ).
     pub point_priors: Vec<PointPrior>,
+    /// Priors on the motion between two cameras (needs [`CameraBlock::relative`]).
+    pub relative_priors: Vec<RelativePrior<D>>,
 }
 
 impl<const D: usize, M: CameraBlock<D>> Problem<D, M> {
@@ -144,6 +187,7 @@ impl<const D: usize, M: CameraBlock<D>> Problem<D, M> {
             param_fixed: Vec::new(),
             camera_priors: Vec::new(),
             point_priors: Vec::new(),
+            relative_priors: Vec::new(),
         };
         p.validate()?;
         Ok(p)
@@ -200,6 +244,24 @@ impl<const D: usize, M: CameraBlock<D>> Problem<D, M> {
                     index: pr.camera,
                     count: nc,
                 });
+            }
+        }
+        for (i, pr) in self.relative_priors.iter().enumerate() {
+            for c in [pr.from, pr.to] {
+                if c >= nc {
+                    return Err(BundleError::BadIndex { observation: i, what: "relative prior", index: c, count: nc });
+                }
+            }
+            if pr.from == pr.to {
+                return Err(BundleError::BadIndex {
+                    observation: i,
+                    what: "relative prior (from = to)",
+                    index: pr.to,
+                    count: nc,
+                });
+            }
+            if self.model.relative(&self.cameras[pr.from], &self.cameras[pr.to], &pr.mean).is_none() {
+                return Err(BundleError::Unsupported { what: "relative priors", index: i });
             }
         }
         for pr in &self.point_priors {

@@ -300,7 +300,9 @@ pub fn covariance<const D: usize, M: CameraBlock<D>>(
     let n = engine.n;
     let active_obs = solution.active.iter().filter(|a| **a).count();
     let free_points = (0..problem.points.len()).filter(|&j| !problem.point_fixed[j]).count();
-    let dof = (2 * active_obs + problem.camera_priors.len() * D + 3 * problem.point_priors.len()) as f64
+    let dof = (2 * active_obs
+        + (problem.camera_priors.len() + problem.relative_priors.len()) * D
+        + 3 * problem.point_priors.len()) as f64
         - (n + 3 * free_points) as f64;
     let variance_factor = if dof > 0.0 { 2.0 * cost / dof } else { f64::NAN };
     let mut cams = vec![SMatrix::<f64, D, D>::zeros(); problem.cameras.len()];
@@ -480,6 +482,10 @@ struct Engine<'p, const D: usize, M> {
     sparse: Option<Sparse>,
     linear_seconds: f64,
     masks: Vec<[bool; D]>,
+    /// Per reduced row: `(slot, relative prior)` of the priors whose lower camera is this row.
+    rel_slots: Vec<Vec<(usize, usize)>>,
+    /// Per relative prior: its whitened Jacobians `(∂r/∂from, ∂r/∂to)`, masked, zero when fixed.
+    rel_lin: Vec<(SMatrix<f64, D, D>, SMatrix<f64, D, D>)>,
 }
 
 impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
@@ -520,6 +526,24 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                 ks
             })
             .collect();
+        // Relative priors couple their two cameras.
+        let mut rows = rows;
+        for pr in &p.relative_priors {
+            if let (Some(a), Some(b)) = (cam_red[pr.from], cam_red[pr.to]) {
+                let (i, k) = (a.min(b), a.max(b));
+                if let Err(at) = rows[i][1..].binary_search(&k) {
+                    rows[i].insert(at + 1, k);
+                }
+            }
+        }
+        let mut rel_slots: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nr];
+        for (q, pr) in p.relative_priors.iter().enumerate() {
+            if let (Some(a), Some(b)) = (cam_red[pr.from], cam_red[pr.to]) {
+                let (i, k) = (a.min(b), a.max(b));
+                let slot = rows[i][1..].binary_search(&k).map_or(0, |s| s + 1);
+                rel_slots[i].push((slot, q));
+            }
+        }
         let row_vals = rows.iter().map(|r| vec![SMatrix::zeros(); r.len()]).collect();
         let no = p.observations.len();
         let masks = if p.param_fixed.is_empty() { vec![[false; D]; nc] } else { p.param_fixed.clone() };
@@ -550,6 +574,8 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             sparse: None,
             linear_seconds: 0.0,
             masks,
+            rel_slots,
+            rel_lin: vec![(SMatrix::zeros(), SMatrix::zeros()); p.relative_priors.len()],
         };
         if e.kind() == LinearSolver::Sparse && e.n > 0 {
             e.sparse = Some(e.sparse_pattern()?);
@@ -634,7 +660,45 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         for pr in &self.p.point_priors {
             c += 0.5 * (pr.sqrt_info * (pts[pr.point] - pr.mean)).norm_squared();
         }
+        for pr in &self.p.relative_priors {
+            c += match self.p.model.relative(&cams[pr.from], &cams[pr.to], &pr.mean) {
+                Some(r) => 0.5 * (pr.sqrt_info * r).norm_squared(),
+                None => f64::INFINITY,
+            };
+        }
         c
+    }
+
+    /// The whitened residual of relative prior `q` and its Jacobians (central differences along
+    /// the model's retraction), or `None` where the model cannot evaluate it.
+    fn relative_linear(
+        &self,
+        cams: &[SVector<f64, D>],
+        q: usize,
+    ) -> Option<(SVector<f64, D>, SMatrix<f64, D, D>, SMatrix<f64, D, D>)> {
+        let p = self.p;
+        let pr = &p.relative_priors[q];
+        let m = &p.model;
+        let (a, b) = (&cams[pr.from], &cams[pr.to]);
+        let r = pr.sqrt_info * m.relative(a, b, &pr.mean)?;
+        let mut ja = SMatrix::<f64, D, D>::zeros();
+        let mut jb = SMatrix::<f64, D, D>::zeros();
+        const H: f64 = 1e-6;
+        for k in 0..D {
+            let mut d = SVector::<f64, D>::zeros();
+            d[k] = H;
+            if self.cam_red[pr.from].is_some() && !self.masks[pr.from][k] {
+                let plus = m.relative(&m.retract(a, &d), b, &pr.mean)?;
+                let minus = m.relative(&m.retract(a, &-d), b, &pr.mean)?;
+                ja.set_column(k, &(pr.sqrt_info * (plus - minus) / (2.0 * H)));
+            }
+            if self.cam_red[pr.to].is_some() && !self.masks[pr.to][k] {
+                let plus = m.relative(a, &m.retract(b, &d), &pr.mean)?;
+                let minus = m.relative(a, &m.retract(b, &-d), &pr.mean)?;
+                jb.set_column(k, &(pr.sqrt_info * (plus - minus) / (2.0 * H)));
+            }
+        }
+        Some((r, ja, jb))
     }
 
     fn cost(&self, cams: &[SVector<f64, D>], pts: &[Vector3<f64>], active: &[bool]) -> Option<f64> {
@@ -759,6 +823,20 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                 self.gc[i] += a.transpose() * res;
             }
         }
+        for q in 0..p.relative_priors.len() {
+            let pr = &p.relative_priors[q];
+            let (r, ja, jb) =
+                self.relative_linear(cams, q).unwrap_or((SVector::zeros(), SMatrix::zeros(), SMatrix::zeros()));
+            if let Some(i) = self.cam_red[pr.from] {
+                self.u[i] += ja.transpose() * ja;
+                self.gc[i] += ja.transpose() * r;
+            }
+            if let Some(k) = self.cam_red[pr.to] {
+                self.u[k] += jb.transpose() * jb;
+                self.gc[k] += jb.transpose() * r;
+            }
+            self.rel_lin[q] = (ja, jb);
+        }
         for pr in &p.point_priors {
             if !p.point_fixed[pr.point] {
                 let a = pr.sqrt_info;
@@ -827,6 +905,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         let (y, gp, u, gc, jc, r) = (&self.y, &self.gp, &self.u, &self.gc, &self.jc, &self.r);
         let (cam_ptr, cam_obs, rows, cam_red, masks, red_cams) =
             (&self.cam_ptr, &self.cam_obs, &self.rows, &self.cam_red, &self.masks, &self.red_cams);
+        let (rel_slots, rel_lin) = (&self.rel_slots, &self.rel_lin);
         self.row_vals.par_iter_mut().zip(self.rhs.par_iter_mut()).enumerate().for_each(|(i, (vals, rhs))| {
             let ks = &rows[i];
             for m in vals.iter_mut() {
@@ -859,6 +938,16 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                     }
                     let slot = if k == i { 0 } else { ks.binary_search(&k).unwrap_or(0) };
                     vals[slot] -= yo * w[o2].transpose();
+                }
+            }
+            for &(slot, q) in &rel_slots[i] {
+                let pr = &p.relative_priors[q];
+                let (ja, jb) = &rel_lin[q];
+                // Block (i, k) of S: the lower camera's Jacobian on the left.
+                if cam_red[pr.from] == Some(i) {
+                    vals[slot] += ja.transpose() * jb;
+                } else {
+                    vals[slot] += jb.transpose() * ja;
                 }
             }
             let c = red_cams[i];

@@ -390,3 +390,190 @@ fn incremental_step_with_marginal_prior_matches_integrated() {
     assert!(pos < 0.1 && rot < 0.5f64.to_radians(), "incremental pos {pos} rot {rot}");
     assert!(pos < pos_i + 0.05, "incremental {pos} vs integrated {pos_i}");
 }
+
+/// A straight chain of `n` rover blocks 5 m apart along a curve, each turned a little, nothing
+/// observed: only relative priors tie them.
+fn chain_truth(n: usize) -> Vec<Pose<Site, Rover>> {
+    (0..n)
+        .map(|k| {
+            let yaw = 0.2 * k as f64;
+            let t = Vector3::new(5.0 * k as f64, (k * k) as f64 * 0.3, 0.1 * k as f64);
+            Pose::from_isometry(Isometry3::from_parts(
+                Translation3::from(t),
+                UnitQuaternion::from_euler_angles(0.01 * k as f64, -0.02, yaw),
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn relative_priors_carry_a_correction_along_a_chain_with_growing_covariance() {
+    let truth = chain_truth(6);
+    let tv: Vec<SVector<f64, 6>> = truth.iter().map(pose_vector).collect();
+    // Start every block off by 0.5 m and 3°, except the first (the datum, held by a prior).
+    let start: Vec<Pose<Site, Rover>> = truth
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            if k == 0 {
+                return *p;
+            }
+            let dr = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05);
+            Pose::from_isometry(Isometry3::from_parts(
+                Translation3::from(p.translation() + Vector3::new(0.5, -0.3, 0.2)),
+                dr * p.rotation(),
+            ))
+        })
+        .collect();
+    let mut p = network_problem(sensors(), &start, Vec::new(), Vec::new()).unwrap();
+    let tiny = Matrix6::from_diagonal(&SVector::<f64, 6>::from_element(1e-12));
+    p.camera_priors.push(pose_prior(0, &truth[0], &tiny).unwrap());
+    // Relative motion exact; its residual covariance: 1 mrad on every rotation axis, 2 cm on
+    // every translation axis (in the `from` body frame).
+    let (sr, st) = (1e-3f64, 0.02f64);
+    let rel_cov = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+        sr * sr,
+        sr * sr,
+        sr * sr,
+        st * st,
+        st * st,
+        st * st,
+    ]));
+    for k in 0..truth.len() - 1 {
+        let mean = bundle::network::relative_vector(&tv[k], &tv[k + 1]);
+        p.relative_priors.push(bundle::RelativePrior::from_covariance(k, k + 1, mean, &rel_cov).unwrap());
+    }
+    let sol = solve(&p, &tight()).unwrap();
+    let (pos, rot) = pose_errors(&sol.cameras, &truth);
+    // Tolerance: exact motions, so the chain closes onto truth to the solver's tolerance (1e-6 m,
+    // 1e-7 rad; the Jacobians are central differences).
+    assert!(pos < 1e-6 && rot < 1e-7, "pos {pos} m, rot {rot} rad");
+    assert!(sol.summary.final_cost < 1e-12, "cost {}", sol.summary.final_cost);
+    // Covariance, derived independently. With block 0 exact, block k's rotation is R₀ composed
+    // with k motions whose rotation errors are isotropic (σr² I in each `from` frame), so in the
+    // left S tangent tr Σ_θθ = 3kσr² (a trace is invariant to the frame rotations).
+    let cv = covariance(&p, &sol, &[], &tight()).unwrap();
+    let rot_trace = |c: usize| cv.cameras[c].fixed_view::<3, 3>(0, 0).trace();
+    for c in 1..truth.len() {
+        // Rotations compose: k independent 1-mrad motions give tr Σ_θθ = 3 k σr².
+        let want = 3.0 * c as f64 * sr * sr;
+        assert!((rot_trace(c) - want).abs() < 1e-3 * want, "block {c}: {} vs {want}", rot_trace(c));
+    }
+    // Block 1: R₁ = Exp(R₀δθ_rel)·R₀R̄, t₁ = t₀ + R₀(t̄ + δt_rel). The left tangent moves t₁ by
+    // δθ × t₁ + δt, so δt = R₀δt_rel − (R₀δθ_rel) × t₁ and tr Σ_tt = 3σt² + σr²·2|t₁|².
+    let t1 = cv.cameras[1].fixed_view::<3, 3>(3, 3).trace();
+    let want1 = 3.0 * st * st + sr * sr * 2.0 * truth[1].translation().norm_squared();
+    assert!((t1 - want1).abs() < 1e-3 * want1, "block 1 translation trace {t1} vs {want1}");
+    // Further blocks grow (information only from the chain).
+    for c in 2..truth.len() {
+        assert!(cv.cameras[c].trace() > cv.cameras[c - 1].trace());
+    }
+}
+
+#[test]
+fn relative_priors_on_a_camera_without_relative_motion_are_refused() {
+    let text = "2 1 2\n0 0 10 5\n1 0 -8 4\n0\n0\n0\n0\n0\n-5\n100\n0\n0\n0\n0\n0\n1\n0\n-5\n100\n0\n0\n0.1\n0\n0\n";
+    let mut p = bundle::bal::parse_bal(text, "t").unwrap();
+    p.relative_priors.push(bundle::RelativePrior {
+        from: 0,
+        to: 1,
+        mean: SVector::zeros(),
+        sqrt_info: nalgebra::SMatrix::identity(),
+    });
+    assert!(matches!(p.validate(), Err(BundleError::Unsupported { what: "relative priors", index: 0 })));
+    p.relative_priors[0].to = 5;
+    assert!(matches!(p.validate(), Err(BundleError::BadIndex { what: "relative prior", index: 5, .. })));
+}
+
+#[test]
+fn orbital_landmarks_on_an_adjustable_map_translation_fix_the_heading() {
+    // A rover at the S origin (position known, heading off by 2°), landmarks 1.5–3 km away seen in
+    // its camera; their map coordinates (east, north) carry a common unknown translation of
+    // (−250, 160) m. The map frame is a block with axes east, north, up: t_s_map's rotation maps
+    // (e, n, u) to S (north, east, down) and is held fixed; its translation is adjusted.
+    let r_s_map = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0));
+    let offset_en = Vector3::new(-250.0, 160.0, 0.0);
+    let t_true = r_s_map * -offset_en; // map origin in S: x_S = R (m − offset)
+    let rover_true: Pose<Site, Rover> = Pose::from_isometry(Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, -1.5),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7),
+    ));
+    // One wide camera (a CAHV with a 170° field would be unphysical): several yaws of the mast
+    // are blocks of one rigid body here, so use several sensors, each the forward camera turned.
+    let r_body_cam = Matrix3::from_columns(&[Vector3::y(), Vector3::z(), Vector3::x()]);
+    let pp = Point2::new(IMAGE_PX / 2.0 - 0.5, IMAGE_PX / 2.0 - 0.5);
+    let mut cams = Vec::new();
+    for k in 0..8 {
+        let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), k as f64 * std::f64::consts::FRAC_PI_4);
+        let r = yaw.matrix() * r_body_cam;
+        cams.push(CameraModel::from(Cahv::from_optical_frame(Vector3::zeros(), &r, 700.0, 700.0, pp).unwrap()));
+    }
+    let landmarks_s = [
+        Vector3::new(2500.0, 300.0, -40.0),
+        Vector3::new(-1200.0, 1800.0, -20.0),
+        Vector3::new(-900.0, -2600.0, -60.0),
+        Vector3::new(1500.0, -1400.0, -10.0),
+    ];
+    let mut obs = Vec::new();
+    for (j, x) in landmarks_s.iter().enumerate() {
+        let p_body = rover_true.inverse().transform_point(&(*x).into()).coords;
+        let mut seen = false;
+        for (s, m) in cams.iter().enumerate() {
+            let Ok(px) = m.project(&p_body) else { continue };
+            let ray = m.unproject(&px).unwrap();
+            if ray.direction.dot(&(p_body - ray.origin)) <= 0.0 || px.x.abs() > 2000.0 || px.y.abs() > 2000.0 {
+                continue;
+            }
+            if !(0.0..IMAGE_PX).contains(&px.x) || !(0.0..IMAGE_PX).contains(&px.y) {
+                continue;
+            }
+            obs.push(Observation { camera: 0, point: j, sensor: s as u32, pixel: [px.x, px.y], sigma_px: 0.5 });
+            seen = true;
+        }
+        assert!(seen, "landmark {j} is in no image");
+        let m = r_s_map.inverse() * (x - t_true);
+        obs.push(Observation {
+            camera: 1,
+            point: j,
+            sensor: bundle::network::PLAN_SENSOR,
+            pixel: [m.x, m.y],
+            sigma_px: 5.0,
+        });
+    }
+    // Start: rover heading 2° off, map translation at zero, landmarks at their map position
+    // (un-translated) on the ground.
+    let rover_start: Pose<Site, Rover> = Pose::from_isometry(Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, -1.5),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7 + 2f64.to_radians()),
+    ));
+    let map_start: Pose<Site, Rover> =
+        Pose::from_isometry(Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from(r_s_map)));
+    let points: Vec<Vector3<f64>> = landmarks_s.iter().map(|x| r_s_map * (r_s_map.inverse() * x + offset_en)).collect();
+    let mut p = network_problem(cams, &[rover_start, map_start], points, obs).unwrap();
+    // Rover: position known to 1 mm, tilt to 1 mrad, heading to 1 rad (loose). Map: rotation and
+    // the (unobserved) vertical fixed, horizontal translation with a 500 m prior.
+    let rc = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[1e-6, 1e-6, 1.0, 1e-6, 1e-6, 1e-6]));
+    p.camera_priors.push(pose_prior(0, &rover_start, &rc).unwrap());
+    let mc = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[1.0, 1.0, 1.0, 2.5e5, 2.5e5, 1.0]));
+    p.camera_priors.push(pose_prior(1, &map_start, &mc).unwrap());
+    p.param_fixed = vec![[false; 6], [true, true, true, false, false, true]];
+    // Landmark heights are only seen by the rays: loose vertical control is not needed.
+    let sol = solve(&p, &tight()).unwrap();
+    let heading = |v: &SVector<f64, 6>| {
+        let r = UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2]));
+        let x = r * Vector3::x();
+        x.y.atan2(x.x)
+    };
+    let dh = (heading(&sol.cameras[0]) - 0.7).abs();
+    // Tolerance: exact pixels and map coordinates: the heading to 1e-6 rad (the 2° start is
+    // undone); the map translation to 5 cm (its 500 m prior, centred 300 m off, pulls by about
+    // σ_map² / (n σ_prior²) · 300 m = 25 / (4 · 2.5e5) · 300 ≈ 1 cm).
+    assert!(dh < 1e-6, "heading error {dh} rad");
+    let dt = (sol.cameras[1].fixed_rows::<3>(3) - t_true).xy().norm();
+    assert!(dt < 0.05, "map translation error {dt} m: {:?}", sol.cameras[1]);
+    // The heading's σ, at σ 5 m on the map at 1.5–3 km, is of the order 5 m / 2.5 km = 2 mrad per
+    // landmark: the marginal must be far below the 1-rad prior and above the pixel-only bound.
+    let cv = covariance(&p, &sol, &[], &tight()).unwrap();
+    let sh = cv.cameras[0][(2, 2)].sqrt();
+    assert!((2e-4..4e-3).contains(&sh), "heading sigma {sh} rad");
+}

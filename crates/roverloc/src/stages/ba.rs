@@ -39,14 +39,17 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use anyhow::{Context, Result, bail};
-use bundle::network::{PoseBlock, pose_vector, vector_pose};
-use bundle::{CameraPrior, Covariance, Loss, Observation, Problem, Solution, SolverConfig, covariance, solve};
+use bundle::network::{PLAN_SENSOR, PoseBlock, pose_vector, vector_pose};
+use bundle::{
+    CameraPrior, Covariance, Loss, Observation, Problem, RelativePrior, Solution, SolverConfig, covariance, solve,
+};
 use camera::{CameraModel, GrayImage};
 use dataset::manifest::ImagePurpose;
 use dataset::{Dataset, Truth};
 use mars_frames::{Pose, Rover, S};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point2, SVector, Translation3, Vector3};
 use onboard_sapp::OnboardSolution;
+use onboard_sapp::attitude::{heading_of, wrap_pi};
 use onboard_sapp::estimate::PoseWithCov;
 use serde::Serialize;
 use tiepoints::network::{NetworkConfig, NetworkImage, PlanConfig, build_network, plan_pairs, triangulate};
@@ -64,6 +67,16 @@ pub const PRIOR_FLOOR_M: f64 = 1e-3;
 pub const PRIOR_FLOOR_RAD: f64 = 1e-5;
 /// Tie points farther than this from the camera that triangulated them are dropped, metres.
 pub const MAX_POINT_RANGE_M: f64 = 60.0;
+/// Stated pixel precision of a human-picked surface sighting of a landmark, px (as radio-nav).
+pub const SIGHTING_SIGMA_PX: f64 = radio_nav::resection::SIGHTING_SIGMA_PX;
+/// Relative precision of a landmark's orbital pick, orbital pixels (as radio-nav).
+pub const ORBITAL_PICK_SIGMA_PX: f64 = radio_nav::resection::ORBITAL_PICK_SIGMA_PX;
+/// A rover block parked within this of a drive's start takes that drive's sun heading, metres.
+pub const PARKED_M: f64 = 0.5;
+/// σ of a prior's unconstrained components (a sun heading constrains one axis only).
+const LOOSE_RAD: f64 = 10.0;
+/// See [`LOOSE_RAD`], metres.
+const LOOSE_M: f64 = 1.0e4;
 /// χ²(3) at 95 %: an error inside its 95 % ellipsoid has `eᵀ Σ⁻¹ e` below this.
 pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
 
@@ -98,6 +111,14 @@ pub struct BundleScore {
     pub observations: usize,
     /// Accepted ties per kind (`intra_stereo`, `inter_stereo`, `cross_site`).
     pub ties: BTreeMap<String, usize>,
+    /// Orbital landmarks adjusted as control points (sighted in the network's images).
+    pub landmarks: usize,
+    /// RMS of their map residuals (adjusted point against map position, map translation
+    /// applied) after the integrated adjustment, metres.
+    pub landmark_map_rms_m: Option<f64>,
+    /// Heading correction the integrated adjustment gives the first block (the datum's
+    /// heading: sun at the lander, landmarks), degrees.
+    pub first_heading_correction_deg: f64,
     /// Incremental steps (sols).
     pub incremental_steps: usize,
     /// Wall time of the tie-point network, seconds.
@@ -145,6 +166,75 @@ struct Block {
     /// Onboard pose of the place (its first image's).
     onboard: Isometry3<f64>,
     pose_cov: PoseWithCov,
+    /// Time of its first and last image, TDB s.
+    t_first: f64,
+    t_last: f64,
+}
+
+/// An orbital map frame as an adjustable block: its axes (east, north, up) fixed in S, its
+/// translation adjusted with the georeference's tie σ.
+#[derive(Debug, Clone)]
+struct MapBlock {
+    /// The orbital image whose georeference this is.
+    image: String,
+    /// `t_s_map` at the a-priori lander position.
+    init: SVector<f64, 6>,
+    /// Its prior covariance (tangent `[δθ; δt]`; the rotation and vertical are held fixed).
+    cov: Matrix6<f64>,
+}
+
+/// An orbital landmark sighted in network images.
+#[derive(Debug, Clone)]
+struct LandmarkTrack {
+    /// The map block it is on.
+    map: usize,
+    /// Map easting, northing, m.
+    map_en_m: [f64; 2],
+    /// Horizontal σ of its pick, m.
+    sigma_m: f64,
+    /// Surface sightings: (network image, pixel, σ px).
+    sightings: Vec<TrackObs>,
+    /// Initial point, S frame.
+    point: Vector3<f64>,
+}
+
+/// The priors the prior solution (onboard or VO) gives the blocks (see the module docs).
+#[derive(Debug, Clone, Default)]
+struct PriorChain {
+    /// The datum: the first block's absolute pose prior (mean, covariance).
+    first: Option<(usize, SVector<f64, 6>, Matrix6<f64>)>,
+    /// Motion between consecutive blocks: (from, to, mean `t_from_to`, covariance of the residual).
+    relative: Vec<(usize, usize, SVector<f64, 6>, Matrix6<f64>)>,
+    /// Absolute heading observations (sun sightings at rest): (block, mean pose, covariance).
+    heading: Vec<(usize, SVector<f64, 6>, Matrix6<f64>)>,
+}
+
+/// The error model of the prior solution's motion between places (odometry or VO).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionNoise {
+    /// 1-σ scale error of a leg's displacement (slip, wheel radius), a fraction.
+    pub scale_sigma: f64,
+    /// Random walk of the position, m² per m of path, per horizontal axis.
+    pub random_walk_m2_per_m: f64,
+    /// 1-σ of the tilt from the accelerometers at each drive start, radians.
+    pub tilt_sigma_rad: f64,
+}
+
+impl MotionNoise {
+    /// The onboard estimator's own model ([`onboard_sapp::SappConfig`]).
+    pub fn of_sapp(c: &onboard_sapp::SappConfig) -> Self {
+        Self {
+            scale_sigma: c.odometry_scale_sigma,
+            random_walk_m2_per_m: c.odometry_random_walk_m2_per_m,
+            tilt_sigma_rad: c.tilt_sigma_rad,
+        }
+    }
+}
+
+impl Default for MotionNoise {
+    fn default() -> Self {
+        Self::of_sapp(&onboard_sapp::SappConfig::default())
+    }
 }
 
 /// The assembled network.
@@ -161,6 +251,12 @@ struct Net {
     /// Initial points (S frame), one per track.
     points: Vec<Vector3<f64>>,
     ties: BTreeMap<String, usize>,
+    /// Orbital map frames of the landmarks.
+    maps: Vec<MapBlock>,
+    /// Landmarks sighted in the network's images.
+    landmarks: Vec<LandmarkTrack>,
+    /// The priors of the blocks.
+    priors: PriorChain,
 }
 
 fn iso_of(p: &Pose<S, Rover>) -> Isometry3<f64> {
@@ -194,7 +290,7 @@ fn ifov_rad(model: &CameraModel, w: usize, h: usize) -> Option<f64> {
 }
 
 /// Builds the image network: blocks, sensors, tie points and their initial positions.
-fn assemble(ds: &Dataset, onboard: &OnboardSolution, config: &NetworkConfig) -> Result<Net> {
+fn assemble(ds: &Dataset, onboard: &OnboardSolution, noise: &MotionNoise, config: &NetworkConfig) -> Result<Net> {
     let m = &ds.manifest;
     // Images of the network: panoramas and site links with an onboard pose.
     let mut recs: Vec<&dataset::manifest::ImageRecord> = m
@@ -228,10 +324,18 @@ fn assemble(ds: &Dataset, onboard: &OnboardSolution, config: &NetworkConfig) -> 
         let b = match found {
             Some(b) => b,
             None => {
-                blocks.push(Block { site: r.site, sol: r.sol, onboard: iso, pose_cov: pc });
+                blocks.push(Block {
+                    site: r.site,
+                    sol: r.sol,
+                    onboard: iso,
+                    pose_cov: pc,
+                    t_first: r.tdb_s,
+                    t_last: r.tdb_s,
+                });
                 blocks.len() - 1
             }
         };
+        blocks[b].t_last = blocks[b].t_last.max(r.tdb_s);
         image_block.push(b);
         // The image's model in the block's body frame (identity when the onboard poses agree).
         let t_block_image = blocks[b].onboard.inverse() * iso;
@@ -284,7 +388,218 @@ fn assemble(ds: &Dataset, onboard: &OnboardSolution, config: &NetworkConfig) -> 
     if points.is_empty() {
         bail!("the tie-point network has no triangulable track ({} images, {} pairs)", recs.len(), pairs.len());
     }
-    Ok(Net { blocks, image_block, sensors, floor_px, tracks, points, ties })
+    let first = blocks.first().map(|b| b.onboard.translation.vector);
+    let (maps, landmarks) = landmark_tracks(ds, &index, first, &models_s, &floor_px)?;
+    let priors = prior_chain(&blocks, onboard, noise);
+    Ok(Net { blocks, image_block, sensors, floor_px, tracks, points, ties, maps, landmarks, priors })
+}
+
+/// The orbital map frames and the landmarks sighted in the network's images (issue 12's control
+/// points). A map frame's axes are its tangent plane's east, north, up at the georeference's
+/// origin, expressed in the S frame of the a-priori lander; its translation in S is unknown by the
+/// georeference's tie σ and the lander's a-priori σ.
+fn landmark_tracks(
+    ds: &Dataset,
+    index: &BTreeMap<&str, usize>,
+    first_block: Option<Vector3<f64>>,
+    models_s: &[CameraModel],
+    floor_px: &[f64],
+) -> Result<(Vec<MapBlock>, Vec<LandmarkTrack>)> {
+    use mars_frames::local::LocalFrame;
+    use mars_frames::shape::Planetocentric;
+    let m = &ds.manifest;
+    let [lat, lon, rad] = m.landing_site.lander_ocentric_deg_deg_m;
+    let s_frame = LocalFrame::at_planetocentric(&Planetocentric::from_degrees(lat, lon, rad)?)?;
+    let mut maps: Vec<MapBlock> = Vec::new();
+    let mut out = Vec::new();
+    for l in &m.landmarks {
+        let sightings: Vec<TrackObs> = l
+            .surface
+            .iter()
+            .filter_map(|s| index.get(s.image.as_str()).map(|&k| (k, s.pixel, SIGHTING_SIGMA_PX)))
+            .filter(|o| o.1.iter().all(|v| v.is_finite()))
+            .collect();
+        if sightings.is_empty() || !l.map_en_m.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let Some(orb) = m.orbital_images.iter().find(|o| o.id == l.orbital_image) else { continue };
+        let g = &orb.georeference;
+        // Orbital images on one map origin with one tie σ are one map (co-registered products).
+        let same = |o: &dataset::manifest::OrbitalImage| {
+            o.georeference.map_origin_ocentric_deg_deg_m == g.map_origin_ocentric_deg_deg_m
+                && o.georeference.sigma_m == g.sigma_m
+        };
+        let map = match maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o))) {
+            Some(k) => k,
+            None => {
+                let [mlat, mlon, mrad] = g.map_origin_ocentric_deg_deg_m;
+                let map_frame = LocalFrame::at_planetocentric(&Planetocentric::from_degrees(mlat, mlon, mrad)?)?;
+                let r_s_mbf = s_frame.r_mbf_s().transpose();
+                let r_mbf_lsc = map_frame.t_mbf_lsc().rotation().to_rotation_matrix();
+                let r = nalgebra::Rotation3::from_matrix(&(r_s_mbf * r_mbf_lsc.matrix()));
+                let t = s_frame.mbf_to_s(&map_frame.origin_mbf);
+                let w = nalgebra::UnitQuaternion::from_rotation_matrix(&r).scaled_axis();
+                let sigma = g.sigma_m.hypot(m.landing_site.lander_sigma_m);
+                if !(sigma.is_finite() && sigma > 0.0) {
+                    bail!("orbital image {}: georeference σ {} m is not positive", orb.id, g.sigma_m);
+                }
+                let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+                    1.0,
+                    1.0,
+                    1.0,
+                    sigma * sigma,
+                    sigma * sigma,
+                    1.0,
+                ]));
+                maps.push(MapBlock {
+                    image: orb.id.clone(),
+                    init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z),
+                    cov,
+                });
+                maps.len() - 1
+            }
+        };
+        let sigma_m = ORBITAL_PICK_SIGMA_PX * g.gsd_m;
+        let sightings = sightings.into_iter().map(|(k, px, sp)| (k, px, sp.hypot(floor_px[k]))).collect();
+        out.push(LandmarkTrack { map, map_en_m: l.map_en_m, sigma_m, sightings, point: Vector3::zeros() });
+    }
+    // The map translation starts at radio-nav's resection of the first rover position from these
+    // landmarks (the a-priori lander can be hundreds of metres off, and a landmark's direction
+    // from the rover with it), when it succeeds; the prior stays centred on the a-priori position.
+    if let (Ok(r), Some(first)) = (radio_nav::resect(ds), first_block)
+        && let Some(g) = m.landmarks.iter().find_map(|l| m.orbital_images.iter().find(|o| o.id == l.orbital_image))
+        && let Some(k) = maps.iter().position(|b| {
+            b.image == g.id || {
+                m.orbital_images.iter().any(|o| {
+                    o.id == b.image
+                        && o.georeference.map_origin_ocentric_deg_deg_m == g.georeference.map_origin_ocentric_deg_deg_m
+                })
+            }
+        })
+    {
+        let mb = vector_pose::<S, Rover>(&maps[k].init);
+        let t = first - mb.rotation() * r.position_map_enu_m;
+        maps[k].init[3] = t.x;
+        maps[k].init[4] = t.y;
+    }
+    for lm in &mut out {
+        // Initial point: the map position (horizontal, in S through the initial map frame) at the
+        // height the first sighting's ray gives at that horizontal range.
+        let (l, map, sightings) = (lm.map_en_m, lm.map, &lm.sightings);
+        let mb = vector_pose::<S, Rover>(&maps[map].init);
+        let h = mb.rotation() * Vector3::new(l[0], l[1], 0.0) + mb.translation();
+        let o = &sightings[0];
+        let Ok(ray) = models_s[o.0].unproject(&Point2::new(o.1[0], o.1[1])) else { continue };
+        let c = ray.origin;
+        let horiz = (h - c).xy().norm();
+        let dir_h = ray.direction.xy().norm();
+        if dir_h > 1e-6 && horiz.is_finite() {
+            lm.point = Vector3::new(h.x, h.y, c.z + ray.direction.z / dir_h * horiz);
+        } else {
+            lm.point = h;
+        }
+    }
+    Ok((maps, out))
+}
+
+/// The rotation by `angle` about the S vertical through `pivot`.
+fn turn_about(pivot: &Vector3<f64>, angle: f64) -> Isometry3<f64> {
+    let r = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle);
+    Isometry3::from_parts(Translation3::from(pivot - r * pivot), r)
+}
+
+/// The priors of the blocks from the prior solution (module docs, "Priors").
+fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -> PriorChain {
+    let mut chain = PriorChain::default();
+    let Some(first) = blocks.first() else { return chain };
+    chain.first = Some((0, pose_vector(&pose_of(&first.onboard)), onboard_cov6(&first.pose_cov)));
+    // Per drive: its start (time, position), the heading jump the sun fusion made there (fused
+    // minus gyro-carried), the σ growth of its heading over the drive and the sun's own heading.
+    struct DriveInfo {
+        t0: f64,
+        p0: Vector3<f64>,
+        jump: f64,
+        drift_sigma: f64,
+        sun: Option<(f64, f64)>,
+    }
+    let mut drives = Vec::new();
+    for f in &prior.attitude_fixes {
+        let samples: Vec<_> = prior.samples.iter().filter(|s| s.drive_index == f.drive_index).collect();
+        let (Some(s0), Some(s1)) = (samples.first(), samples.last()) else { continue };
+        let p0 = s0.pose.t_s_rover.translation();
+        let drift_sigma = (s1.pose.heading_sigma_rad - f.heading_sigma_rad).max(0.0);
+        let jump = f.gyro_heading_rad.map_or(0.0, |g| wrap_pi(f.heading_rad - g));
+        // The sun's σ alone, from the fusion's: 1/σ_f² = 1/σ_sun² + 1/σ_gyro², σ_gyro that of
+        // the previous drive's end.
+        let sigma_gyro = f
+            .drive_index
+            .checked_sub(1)
+            .and_then(|d| prior.samples.iter().rev().find(|s| s.drive_index == d).map(|s| s.pose.heading_sigma_rad));
+        let sun = f.sun_heading_rad.and_then(|ps| {
+            let wf = f.heading_sigma_rad.powi(-2);
+            let w = match (f.gyro_heading_rad, sigma_gyro) {
+                (Some(_), Some(sg)) if sg > 0.0 => wf - sg.powi(-2),
+                (Some(_), _) => return None,
+                (None, _) => wf,
+            };
+            (w.is_finite() && w > 0.0).then(|| (ps, w.powi(-1).sqrt()))
+        });
+        drives.push(DriveInfo { t0: f.tdb_s, p0, jump, drift_sigma, sun });
+    }
+    for k in 1..blocks.len() {
+        let (a, b) = (&blocks[k - 1], &blocks[k]);
+        // The drives between the two places; their heading jumps undone (latest first), so that
+        // the motion is the gyro's and odometry's alone.
+        let between: Vec<&DriveInfo> = drives.iter().filter(|d| d.t0 > a.t_last && d.t0 <= b.t_first).collect();
+        let mut undo = Isometry3::identity();
+        for d in between.iter().rev() {
+            undo = turn_about(&d.p0, -d.jump) * undo;
+        }
+        let t_b = undo * b.onboard;
+        let rel = a.onboard.inverse() * t_b;
+        let mean = pose_vector(&pose_of(&rel));
+        // Covariance of the residual, in a's body frame.
+        let d_s = t_b.translation.vector - a.onboard.translation.vector;
+        let path = (b.pose_cov.distance_m - a.pose_cov.distance_m).max(d_s.norm());
+        let drift2: f64 = between.iter().map(|d| d.drift_sigma.powi(2)).sum();
+        let mut ct = noise.scale_sigma.powi(2) * d_s * d_s.transpose();
+        ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (noise.random_walk_m2_per_m * path);
+        let perp = Vector3::new(-d_s.y, d_s.x, 0.0);
+        ct += drift2 / 4.0 * perp * perp.transpose();
+        ct[(2, 2)] += (noise.tilt_sigma_rad * path).powi(2);
+        ct += Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
+        let r_a = a.onboard.rotation.to_rotation_matrix();
+        let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
+        let tilt2 = a.pose_cov.tilt_sigma_rad.powi(2) + b.pose_cov.tilt_sigma_rad.powi(2) + PRIOR_FLOOR_RAD.powi(2);
+        let mut c = Matrix6::zeros();
+        c[(0, 0)] = tilt2;
+        c[(1, 1)] = tilt2;
+        c[(2, 2)] = drift2 + PRIOR_FLOOR_RAD.powi(2);
+        c.fixed_view_mut::<3, 3>(3, 3).copy_from(&((ct_a + ct_a.transpose()) * 0.5));
+        chain.relative.push((k - 1, k, mean, c));
+    }
+    // Sun headings of the drives after the first, on the block parked at the drive's start.
+    for d in &drives {
+        let Some((psi, sigma)) = d.sun else { continue };
+        let Some(k) = blocks.iter().rposition(|b| b.t_last <= d.t0) else { continue };
+        if k == 0 || (blocks[k].onboard.translation.vector - d.p0).norm() > PARKED_M {
+            // Block 0's heading is already the first drive's sun heading (its onboard prior).
+            continue;
+        }
+        let b = &blocks[k];
+        let turn = wrap_pi(psi - heading_of(&b.onboard.rotation));
+        let mean_pose = turn_about(&b.onboard.translation.vector, turn) * b.onboard;
+        let c = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+            LOOSE_RAD.powi(2),
+            LOOSE_RAD.powi(2),
+            sigma * sigma,
+            LOOSE_M.powi(2),
+            LOOSE_M.powi(2),
+            LOOSE_M.powi(2),
+        ]));
+        chain.heading.push((k, pose_vector(&pose_of(&mean_pose)), c));
+    }
+    chain
 }
 
 /// A track's initial point: from two images of one block (a stereo pair) if any, else from the
@@ -372,7 +687,7 @@ fn pixel_rms(
     let prepared: Vec<_> = cameras.iter().map(|c| problem.model.prepare(c)).collect();
     let (mut n, mut s) = (0usize, 0.0);
     for (i, o) in problem.observations.iter().enumerate() {
-        if active.is_some_and(|a| !a[i]) {
+        if active.is_some_and(|a| !a[i]) || o.sensor == PLAN_SENSOR {
             continue;
         }
         if let Some(p) = problem.model.predict(&prepared[o.camera], o.sensor, &points[o.point]) {
@@ -381,6 +696,25 @@ fn pixel_rms(
         }
     }
     if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
+}
+
+/// RMS of the plan-view (map) residuals of the landmarks after the adjustment, metres.
+fn landmark_map_rms(adj: &Adjusted) -> Option<f64> {
+    use bundle::CameraBlock;
+    let p = &adj.problem;
+    let sol = &adj.solution;
+    let (mut n, mut s) = (0usize, 0.0);
+    for (i, o) in p.observations.iter().enumerate() {
+        if o.sensor != PLAN_SENSOR || !sol.active[i] {
+            continue;
+        }
+        let prepared = p.model.prepare(&sol.cameras[o.camera]);
+        if let Some(x) = p.model.predict(&prepared, o.sensor, &sol.points[o.point]) {
+            s += (x.x - o.pixel[0]).powi(2) + (x.y - o.pixel[1]).powi(2);
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (s / n as f64).sqrt())
 }
 
 /// Object-space spread: per track, the points triangulated from each block's own stereo pair,
@@ -444,44 +778,137 @@ fn site_blocks(net: &Net) -> BTreeMap<u32, usize> {
     out
 }
 
-fn problem_of(
-    net: &Net,
-    cameras: Vec<SVector<f64, 6>>,
-    obs: Vec<Observation>,
-    pts: Vec<Vector3<f64>>,
-    priors: Vec<CameraPrior<6>>,
-) -> Result<Problem<6, PoseBlock>> {
-    let mut p = Problem::new(PoseBlock { sensors: net.sensors.clone() }, cameras, pts, obs)?;
-    p.camera_priors = priors;
-    Ok(p)
+/// One adjustment: the blocks of a window, the map frames that join it, their priors.
+struct Window<'n> {
+    net: &'n Net,
+    /// Global blocks adjusted, in time order; camera `i` of the problem is `blocks[i]`.
+    blocks: Vec<usize>,
+    /// Initial pose of each.
+    init: Vec<SVector<f64, 6>>,
+    /// Blocks whose prior is an earlier step's marginal (mean, covariance) instead of the chain.
+    carried: BTreeMap<usize, (SVector<f64, 6>, Matrix6<f64>)>,
+    /// Map frames that join (global map index, prior mean, covariance); cameras after the blocks.
+    maps: Vec<(usize, SVector<f64, 6>, Matrix6<f64>)>,
+    /// Tie tracks adjusted.
+    tracks: Vec<usize>,
+    /// Initial point of every track (global).
+    points: Vec<Vector3<f64>>,
+    /// Landmarks adjusted (global indices).
+    landmarks: Vec<usize>,
+}
+
+/// What a window's problem holds besides the problem: the global track of each tie point and
+/// the global landmark of each landmark point (the landmark points follow the tie points).
+struct Built {
+    problem: Problem<6, PoseBlock>,
+    which: Vec<usize>,
+    landmark_points: Vec<(usize, usize)>,
+}
+
+impl Window<'_> {
+    fn build(&self) -> Result<Built> {
+        let net = self.net;
+        let local: BTreeMap<usize, usize> = self.blocks.iter().enumerate().map(|(i, &b)| (b, i)).collect();
+        let (mut obs, mut pts, which) = observations_of(net, &self.tracks, &local, &self.points);
+        let map_cam: BTreeMap<usize, usize> =
+            self.maps.iter().enumerate().map(|(i, m)| (m.0, self.blocks.len() + i)).collect();
+        let mut landmark_points = Vec::new();
+        for &l in &self.landmarks {
+            let lm = &net.landmarks[l];
+            let Some(&mc) = map_cam.get(&lm.map) else { continue };
+            let seen: Vec<_> =
+                lm.sightings.iter().filter_map(|o| local.get(&net.image_block[o.0]).map(|&c| (c, o))).collect();
+            if seen.is_empty() {
+                continue;
+            }
+            let p = pts.len();
+            for (c, o) in seen {
+                obs.push(Observation { camera: c, point: p, sensor: o.0 as u32, pixel: o.1, sigma_px: o.2 });
+            }
+            obs.push(Observation {
+                camera: mc,
+                point: p,
+                sensor: PLAN_SENSOR,
+                pixel: lm.map_en_m,
+                sigma_px: lm.sigma_m,
+            });
+            pts.push(lm.point);
+            landmark_points.push((p, l));
+        }
+        let mut cameras = self.init.clone();
+        cameras.extend(self.maps.iter().map(|m| m.1));
+        let mut problem = Problem::new(PoseBlock::with_plan_sensor(net.sensors.clone()), cameras, pts, obs)?;
+        let pr = &net.priors;
+        let mut priors = Vec::new();
+        for (i, &b) in self.blocks.iter().enumerate() {
+            if let Some((mean, cov)) = self.carried.get(&b) {
+                priors.push(CameraPrior::from_covariance(i, *mean, cov)?);
+                continue;
+            }
+            if let Some((fb, mean, cov)) = &pr.first
+                && *fb == b
+            {
+                priors.push(CameraPrior::from_covariance(i, *mean, cov)?);
+            }
+            for (hb, mean, cov) in &pr.heading {
+                if *hb == b {
+                    priors.push(CameraPrior::from_covariance(i, *mean, cov)?);
+                }
+            }
+        }
+        let mut relative = Vec::new();
+        for (from, to, mean, cov) in &pr.relative {
+            let (Some(&i), Some(&k)) = (local.get(from), local.get(to)) else { continue };
+            // Two carried blocks: their marginals already hold this motion.
+            if self.carried.contains_key(from) && self.carried.contains_key(to) {
+                continue;
+            }
+            relative.push(RelativePrior::from_covariance(i, k, *mean, cov)?);
+        }
+        let mut masks = vec![[false; 6]; self.blocks.len()];
+        for (i, m) in self.maps.iter().enumerate() {
+            priors.push(CameraPrior::from_covariance(self.blocks.len() + i, m.1, &m.2)?);
+            // The map's axes are held (north-aligned), and its vertical is not observed.
+            masks.push([true, true, true, false, false, true]);
+        }
+        problem.camera_priors = priors;
+        problem.relative_priors = relative;
+        if !self.maps.is_empty() {
+            problem.param_fixed = masks;
+        }
+        Ok(Built { problem, which, landmark_points })
+    }
 }
 
 struct Adjusted {
     solution: Solution<6>,
     covariance: Covariance<6>,
     problem: Problem<6, PoseBlock>,
+    which: Vec<usize>,
+    landmark_points: Vec<(usize, usize)>,
 }
 
-fn adjust(problem: Problem<6, PoseBlock>) -> Result<Adjusted> {
+fn adjust(built: Built) -> Result<Adjusted> {
     let config = solver_config();
+    let problem = built.problem;
     let solution = solve(&problem, &config).context("bundle adjustment")?;
     let covariance = covariance(&problem, &solution, &[], &config).context("bundle covariance")?;
-    Ok(Adjusted { solution, covariance, problem })
+    Ok(Adjusted { solution, covariance, problem, which: built.which, landmark_points: built.landmark_points })
 }
 
 /// The integrated adjustment of the whole network.
-fn integrated(net: &Net) -> Result<(Adjusted, Vec<usize>)> {
-    let local: BTreeMap<usize, usize> = (0..net.blocks.len()).map(|b| (b, b)).collect();
-    let all: Vec<usize> = (0..net.tracks.len()).collect();
-    let (obs, pts, which) = observations_of(net, &all, &local, &net.points);
-    let cameras: Vec<_> = net.blocks.iter().map(|b| pose_vector(&pose_of(&b.onboard))).collect();
-    let priors = net
-        .blocks
-        .iter()
-        .enumerate()
-        .map(|(k, b)| CameraPrior::from_covariance(k, cameras[k], &onboard_cov6(&b.pose_cov)))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
-    Ok((adjust(problem_of(net, cameras, obs, pts, priors)?)?, which))
+fn integrated(net: &Net) -> Result<Adjusted> {
+    let window = Window {
+        net,
+        blocks: (0..net.blocks.len()).collect(),
+        init: net.blocks.iter().map(|b| pose_vector(&pose_of(&b.onboard))).collect(),
+        carried: BTreeMap::new(),
+        maps: net.maps.iter().enumerate().map(|(k, m)| (k, m.init, m.cov)).collect(),
+        tracks: (0..net.tracks.len()).collect(),
+        points: net.points.clone(),
+        landmarks: (0..net.landmarks.len()).collect(),
+    };
+    adjust(window.build()?)
 }
 
 /// The latest adjusted pose of a block, its marginal covariance and the variance factor of the
@@ -492,10 +919,13 @@ type Latest = Option<(SVector<f64, 6>, Matrix6<f64>, f64)>;
 /// the number of steps adjusted.
 fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
     let sols: Vec<u32> = net.blocks.iter().map(|b| b.sol).collect::<BTreeSet<u32>>().into_iter().collect();
-    // The latest sol of each track: a track is adjusted once, in that sol's step.
-    let track_sol: Vec<u32> =
-        net.tracks.iter().map(|t| t.iter().map(|o| net.blocks[net.image_block[o.0]].sol).max().unwrap_or(0)).collect();
+    let sol_of = |image: usize| net.blocks[net.image_block[image]].sol;
+    // The latest sol of each track and landmark: each is adjusted once, in that sol's step.
+    let track_sol: Vec<u32> = net.tracks.iter().map(|t| t.iter().map(|o| sol_of(o.0)).max().unwrap_or(0)).collect();
+    let landmark_sol: Vec<u32> =
+        net.landmarks.iter().map(|l| l.sightings.iter().map(|o| sol_of(o.0)).max().unwrap_or(0)).collect();
     let mut latest: Vec<Latest> = vec![None; net.blocks.len()];
+    let mut map_latest: Vec<(SVector<f64, 6>, Matrix6<f64>)> = net.maps.iter().map(|m| (m.init, m.cov)).collect();
     let mut steps = 0;
     for (k, &sol) in sols.iter().enumerate() {
         let old: Vec<usize> = match k {
@@ -503,51 +933,38 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
             _ => (0..net.blocks.len()).filter(|&b| net.blocks[b].sol == sols[k - 1] && latest[b].is_some()).collect(),
         };
         let new: Vec<usize> = (0..net.blocks.len()).filter(|&b| net.blocks[b].sol == sol).collect();
-        let window: Vec<usize> = old.iter().chain(new.iter()).copied().collect();
-        let local: BTreeMap<usize, usize> = window.iter().enumerate().map(|(i, &b)| (b, i)).collect();
-        let mut cameras = Vec::with_capacity(window.len());
-        let mut covs = Vec::with_capacity(window.len());
-        // The previous sol's blocks: their adjusted poses with their marginal covariance.
+        let mut window: Vec<usize> = old.iter().chain(new.iter()).copied().collect();
+        window.sort_unstable();
+        window.dedup();
+        let mut carried = BTreeMap::new();
         for &b in &old {
             if let Some((v, c, _)) = latest[b] {
-                cameras.push(v);
-                covs.push(c);
+                carried.insert(b, (v, c));
             }
         }
-        // The new blocks: the onboard motion from the adjusted last old block, with the onboard
-        // covariance growth since it.
-        let anchor = old.last().and_then(|&b| latest[b].map(|(v, c, _)| (b, iso_of(&vector_pose::<S, Rover>(&v)), c)));
-        for &b in &new {
-            let blk = &net.blocks[b];
-            let (init, cov) = match anchor {
-                Some((a, adjusted, ca)) => {
-                    let ab = &net.blocks[a];
-                    let init = adjusted * ab.onboard.inverse() * blk.onboard;
-                    let mut cov = onboard_cov6(&blk.pose_cov);
-                    let growth = blk.pose_cov.position_cov_s_m2 - ab.pose_cov.position_cov_s_m2;
-                    let g = (growth + growth.transpose()) * 0.5;
-                    let g = if g.symmetric_eigenvalues().min() >= 0.0 { g } else { Matrix3::zeros() };
-                    let pos = ca.fixed_view::<3, 3>(3, 3) + g + Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
-                    cov.fixed_view_mut::<3, 3>(3, 3).copy_from(&pos);
-                    (init, cov)
-                }
-                None => (blk.onboard, onboard_cov6(&blk.pose_cov)),
-            };
-            cameras.push(pose_vector(&pose_of(&init)));
-            covs.push(cov);
+        // Initial poses: carried blocks at their adjusted pose; a new block at its predecessor's
+        // pose in the window composed with the prior motion, else at the prior solution's.
+        let mut init: BTreeMap<usize, SVector<f64, 6>> = carried.iter().map(|(&b, (v, _))| (b, *v)).collect();
+        for &b in &window {
+            if init.contains_key(&b) {
+                continue;
+            }
+            let from_chain = net.priors.relative.iter().find(|r| r.1 == b).and_then(|(a, _, mean, _)| {
+                let pa = init.get(a)?;
+                let t_a: Pose<S, Rover> = vector_pose(pa);
+                let rel: Pose<Rover, Rover> = vector_pose(mean);
+                Some(pose_vector(&(t_a * rel)))
+            });
+            init.insert(b, from_chain.unwrap_or_else(|| pose_vector(&pose_of(&net.blocks[b].onboard))));
         }
-        let priors = cameras
-            .iter()
-            .zip(&covs)
-            .enumerate()
-            .map(|(i, (v, c))| CameraPrior::from_covariance(i, *v, c))
-            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let init_v: Vec<SVector<f64, 6>> = window.iter().map(|b| init[b]).collect();
+        let local: BTreeMap<usize, usize> = window.iter().enumerate().map(|(i, &b)| (b, i)).collect();
         // Initial points of this step through the initial poses of its window.
         let models_s: Vec<CameraModel> = (0..net.sensors.len())
             .map(|i| {
                 let b = net.image_block[i];
                 let pose =
-                    local.get(&b).map_or(net.blocks[b].onboard, |&c| iso_of(&vector_pose::<S, Rover>(&cameras[c])));
+                    local.get(&b).map_or(net.blocks[b].onboard, |&c| iso_of(&vector_pose::<S, Rover>(&init_v[c])));
                 net.sensors[i].transformed(&pose)
             })
             .collect();
@@ -560,23 +977,56 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
                 init_points[t] = x;
             }
         }
-        let (obs, pts, _) = observations_of(net, &tracks, &local, &init_points);
-        if obs.is_empty() {
-            // Nothing ties this sol: its blocks keep their priors.
-            for (i, &b) in window.iter().enumerate() {
-                latest[b] = Some((cameras[i], covs[i], 1.0));
+        let landmarks: Vec<usize> = (0..net.landmarks.len()).filter(|&l| landmark_sol[l] == sol).collect();
+        let map_ids: BTreeSet<usize> = landmarks.iter().map(|&l| net.landmarks[l].map).collect();
+        let maps: Vec<_> = map_ids.iter().map(|&m| (m, map_latest[m].0, map_latest[m].1)).collect();
+        let w = Window {
+            net,
+            blocks: window.clone(),
+            init: init_v.clone(),
+            carried: carried.clone(),
+            maps,
+            tracks,
+            points: init_points,
+            landmarks,
+        };
+        let built = w.build()?;
+        if built.problem.observations.is_empty() {
+            // Nothing observed in this sol: its blocks keep the chain's prediction, with the
+            // covariance grown by the motion (the predecessor's marginal plus the motion's).
+            for &b in &new {
+                let pred = net.priors.relative.iter().find(|r| r.1 == b).and_then(|(a, _, _, c)| {
+                    let (_, ca, _) = latest[*a]?;
+                    Some(ca + c)
+                });
+                let cov = pred.unwrap_or_else(|| onboard_cov6(&net.blocks[b].pose_cov));
+                latest[b] = Some((init[&b], cov, 1.0));
             }
             continue;
         }
-        let adj = adjust(problem_of(net, cameras, obs, pts, priors)?)
-            .with_context(|| format!("incremental step of sol {sol}"))?;
+        let adj = adjust(built).with_context(|| format!("incremental step of sol {sol}"))?;
         let vf = adj.covariance.variance_factor;
         for (i, &b) in window.iter().enumerate() {
             latest[b] = Some((adj.solution.cameras[i], adj.covariance.cameras[i], vf));
         }
+        for (q, &m) in map_ids.iter().enumerate() {
+            let c = window.len() + q;
+            map_latest[m] = (adj.solution.cameras[c], adj.covariance.cameras[c] + net.maps[m].cov_masked());
+        }
         steps += 1;
     }
     Ok((latest, steps))
+}
+
+impl MapBlock {
+    /// The prior's held components (rotation, vertical), which a marginal leaves at zero.
+    fn cov_masked(&self) -> Matrix6<f64> {
+        let mut c = Matrix6::zeros();
+        for a in [0, 1, 2, 5] {
+            c[(a, a)] = self.cov[(a, a)];
+        }
+        c
+    }
 }
 
 /// Share of stations whose true error lies inside the predicted 95 % ellipsoid.
@@ -615,12 +1065,20 @@ pub fn score_stations(stations: &[Station], truth: &Truth) -> Option<(Localizati
 
 /// Runs the stage: network, integrated and incremental adjustment, scoring when truth is present.
 pub fn run(ds: &Dataset, onboard: &OnboardSolution, truth: Option<&Truth>) -> Result<BaStage> {
+    run_with(ds, onboard, &MotionNoise::default(), truth)
+}
+
+/// Runs the stage on the poses and motion of `prior` (the onboard solution, or VO's in the same
+/// form) with `noise` the error model of its motion between places.
+pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, truth: Option<&Truth>) -> Result<BaStage> {
+    let onboard = prior;
     let t0 = std::time::Instant::now();
-    let net = assemble(ds, onboard, &NetworkConfig::default())?;
+    let net = assemble(ds, onboard, noise, &NetworkConfig::default())?;
     let tiepoints_s = t0.elapsed().as_secs_f64();
 
     let t1 = std::time::Instant::now();
-    let (adj, which) = integrated(&net)?;
+    let adj = integrated(&net)?;
+    let which = adj.which.clone();
     let integrated_s = t1.elapsed().as_secs_f64();
     let sol = &adj.solution;
     let before_poses: Vec<Isometry3<f64>> = net.blocks.iter().map(|b| b.onboard).collect();
@@ -666,6 +1124,12 @@ pub fn run(ds: &Dataset, onboard: &OnboardSolution, truth: Option<&Truth>) -> Re
         points: adj.problem.points.len(),
         observations: adj.problem.observations.len(),
         ties: net.ties.clone(),
+        landmarks: adj.landmark_points.len(),
+        landmark_map_rms_m: landmark_map_rms(&adj),
+        first_heading_correction_deg: net.blocks.first().map_or(0.0, |b| {
+            let a = vector_pose::<S, Rover>(&sol.cameras[0]);
+            wrap_pi(heading_of(&a.rotation()) - heading_of(&b.onboard.rotation)).to_degrees()
+        }),
         incremental_steps: steps,
         tiepoints_s,
         integrated_s,
@@ -697,7 +1161,7 @@ mod tests {
             tilt_sigma_rad: 0.001,
             distance_m: 10.0,
         };
-        Block { site: 1, sol: 1, onboard: iso, pose_cov }
+        Block { site: 1, sol: 1, onboard: iso, pose_cov, t_first: 0.0, t_last: 0.0 }
     }
 
     #[test]
