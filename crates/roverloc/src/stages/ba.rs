@@ -14,16 +14,33 @@
 //!   (`tiepoints::plan_pairs`), matched with searches sized by the onboard σ, merged into tracks.
 //!   Each track starts at the point triangulated from a stereo pair of one block (else the two
 //!   observations farthest apart) through the onboard poses.
-//! - **Priors.** Each block carries the onboard pose as a prior with a 6×6 covariance in the
-//!   bundle's tangent `[δθ; δt]` (left perturbation in S): roll/pitch σ, heading σ, and the
-//!   position covariance, floored at [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`]. The datum is the S
-//!   frame, held by the first site's tight onboard prior (the lander).
-//! - **Integrated mode.** All blocks, all tracks, onboard priors.
+//! - **Landmarks.** Each orbital landmark with a surface sighting in a network image is a 3-D
+//!   point observed in its images (the sighting σ [`SIGHTING_SIGMA_PX`] with the pointing floor)
+//!   and by the plan-view sensor of its map frame (σ = [`ORBITAL_PICK_SIGMA_PX`] × gsd). A map
+//!   frame is a block whose axes (the georeference's east, north, up, in the S frame of the
+//!   a-priori lander) are held and whose horizontal translation is adjusted with a prior of the
+//!   tie σ and the lander's a-priori σ combined: the map's common translation is an unknown, so
+//!   the landmarks give the heading and not a position. Orbital images on one map origin with one
+//!   σ share one map frame. The translation starts at radio-nav's resection; vertical control is
+//!   left to the rays.
+//! - **Priors** (from the prior solution — onboard today, VO's in the same type when present):
+//!   the first block carries its absolute pose prior (the datum: the lander, with the first
+//!   drive's sun heading); each later block is tied to the one before by a relative prior on the
+//!   motion `t_a_b`, in `a`'s body frame. The onboard solution fuses each drive's sun heading
+//!   with the gyro's, so its motion across a drive start jumps by the sun's correction; the
+//!   jumps are undone (a turn about the drive start) so the motion is the gyro's and odometry's
+//!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
+//!   path metre, the heading drift's σ growth over the drives between, tilt σ × path in
+//!   height), not the absolute covariance. Each later drive's sun heading enters on its own as
+//!   an absolute heading observation (σ recovered from the fusion's) on the block parked at the
+//!   drive's start. Floors [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`].
+//! - **Integrated mode.** All blocks, all tracks and landmarks, the chain.
 //! - **Incremental mode.** Sol by sol: the new sol's blocks with the previous sol's, the previous
 //!   step's adjusted poses entering as priors with their marginal covariance
-//!   (the bundle crate's marginals); the new blocks start at the onboard motion applied to
-//!   the adjusted last block, with the onboard covariance growth since it. A track is adjusted
-//!   once, in the step of its latest sol, with its observations in that step's window.
+//!   (the bundle crate's marginals), the new blocks linked by the chain's relative priors and
+//!   started at the adjusted predecessor composed with the prior motion; a map frame joins the
+//!   steps of its landmarks, carried on by its marginal. A track (landmark) is adjusted once, in
+//!   the step of its latest sol, with its observations in that step's window.
 //! - **Stations.** A site's station is the onboard site origin moved by the correction of the
 //!   site's first block: `p = t_ba · t_onboard⁻¹ · p_onboard`, its covariance
 //!   `J Σ Jᵀ`, `J = [−[p]ₓ  I]`, scaled by the adjustment's a-posteriori variance factor when

@@ -17,11 +17,12 @@ fn final_m(report: &Value, solution: &str) -> f64 {
 
 #[test]
 // The mission target (integrated BA within 1 % of distance at every station past 20 m, goal 0.2 %)
-// is checked by `cargo xtask validate`, which exits non-zero on the miss. Today it is missed on
-// `quick` (7.6 %, the onboard figure): the tie-point network finds no cross-site ties between the
-// sites of quick (they look at each other from opposite directions), so nothing links the sites
-// but the onboard priors. This test holds what the stage does today against truth: it runs, lowers
-// the image residuals, and leaves no station worse than the onboard solution.
+// is checked by `cargo xtask validate`, which exits non-zero on the miss. On `quick` it is missed
+// today (4.2 %, onboard 5.0 %): the orbital landmarks fix the lander's heading (1.7° → ~0.4°), but
+// the tie-point network finds no cross-site ties between quick's sites, so the odometry's slip
+// along the legs (3–4 % on loose soil) is left as it is. This test holds what the stage does
+// against truth: it runs, lowers the image residuals, corrects the first heading by the
+// landmarks, leaves no station worse than the onboard solution, and its 95 % bounds hold.
 fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let dir = std::env::temp_dir().join(format!("roverloc-ba-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -43,6 +44,18 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     // No worse than onboard, to 1 mm at the last station and 0.01 points of the percentage.
     assert!(integrated <= onboard + 0.01, "integrated {integrated} % vs onboard {onboard} %");
     assert!(final_m(&report, "ba_integrated") <= final_m(&report, "onboard") + 1e-3);
+    // The landmarks correct the first drive's sun heading (1.7° off on this seed): the adjusted
+    // heading error is the onboard one plus the correction; tolerance 0.8°, three times the
+    // predicted σ of the landmark heading (~0.27° from 1.5 px picks on the 14 m context map and
+    // 0.75 m picks on the ortho map at 0.4–3 km).
+    assert!(b["landmarks"].as_u64().unwrap() >= 3, "landmarks {}", b["landmarks"]);
+    let onboard_heading = report["attitude"]["per_site"][0]["heading_error_deg"].as_f64().unwrap();
+    let after = onboard_heading + b["first_heading_correction_deg"].as_f64().unwrap();
+    assert!(after.abs() < 0.8 && after.abs() < onboard_heading.abs(), "heading {onboard_heading}° → {after}°");
+    // The predicted 95 % ellipsoids: at least three of the four stations inside (a calibrated
+    // bound misses two or more of four with probability 1.4 %).
+    let inside = b["inside_95pct"].as_f64().unwrap();
+    assert!(inside >= 0.75, "inside the 95 % bound: {inside}");
     // The incremental solution exists for the same stations.
     let n = |s: &str| report["localization"][s]["stations"].as_array().map_or(0, Vec::len);
     assert_eq!(n("ba_incremental"), n("ba_integrated"));
