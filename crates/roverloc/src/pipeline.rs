@@ -101,8 +101,36 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
     };
     timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
 
-    // Bundle adjustment of the image network on the onboard poses (incremental and integrated).
+    // Visual odometry along the drives; its solution is the onboard one with VO's motion where VO
+    // converged.
+    let t_vo = Instant::now();
+    let vo_steps = crate::stages::vo::run(&ds);
+    let vo = match &vo_steps {
+        Ok(steps) if !steps.is_empty() => Some(crate::stages::vo::score(steps, truth.as_ref())),
+        _ => None,
+    };
+    // `localization.vo`: the onboard solution with VO's motion where VO ran.
+    if let (Some(onboard), Ok(steps)) = (onboard_solution.as_ref(), &vo_steps)
+        && !steps.is_empty()
+    {
+        let solution = crate::stages::vo::solution(&ds, onboard, steps);
+        localization.extend(crate::stages::vo::score_stations(&solution, truth.as_ref()).map(|s| ("vo".into(), s)));
+    }
+    timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
+    stages.push(match &vo_steps {
+        Ok(steps) if steps.is_empty() => {
+            StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)
+        }
+        Ok(_) => StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64()),
+        Err(e) => StageStatus::new("vo", "failed", format!("{e:#}"), t_vo.elapsed().as_secs_f64()),
+    });
+
+    // Bundle adjustment of the image network, incremental and integrated.
     let (mut bundle, mut bundle_error) = (None, None);
+    // The onboard solution is the prior: with VO's solution and motion model
+    // (`ba::MotionNoise::visual_odometry`) the stations of quick come out better (2.46 % against
+    // 4.2 % of distance) but only 1 of 4 inside its predicted 95 % ellipsoid, so VO's prior waits
+    // until its covariance is reconciled.
     if let Some(solution) = &onboard_solution {
         let t3 = Instant::now();
         let pb = progress("bundle adjustment");
@@ -178,27 +206,6 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
             t2.elapsed().as_secs_f64(),
         ),
         Some(_) => StageStatus::new("radio", "ran", "", t2.elapsed().as_secs_f64()),
-    });
-    let t_vo = Instant::now();
-    let vo_steps = crate::stages::vo::run(&ds);
-    let vo = match &vo_steps {
-        Ok(steps) if !steps.is_empty() => Some(crate::stages::vo::score(steps, truth.as_ref())),
-        _ => None,
-    };
-    // `localization.vo`: the onboard solution with VO's motion where VO ran.
-    if let (Some(onboard), Ok(steps)) = (onboard_solution.as_ref(), &vo_steps)
-        && !steps.is_empty()
-    {
-        let vo_solution = crate::stages::vo::solution(&ds, onboard, steps);
-        localization.extend(crate::stages::vo::score_stations(&vo_solution, truth.as_ref()).map(|s| ("vo".into(), s)));
-    }
-    timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
-    stages.push(match &vo_steps {
-        Ok(steps) if steps.is_empty() => {
-            StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)
-        }
-        Ok(_) => StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64()),
-        Err(e) => StageStatus::new("vo", "failed", format!("{e:#}"), t_vo.elapsed().as_secs_f64()),
     });
     let t_map = Instant::now();
     let mapping_config = crate::stages::mapping::MappingConfig::default();

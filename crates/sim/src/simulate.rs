@@ -33,13 +33,13 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use thiserror::Error;
 
+use crate::Soil;
 use crate::orbital::{gaussian2, render_orthoimage};
 use crate::render::{Exposure, Illumination, RenderSettings, expose, range_image, render};
 use crate::rover::{DriveCommand, DrivePlan, RoverError, RoverSim, TruthSample};
 use crate::scenario::{Scenario, ScenarioError, VoImagingConfig, derive_seed, seeds};
 use crate::scene_cache::CachedScene;
 use crate::world::{LandmarkKind, World, WorldError};
-use crate::{Ground, Soil};
 
 mod slopes;
 
@@ -821,12 +821,9 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let mut site_truth = Vec::new();
     let mut record_meta: Option<(u32, f64, f64)> = None; // (counts/rev, wheel radius, dt)
 
-    // Site 0: where the rover stands after egress, half an hour after landing.
-    let heading0 = scene.initial_heading_deg.to_radians();
-    let mut pose = Isometry3::from_parts(
-        nalgebra::Translation3::new(0.0, 0.0, -world.elevation_m(0.0, 0.0)),
-        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading0),
-    );
+    // Site 0: where the rover stands after egress, half an hour after landing, on its wheels (the
+    // suspension solved on the ground there: tilted as the ground tilts it).
+    let mut pose = rover.standing_pose(&rover_ground)?.iso;
     site_truth.push(SiteTruth {
         id: 0,
         t_s_site: PoseRecord::from_isometry(&Isometry3::translation(0.0, 0.0, pose.translation.vector.z)),

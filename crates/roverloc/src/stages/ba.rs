@@ -227,7 +227,7 @@ struct PriorChain {
 }
 
 /// The error model of the prior solution's motion between places (odometry or VO).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct MotionNoise {
     /// 1-σ scale error of a leg's displacement (slip, wheel radius), a fraction.
     pub scale_sigma: f64,
@@ -235,6 +235,46 @@ pub struct MotionNoise {
     pub random_walk_m2_per_m: f64,
     /// 1-σ of the tilt from the accelerometers at each drive start, radians.
     pub tilt_sigma_rad: f64,
+    /// Where the prior's motion is visual odometry's rather than the wheels': the time spans
+    /// (TDB seconds) its converged steps cover, with VO's own scale σ and random walk. A motion
+    /// between two places takes each model in proportion to the time of it spent in these spans.
+    pub visual_odometry: Option<VoMotionNoise>,
+}
+
+/// 1-σ scale error of a VO motion between places, a fraction. The Hazcam baseline's calibration
+/// (0.2 mm of 10 cm) alone is 0.2 %, but VO's chain on quick ends 0.86 % off over 70 m, its step
+/// σ is optimistic by 1.1–1.4 (docs/notes/vo.md) and failed steps fall back to the wheels; 0.5 %
+/// left 3 of 4 quick stations outside their 95 % ellipsoid, so the model states 2 %.
+pub const VO_SCALE_SIGMA: f64 = 0.02;
+/// Random walk of a VO chain's position, m² per m (0.07 cm per 0.5 m step, doubled).
+pub const VO_RANDOM_WALK_M2_PER_M: f64 = 4e-6;
+
+/// The error model of a motion that visual odometry measured (see [`MotionNoise`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VoMotionNoise {
+    /// The spans `[from, to]` (TDB seconds) of VO's converged steps.
+    pub spans_tdb_s: Vec<(f64, f64)>,
+    /// 1-σ scale error of VO's displacement (the Hazcam baseline's calibration, ~0.2 %, and
+    /// what the chain of steps adds), a fraction.
+    pub scale_sigma: f64,
+    /// Random walk of VO's position, m² per m of path, per horizontal axis.
+    pub random_walk_m2_per_m: f64,
+}
+
+impl MotionNoise {
+    /// The scale σ and random walk of the motion between `t0` and `t1`: VO's over the share of
+    /// the time VO covered, the wheels' over the rest (variances mixed by that share).
+    fn between(&self, t0: f64, t1: f64) -> (f64, f64) {
+        let Some(vo) = &self.visual_odometry else { return (self.scale_sigma, self.random_walk_m2_per_m) };
+        let span = (t1 - t0).max(0.0);
+        if span <= 0.0 {
+            return (self.scale_sigma, self.random_walk_m2_per_m);
+        }
+        let covered: f64 = vo.spans_tdb_s.iter().map(|&(a, b)| (b.min(t1) - a.max(t0)).max(0.0)).sum();
+        let f = (covered / span).clamp(0.0, 1.0);
+        let scale2 = f * vo.scale_sigma.powi(2) + (1.0 - f) * self.scale_sigma.powi(2);
+        (scale2.sqrt(), f * vo.random_walk_m2_per_m + (1.0 - f) * self.random_walk_m2_per_m)
+    }
 }
 
 impl MotionNoise {
@@ -244,6 +284,7 @@ impl MotionNoise {
             scale_sigma: c.odometry_scale_sigma,
             random_walk_m2_per_m: c.odometry_random_walk_m2_per_m,
             tilt_sigma_rad: c.tilt_sigma_rad,
+            visual_odometry: None,
         }
     }
 }
@@ -579,8 +620,9 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         let d_s = t_b.translation.vector - a.onboard.translation.vector;
         let path = (b.pose_cov.distance_m - a.pose_cov.distance_m).max(d_s.norm());
         let drift2: f64 = between.iter().map(|d| d.drift_sigma.powi(2)).sum();
-        let mut ct = noise.scale_sigma.powi(2) * d_s * d_s.transpose();
-        ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (noise.random_walk_m2_per_m * path);
+        let (scale_sigma, random_walk) = noise.between(a.t_last, b.t_first);
+        let mut ct = scale_sigma.powi(2) * d_s * d_s.transpose();
+        ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (random_walk * path);
         let perp = Vector3::new(-d_s.y, d_s.x, 0.0);
         ct += drift2 / 4.0 * perp * perp.transpose();
         ct[(2, 2)] += (noise.tilt_sigma_rad * path).powi(2);

@@ -274,6 +274,17 @@ fn apply(corrections: &[Correction], tdb_s: f64, p: &PoseWithCov) -> PoseWithCov
     }
 }
 
+/// The time spans (TDB seconds, earlier image to later) of the steps where VO gave a motion.
+pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
+    let time = |id: &str| ds.manifest.images.iter().find(|i| i.id == id).map(|i| i.tdb_s);
+    steps
+        .iter()
+        .filter(|s| s.vo.is_ok())
+        .filter_map(|s| Some((time(&s.prev)?, time(&s.next)?)))
+        .filter(|(a, b)| b > a)
+        .collect()
+}
+
 /// The onboard solution with VO's motion in place of the wheels' where VO ran: the
 /// `localization.vo` solution, and a prior the bundle adjustment can start from.
 ///

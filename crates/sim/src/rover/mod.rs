@@ -73,7 +73,7 @@ pub use imu::{ImuErrors, ImuSample};
 pub use slip::{SlipConfig, SoilSlip};
 pub use sun::SunObservation;
 
-use crate::Soil;
+use crate::{Ground, Soil};
 use encoders::EncoderModel;
 use imu::ImuModel;
 use slip::SlipProcess;
@@ -330,6 +330,28 @@ impl RoverSim {
     /// Where the rover stands now (true), site frame.
     pub fn pose(&self) -> PlanarPose {
         self.pose
+    }
+
+    /// The rover's full pose standing on `ground` where it is now, wheels straight: the
+    /// suspension solved at its planar pose, so that images taken before its first drive (the
+    /// landing panorama) see the ground from the tilt the rover really has, as the accelerometers
+    /// will measure it.
+    pub fn standing_pose(&self, ground: &dyn Ground) -> Result<Pose<Site, Rover>, RoverError> {
+        let site_ground = suspension::SiteGround::new(ground, self.config.site_origin_s_m);
+        let heading = self.pose.heading_deg.to_radians();
+        let s = suspension::solve(
+            &self.config.geometry,
+            &site_ground,
+            self.pose.north_m,
+            self.pose.east_m,
+            heading,
+            &[0.0; geometry::WHEELS],
+            None,
+        )?;
+        Ok(Pose::from_parts(
+            suspension::r_site_rover(heading, s.pitch_rad, s.roll_rad),
+            Vector3::new(self.pose.north_m, self.pose.east_m, s.z_m),
+        ))
     }
 
     /// The IMU's drawn constant errors.
