@@ -141,25 +141,30 @@ pub fn score_attitude(solution: &OnboardSolution, truth: &Truth) -> Option<Attit
     })
 }
 
+/// The stations (site origins) of `solution` — the onboard one, or any in its form such as VO's —
+/// scored against the truth's sites; `None` without a truth summary.
+pub fn score_stations(solution: &OnboardSolution, truth: Option<&Truth>) -> Option<LocalizationScore> {
+    let summary = truth?.summary.as_ref()?;
+    let estimates: Vec<StationEstimate> = solution
+        .sites
+        .values()
+        .map(|s| {
+            let p = s.t_s_site.translation();
+            StationEstimate { site: s.id, position_s_m: [p.x, p.y, p.z], sigma_m: Some(s.sigma_m()) }
+        })
+        .collect();
+    let truths: Vec<StationTruth> = summary
+        .sites
+        .iter()
+        .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
+        .collect();
+    Some(score(&estimates, &truths))
+}
+
 /// Runs the onboard estimator on `ds` and scores it against `truth` when present.
 pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_sapp::SappError> {
     let solution = onboard_sapp::estimate_dataset(ds, &SappConfig::default())?;
-    let localization = truth.and_then(|t| t.summary.as_ref()).map(|summary| {
-        let estimates: Vec<StationEstimate> = solution
-            .sites
-            .values()
-            .map(|s| {
-                let p = s.t_s_site.translation();
-                StationEstimate { site: s.id, position_s_m: [p.x, p.y, p.z], sigma_m: Some(s.sigma_m()) }
-            })
-            .collect();
-        let truths: Vec<StationTruth> = summary
-            .sites
-            .iter()
-            .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
-            .collect();
-        score(&estimates, &truths)
-    });
+    let localization = score_stations(&solution, truth);
     let attitude = truth.and_then(|t| score_attitude(&solution, t));
     let mut station_errors = Vec::new();
     if let Some(summary) = truth.and_then(|t| t.summary.as_ref()) {

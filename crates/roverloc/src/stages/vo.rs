@@ -17,7 +17,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::score::{LocalizationScore, StationEstimate, StationTruth};
+use crate::score::LocalizationScore;
 use anyhow::{Context, Result};
 use camera::GrayImage;
 use dataset::manifest::{ImagePurpose, ImageRecord};
@@ -405,21 +405,7 @@ pub fn odometry_covariance(prior: &Isometry3<f64>) -> Matrix6<f64> {
 /// The stations (site origins) of `solution` scored against truth, exactly as
 /// `localization.onboard` is.
 pub fn score_stations(solution: &OnboardSolution, truth: Option<&Truth>) -> Option<LocalizationScore> {
-    let summary = truth?.summary.as_ref()?;
-    let estimates: Vec<StationEstimate> = solution
-        .sites
-        .values()
-        .map(|s| {
-            let p = s.t_s_site.translation();
-            StationEstimate { site: s.id, position_s_m: [p.x, p.y, p.z], sigma_m: Some(s.sigma_m()) }
-        })
-        .collect();
-    let truths: Vec<StationTruth> = summary
-        .sites
-        .iter()
-        .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
-        .collect();
-    Some(crate::score::score(&estimates, &truths))
+    crate::stages::onboard::score_stations(solution, truth)
 }
 
 #[cfg(test)]
