@@ -110,11 +110,16 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         _ => None,
     };
     // `localization.vo`: the onboard solution with VO's motion where VO ran.
+    let mut vo_prior = None;
     if let (Some(onboard), Ok(steps)) = (onboard_solution.as_ref(), &vo_steps)
         && !steps.is_empty()
     {
         let solution = crate::stages::vo::solution(&ds, onboard, steps);
         localization.extend(crate::stages::vo::score_stations(&solution, truth.as_ref()).map(|s| ("vo".into(), s)));
+        let spans = crate::stages::vo::converged_spans(&ds, steps);
+        if !spans.is_empty() {
+            vo_prior = Some((solution, crate::stages::ba::MotionNoise::with_visual_odometry(spans)));
+        }
     }
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
     stages.push(match &vo_steps {
@@ -127,14 +132,15 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
 
     // Bundle adjustment of the image network, incremental and integrated.
     let (mut bundle, mut bundle_error) = (None, None);
-    // The onboard solution is the prior: with VO's solution and motion model
-    // (`ba::MotionNoise::visual_odometry`) the stations of quick come out better (2.46 % against
-    // 4.2 % of distance) but only 1 of 4 inside its predicted 95 % ellipsoid, so VO's prior waits
-    // until its covariance is reconciled.
-    if let Some(solution) = &onboard_solution {
+    // The prior: VO's solution where VO converged on some step (VO's translation, the IMU's
+    // attitude; `ba::MotionNoise::with_visual_odometry` its motion model), else the onboard one.
+    if let Some(onboard) = &onboard_solution {
         let t3 = Instant::now();
         let pb = progress("bundle adjustment");
-        let result = crate::stages::ba::run(&ds, solution, truth.as_ref());
+        let result = match &vo_prior {
+            Some((solution, noise)) => crate::stages::ba::run_with(&ds, solution, noise, truth.as_ref()),
+            None => crate::stages::ba::run(&ds, onboard, truth.as_ref()),
+        };
         pb.finish_and_clear();
         let dt = t3.elapsed().as_secs_f64();
         match result {

@@ -23,7 +23,7 @@
 //!   the landmarks give the heading and not a position. Orbital images on one map origin with one
 //!   σ share one map frame. The translation starts at radio-nav's resection; vertical control is
 //!   left to the rays.
-//! - **Priors** (from the prior solution — onboard today, VO's in the same type when present):
+//! - **Priors** (from the prior solution — VO's where VO ran (the pipeline's choice), else onboard):
 //!   the first block carries its absolute pose prior (the datum: the lander, with the first
 //!   drive's sun heading); each later block is tied to the one before by a relative prior on the
 //!   motion `t_a_b`, in `a`'s body frame. The onboard solution fuses each drive's sun heading
@@ -100,6 +100,9 @@ pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
 /// The bundle section of the report (a JSON contract).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BundleScore {
+    /// The prior solution of the poses and their motion: `visual_odometry` (VO's translation
+    /// with the IMU's attitude where VO converged, the wheels elsewhere) or `onboard`.
+    pub prior: String,
     /// Pixel RMS of the integrated network at the onboard poses and initial points.
     pub image_rms_px_before: f64,
     /// Pixel RMS after the integrated adjustment (active observations).
@@ -241,11 +244,12 @@ pub struct MotionNoise {
     pub visual_odometry: Option<VoMotionNoise>,
 }
 
-/// 1-σ scale error of a VO motion between places, a fraction. The Hazcam baseline's calibration
-/// (0.2 mm of 10 cm) alone is 0.2 %, but VO's chain on quick ends 0.86 % off over 70 m, its step
-/// σ is optimistic by 1.1–1.4 (docs/notes/vo.md) and failed steps fall back to the wheels; 0.5 %
-/// left 3 of 4 quick stations outside their 95 % ellipsoid, so the model states 2 %.
-pub const VO_SCALE_SIGMA: f64 = 0.02;
+/// 1-σ scale error of a VO motion between places, a fraction: the Hazcam baseline's calibration
+/// (0.2 mm of 10 cm) is 0.2 %, and VO's step σ is optimistic by 1.1–1.4 (docs/notes/vo.md), so
+/// 2.5 times the calibration. (On quick, VO's solution is 0.03 m along the path off at 27 m and
+/// 0.14 m at 72 m: 0.1–0.2 %.) A failed step falls back to the wheels' motion, whose share of
+/// the time between two places takes the odometry's σ ([`MotionNoise::between`]).
+pub const VO_SCALE_SIGMA: f64 = 0.005;
 /// Random walk of a VO chain's position, m² per m (0.07 cm per 0.5 m step, doubled).
 pub const VO_RANDOM_WALK_M2_PER_M: f64 = 4e-6;
 
@@ -278,6 +282,19 @@ impl MotionNoise {
 }
 
 impl MotionNoise {
+    /// The onboard estimator's model with visual odometry's ([`VO_SCALE_SIGMA`],
+    /// [`VO_RANDOM_WALK_M2_PER_M`]) over `spans_tdb_s`, the spans of VO's converged steps.
+    pub fn with_visual_odometry(spans_tdb_s: Vec<(f64, f64)>) -> Self {
+        Self {
+            visual_odometry: Some(VoMotionNoise {
+                spans_tdb_s,
+                scale_sigma: VO_SCALE_SIGMA,
+                random_walk_m2_per_m: VO_RANDOM_WALK_M2_PER_M,
+            }),
+            ..Self::default()
+        }
+    }
+
     /// The onboard estimator's own model ([`onboard_sapp::SappConfig`]).
     pub fn of_sapp(c: &onboard_sapp::SappConfig) -> Self {
         Self {
@@ -1169,6 +1186,7 @@ pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, trut
     let scored_int = truth.and_then(|t| score_stations(&integrated_stations, t));
     let scored_inc = truth.and_then(|t| score_stations(&incremental_stations, t));
     let bundle = BundleScore {
+        prior: if noise.visual_odometry.is_some() { "visual_odometry" } else { "onboard" }.to_string(),
         image_rms_px_before,
         image_rms_px_after,
         object_rms_m_before: object_rms(&net, &which, &before_poses),

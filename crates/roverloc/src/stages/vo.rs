@@ -10,7 +10,12 @@
 //! [`solution`] turns the steps into a solution of the onboard estimator's type
 //! (`onboard_sapp::OnboardSolution`: every image's `t_s_rover` with its covariance, the IMU
 //! samples, the site frames) with VO's motion in place of the wheels' where VO converged and the
-//! onboard motion with the odometry prior's covariance where it failed; its stations are scored
+//! onboard motion with the odometry prior's covariance where it failed. VO's rotation is fused
+//! with the onboard attitude's change over the step ([`fuse_rotation`]): the gyros (1°/h class,
+//! Mars' spin removed) and the accelerometers' tilt drift far less than VO's rotation does on a
+//! chain (on quick, VO's yaw ran 1.2° off over 90 steps, the gyro's 0.2° over the same leg; VO's
+//! tilt drift took 1.3 m of height at 100 m), so VO gives the translation (no slip) and the IMU
+//! the attitude, each where it is strong, as MER's ground processing combined them. Its stations are scored
 //! as `localization.vo` by [`score_stations`], exactly as `localization.onboard`. A later stage
 //! (the bundle adjustment) can take it as its prior in place of the onboard solution:
 //! `let prior = stages::vo::solution(&ds, &onboard, &stages::vo::run(&ds)?);`.
@@ -289,7 +294,8 @@ pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
 /// `localization.vo` solution, and a prior the bundle adjustment can start from.
 ///
 /// Along each chain of `steps` the rover pose at every VO image is the previous one composed with
-/// the step's motion: VO's where the step converged, else the onboard solution's own motion
+/// the step's motion: VO's where the step converged (its rotation fused with the onboard
+/// attitude's change, [`fuse_rotation`]), else the onboard solution's own motion
 /// between the two images with the odometry prior's covariance (10 % of the distance + 1 cm per
 /// axis, 1° per rotation axis — what a failed step falls back to). The covariance is propagated
 /// through the composition (`Σ_k = F Σ_{k−1} Fᵀ + G Σ_step Gᵀ`, see `docs/notes/vo.md`). Every
@@ -327,9 +333,16 @@ fn solution_at_times(
                 (p.t_s_rover.iso, onboard_cov6(&p))
             }
         };
+        let onboard_motion = on_prev.t_s_rover.iso.inverse() * on_next.t_s_rover.iso;
         let (motion, cov_m) = match &s.vo {
-            Ok((m, c)) => (*m, *c),
-            Err(_) => (on_prev.t_s_rover.iso.inverse() * on_next.t_s_rover.iso, odometry_covariance(&s.prior)),
+            Ok((m, c)) => {
+                // The onboard attitude's change over the step (the gyros, Mars' spin removed) is
+                // far more precise than VO's: its σ is the growth of the onboard heading σ over
+                // the step (the gyro bias ramps the heading error linearly), floored.
+                let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
+                fuse_rotation(m, c, &onboard_motion.rotation, gyro_sigma * gyro_sigma)
+            }
+            Err(_) => (onboard_motion, odometry_covariance(&s.prior)),
         };
         let r = pose_prev.rotation.to_rotation_matrix().into_inner();
         let rt = r * motion.translation.vector;
@@ -392,6 +405,34 @@ fn solution_at_times(
         steps.len()
     ));
     out
+}
+
+/// Smallest σ of the onboard attitude's change over one VO step, per axis, radians (the gyro's
+/// angle random walk over a step, 0.07°/√h over ~30 s, is 2e-5 rad).
+pub const GYRO_STEP_FLOOR_RAD: f64 = 2e-5;
+
+/// VO's motion `m` (covariance `c`, tangent `[δθ; δt]`, `R ← Exp(δθ) R`) updated by a second
+/// measurement of its rotation, `r_gyro` with isotropic variance `gyro_var` (rad²): the Kalman
+/// update of the 6-D estimate by a 3-D observation of its rotation part, so that the translation
+/// moves by its correlation with the rotation and its covariance shrinks accordingly.
+pub fn fuse_rotation(
+    m: &Isometry3<f64>,
+    c: &Matrix6<f64>,
+    r_gyro: &UnitQuaternion<f64>,
+    gyro_var: f64,
+) -> (Isometry3<f64>, Matrix6<f64>) {
+    let innovation = (r_gyro * m.rotation.inverse()).scaled_axis();
+    let s = c.fixed_view::<3, 3>(0, 0).into_owned() + Matrix3::identity() * gyro_var.max(0.0);
+    let Some(s_inv) = s.try_inverse() else { return (*m, *c) };
+    let k = c.fixed_view::<6, 3>(0, 0).into_owned() * s_inv;
+    let dx = k * innovation;
+    if !dx.iter().all(|v| v.is_finite()) {
+        return (*m, *c);
+    }
+    let rotation = UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(0).into_owned()) * m.rotation;
+    let translation = m.translation.vector + dx.fixed_rows::<3>(3);
+    let p = c - k * c.fixed_view::<3, 6>(0, 0);
+    (Isometry3::from_parts(Translation3::from(translation), rotation), 0.5 * (p + p.transpose()))
 }
 
 /// The odometry prior's covariance of a step of `prior` (as [`run`] gives VO): 10 % of the
@@ -526,5 +567,36 @@ mod tests {
         // Odometry alone: 1.0 against 1.5.
         assert!((r.odometry_chain_error_pct_of_distance.unwrap() - 50.0 / 1.5).abs() < 1e-9);
         assert_eq!(r.failures.get("too few inliers"), Some(&1));
+    }
+
+    #[test]
+    fn a_gyro_rotation_replaces_vos_and_moves_the_correlated_translation() {
+        // VO: 1 m forward, turned 0.01 rad about z; σ² 1e-6 rad² on each rotation axis, 4e-6 m²
+        // on each translation axis, and a covariance 1e-6 between the z rotation and the y
+        // translation (a turn error drags the position sideways).
+        let m = Isometry3::from_parts(
+            Translation3::new(1.0, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.01),
+        );
+        let mut c = Matrix6::zeros();
+        for k in 0..3 {
+            c[(k, k)] = 1e-6;
+            c[(k + 3, k + 3)] = 4e-6;
+        }
+        c[(2, 4)] = 1e-6;
+        c[(4, 2)] = 1e-6;
+        // An exact gyro says the turn was 0.008 rad: the rotation becomes the gyro's, the y
+        // translation moves by cov/var × innovation = 1e-6/1e-6 × (−0.002) and its variance
+        // drops by cov²/var = 1e-6.
+        let gyro = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.008);
+        let (f, p) = fuse_rotation(&m, &c, &gyro, 0.0);
+        assert!(f.rotation.angle_to(&gyro) < 1e-12);
+        assert!((f.translation.vector - Vector3::new(1.0, -0.002, 0.0)).norm() < 1e-12, "{}", f.translation.vector);
+        assert!((p[(4, 4)] - 3e-6).abs() < 1e-15 && (p[(3, 3)] - 4e-6).abs() < 1e-15);
+        assert!(p[(2, 2)].abs() < 1e-15);
+        // A gyro as uncertain as VO averages the two: half the innovation, half the variance.
+        let (f, p) = fuse_rotation(&m, &c, &gyro, 1e-6);
+        assert!((f.rotation.scaled_axis().z - 0.009).abs() < 1e-9);
+        assert!((p[(2, 2)] - 0.5e-6).abs() < 1e-15);
     }
 }

@@ -17,12 +17,10 @@ fn final_m(report: &Value, solution: &str) -> f64 {
 
 #[test]
 // The mission target (integrated BA within 1 % of distance at every station past 20 m, goal 0.2 %)
-// is checked by `cargo xtask validate`, which exits non-zero on the miss. On `quick` it is missed
-// today (4.2 %, onboard 5.0 %): the orbital landmarks fix the lander's heading (1.7° → ~0.4°), but
-// the tie-point network finds no cross-site ties between quick's sites, so the odometry's slip
-// along the legs (3–4 % on loose soil) is left as it is. This test holds what the stage does
-// against truth: it runs, lowers the image residuals, corrects the first heading by the
-// landmarks, leaves no station worse than the onboard solution, and its 95 % bounds hold.
+// is checked by `cargo xtask validate`, which exits non-zero on a miss. This test holds what the
+// stage does against truth: it runs on VO's prior, lowers the image residuals, corrects the first
+// heading by the landmarks, leaves no station worse than the onboard solution and none of the
+// percentage figure worse than VO's solution, and its 95 % bounds hold.
 fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let dir = std::env::temp_dir().join(format!("roverloc-ba-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -39,10 +37,14 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     // The adjustment reduces the image residuals of the onboard poses.
     let (before, after) = (b["image_rms_px_before"].as_f64().unwrap(), b["image_rms_px_after"].as_f64().unwrap());
     assert!(after < before && after < 1.5, "image RMS {before} → {after} px");
+    assert_eq!(b["prior"], "visual_odometry", "quick's drives have VO: it is the prior");
     let integrated = pct(&report, "ba_integrated");
     let onboard = pct(&report, "onboard");
-    // No worse than onboard, to 1 mm at the last station and 0.01 points of the percentage.
+    let vo = pct(&report, "vo");
+    // No worse than onboard, to 1 mm at the last station and 0.01 points of the percentage, and
+    // no worse than VO's solution it started from (whose first heading is the sun's).
     assert!(integrated <= onboard + 0.01, "integrated {integrated} % vs onboard {onboard} %");
+    assert!(integrated <= vo + 0.01, "integrated {integrated} % vs VO {vo} %");
     assert!(final_m(&report, "ba_integrated") <= final_m(&report, "onboard") + 1e-3);
     // The landmarks correct the first drive's sun heading (1.7° off on this seed): the adjusted
     // heading error is the onboard one plus the correction; tolerance 0.8°, three times the
