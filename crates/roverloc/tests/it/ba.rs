@@ -17,10 +17,10 @@ fn final_m(report: &Value, solution: &str) -> f64 {
 
 #[test]
 // The mission target (integrated BA within 1 % of distance at every station past 20 m, goal 0.2 %)
-// is checked by `cargo xtask validate`, which exits non-zero on a miss. This test holds what the
-// stage does against truth: it runs on VO's prior, lowers the image residuals, corrects the first
-// heading by the landmarks, leaves no station worse than the onboard solution and none of the
-// percentage figure worse than VO's solution, and its 95 % bounds hold.
+// is checked by `cargo xtask validate` on every scenario, and here on quick. This test holds what
+// the stage does against truth: it runs on VO's prior, meets the 1 %, lowers the image residuals,
+// corrects the first heading by the landmarks, leaves no station worse than the onboard solution
+// and the percentage no worse than VO's solution's, and its 95 % bounds hold.
 fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let dir = std::env::temp_dir().join(format!("roverloc-ba-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -45,6 +45,8 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     // no worse than VO's solution it started from (whose first heading is the sun's).
     assert!(integrated <= onboard + 0.01, "integrated {integrated} % vs onboard {onboard} %");
     assert!(integrated <= vo + 0.01, "integrated {integrated} % vs VO {vo} %");
+    // The paper's claim on quick: every station past 20 m within 1 % of the distance travelled.
+    assert!(integrated <= 1.0, "integrated BA {integrated} % of distance (target 1 %)");
     assert!(final_m(&report, "ba_integrated") <= final_m(&report, "onboard") + 1e-3);
     // The landmarks correct the first drive's sun heading (1.7° off on this seed): the adjusted
     // heading error is the onboard one plus the correction; tolerance 0.8°, three times the
