@@ -581,7 +581,9 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
 
         // Propagation at the IMU rate.
         let (mut a_cross, mut b_cross) = (Vector3::zeros(), Vector3::zeros());
-        let mut drive_len = 0.0;
+        // The height error of the drive: the tilt error (levelled at the start, then drifting
+        // with the gyro bias) integrated along the path, ∫ σ_tilt ds.
+        let mut vertical_sigma = 0.0;
         let mut cov_drive = Matrix3::zeros();
         for (s, m) in samples.iter().zip(&motions) {
             let dtheta = Vector3::from(s.delta_angle_rad) - qd.inverse() * omega_s * s.dt_s;
@@ -593,7 +595,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
                 p_s += dp;
                 let arc = m.dx_m.hypot(m.dy_m);
                 distance_m += arc;
-                drive_len += arc;
+                vertical_sigma += sigma_tilt * arc;
                 let cross = Vector3::new(-dp.y, dp.x, 0.0);
                 a_cross += cross;
                 b_cross += cross * (s.tdb_s - d.start_tdb_s);
@@ -603,7 +605,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             sigma_tilt += config.gyro_bias_sigma_rad_s * s.dt_s;
             cov_drive = sigma_heading0.powi(2) * a_cross * a_cross.transpose()
                 + config.gyro_bias_sigma_rad_s.powi(2) * b_cross * b_cross.transpose()
-                + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, (config.tilt_sigma_rad * drive_len).powi(2)));
+                + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, vertical_sigma.powi(2)));
             states.push(State {
                 tdb_s: s.tdb_s,
                 acquisition: false,

@@ -30,8 +30,8 @@
 //!   with the gyro's, so its motion across a drive start jumps by the sun's correction; the
 //!   jumps are undone (a turn about the drive start) so the motion is the gyro's and odometry's
 //!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
-//!   path metre, the heading drift's σ growth over the drives between, tilt σ × path in
-//!   height), not the absolute covariance. Each later drive's sun heading enters on its own as
+//!   path metre, the heading drift's σ growth over the drives between, tilt σ × path and the
+//!   gyro's tilt drift in height), not the absolute covariance. Each later drive's sun heading enters on its own as
 //!   an absolute heading observation (σ recovered from the fusion's) on the block parked at the
 //!   drive's start. Floors [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`].
 //! - **Integrated mode.** All blocks, all tracks and landmarks, the chain.
@@ -115,7 +115,8 @@ pub struct BundleScore {
     pub iterations: usize,
     /// Observations rejected as outliers by the integrated adjustment.
     pub outliers_rejected: usize,
-    /// Share of integrated station errors inside their predicted 95 % ellipsoid (needs truth).
+    /// Share of integrated station errors inside their predicted 95 % ellipsoid (needs truth; the
+    /// start of the traverse, the datum, left out).
     pub inside_95pct: Option<f64>,
     /// The same for the incremental solution.
     pub inside_95pct_incremental: Option<f64>,
@@ -642,14 +643,18 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (random_walk * path);
         let perp = Vector3::new(-d_s.y, d_s.x, 0.0);
         ct += drift2 / 4.0 * perp * perp.transpose();
-        ct[(2, 2)] += (noise.tilt_sigma_rad * path).powi(2);
+        // Height: the tilt error integrated along the path (as SAPP's model): the accelerometers'
+        // σ_tilt at the drive's start, plus the gyro bias drifting the tilt through the drive as
+        // it drifts the heading — a pitch ramping to σ_drift over the leg moves its end up or
+        // down by half of σ_drift·|d|.
+        ct[(2, 2)] += (noise.tilt_sigma_rad * path + 0.5 * drift2.sqrt() * d_s.norm()).powi(2);
         ct += Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
         let r_a = a.onboard.rotation.to_rotation_matrix();
         let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
         let tilt2 = a.pose_cov.tilt_sigma_rad.powi(2) + b.pose_cov.tilt_sigma_rad.powi(2) + PRIOR_FLOOR_RAD.powi(2);
         let mut c = Matrix6::zeros();
-        c[(0, 0)] = tilt2;
-        c[(1, 1)] = tilt2;
+        c[(0, 0)] = tilt2 + drift2;
+        c[(1, 1)] = tilt2 + drift2;
         c[(2, 2)] = drift2 + PRIOR_FLOOR_RAD.powi(2);
         c.fixed_view_mut::<3, 3>(3, 3).copy_from(&((ct_a + ct_a.transpose()) * 0.5));
         chain.relative.push((k - 1, k, mean, c));
@@ -1105,11 +1110,17 @@ impl MapBlock {
     }
 }
 
-/// Share of stations whose true error lies inside the predicted 95 % ellipsoid.
+/// Share of stations whose true error lies inside the predicted 95 % ellipsoid. The start of the
+/// traverse (path length 0: the datum, held at the S origin to the prior floor) is left out, as
+/// `cargo xtask validate` leaves out stations with σ = 0: the rover's true start is within a few
+/// centimetres of the S origin, which is a definition, not an estimate.
 fn inside_95(stations: &[Station], truths: &[StationTruth]) -> Option<f64> {
     let (mut n, mut inside) = (0usize, 0usize);
     for s in stations {
         let Some(t) = truths.iter().find(|t| t.site == s.site) else { continue };
+        if t.distance_m <= 0.0 {
+            continue;
+        }
         let e = s.position_s_m - Vector3::from(t.position_s_m);
         let Some(inv) = s.covariance_m2.try_inverse() else { continue };
         n += 1;
@@ -1274,13 +1285,16 @@ mod tests {
         let cov = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.01));
         let truth = [
             StationTruth { site: 0, position_s_m: [0.0; 3], distance_m: 0.0 },
-            StationTruth { site: 1, position_s_m: [0.0; 3], distance_m: 30.0 },
+            StationTruth { site: 1, position_s_m: [0.0; 3], distance_m: 10.0 },
+            StationTruth { site: 2, position_s_m: [0.0; 3], distance_m: 30.0 },
         ];
-        // Site 0: error 2 m along x → d² = 4 < 7.81 inside. Site 1: 0.3 m along z with σ 0.1 m
-        // → d² = 9 > 7.81 outside, although it is the smaller error.
+        // Site 0 is the datum (path length 0): left out, however far off. Site 1: error 2 m
+        // along x → d² = 4 < 7.81 inside. Site 2: 0.3 m along z with σ 0.1 m → d² = 9 > 7.81
+        // outside, although it is the smaller error.
         let st = [
-            Station { site: 0, position_s_m: Vector3::new(2.0, 0.0, 0.0), covariance_m2: cov },
-            Station { site: 1, position_s_m: Vector3::new(0.0, 0.0, 0.3), covariance_m2: cov },
+            Station { site: 0, position_s_m: Vector3::new(0.0, 0.0, 5.0), covariance_m2: cov },
+            Station { site: 1, position_s_m: Vector3::new(2.0, 0.0, 0.0), covariance_m2: cov },
+            Station { site: 2, position_s_m: Vector3::new(0.0, 0.0, 0.3), covariance_m2: cov },
         ];
         assert!((inside_95(&st, &truth).unwrap() - 0.5).abs() < 1e-12);
         assert_eq!(inside_95(&[], &truth), None);

@@ -56,10 +56,10 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let onboard_heading = report["attitude"]["per_site"][0]["heading_error_deg"].as_f64().unwrap();
     let after = onboard_heading + b["first_heading_correction_deg"].as_f64().unwrap();
     assert!(after.abs() < 0.8 && after.abs() < onboard_heading.abs(), "heading {onboard_heading}° → {after}°");
-    // The predicted 95 % ellipsoids: at least three of the four stations inside (a calibrated
-    // bound misses two or more of four with probability 1.4 %).
+    // The predicted 95 % ellipsoids: at least two of the three stations past the start inside (a
+    // calibrated bound misses two or more of three with probability 0.7 %).
     let inside = b["inside_95pct"].as_f64().unwrap();
-    assert!(inside >= 0.75, "inside the 95 % bound: {inside}");
+    assert!(inside >= 0.66, "inside the 95 % bound: {inside}");
     // The incremental solution exists for the same stations.
     let n = |s: &str| report["localization"][s]["stations"].as_array().map_or(0, Vec::len);
     assert_eq!(n("ba_incremental"), n("ba_integrated"));
