@@ -241,7 +241,7 @@ pub struct MotionNoise {
     pub tilt_sigma_rad: f64,
     /// Where the prior's motion is visual odometry's rather than the wheels': the time spans
     /// (TDB seconds) its converged steps cover, with VO's own scale σ and random walk. A motion
-    /// between two places takes each model in proportion to the time of it spent in these spans.
+    /// between two places takes each model in proportion to the path of it driven in these spans.
     pub visual_odometry: Option<VoMotionNoise>,
 }
 
@@ -249,7 +249,7 @@ pub struct MotionNoise {
 /// (0.2 mm of 10 cm) is 0.2 %, and VO's step σ is optimistic by 1.1–1.4 (docs/notes/vo.md), so
 /// 2.5 times the calibration. (On quick, VO's solution is 0.03 m along the path off at 27 m and
 /// 0.14 m at 72 m: 0.1–0.2 %.) A failed step falls back to the wheels' motion, whose share of
-/// the time between two places takes the odometry's σ ([`MotionNoise::between`]).
+/// the path between two places takes the odometry's σ ([`MotionNoise::between`]).
 pub const VO_SCALE_SIGMA: f64 = 0.005;
 /// Random walk of a VO chain's position, m² per m (0.07 cm per 0.5 m step, doubled).
 pub const VO_RANDOM_WALK_M2_PER_M: f64 = 4e-6;
@@ -268,15 +268,30 @@ pub struct VoMotionNoise {
 
 impl MotionNoise {
     /// The scale σ and random walk of the motion between `t0` and `t1`: VO's over the share of
-    /// the time VO covered, the wheels' over the rest (variances mixed by that share).
-    fn between(&self, t0: f64, t1: f64) -> (f64, f64) {
+    /// the path VO covered, the wheels' over the rest (variances mixed by that share).
+    /// `distance_at(t)` is the path length driven by time `t`; where no path is driven between
+    /// `t0` and `t1`, the share of the time.
+    fn between(&self, t0: f64, t1: f64, distance_at: &dyn Fn(f64) -> f64) -> (f64, f64) {
         let Some(vo) = &self.visual_odometry else { return (self.scale_sigma, self.random_walk_m2_per_m) };
-        let span = (t1 - t0).max(0.0);
-        if span <= 0.0 {
+        if t1 <= t0 {
             return (self.scale_sigma, self.random_walk_m2_per_m);
         }
-        let covered: f64 = vo.spans_tdb_s.iter().map(|&(a, b)| (b.min(t1) - a.max(t0)).max(0.0)).sum();
-        let f = (covered / span).clamp(0.0, 1.0);
+        let clip = |a: f64, b: f64| (a.max(t0), b.min(t1));
+        let path = distance_at(t1) - distance_at(t0);
+        let f = if path > 1e-6 {
+            let covered: f64 = vo
+                .spans_tdb_s
+                .iter()
+                .map(|&(a, b)| clip(a, b))
+                .filter(|(a, b)| b > a)
+                .map(|(a, b)| (distance_at(b) - distance_at(a)).max(0.0))
+                .sum();
+            covered / path
+        } else {
+            let covered: f64 = vo.spans_tdb_s.iter().map(|&(a, b)| clip(a, b)).map(|(a, b)| (b - a).max(0.0)).sum();
+            covered / (t1 - t0)
+        };
+        let f = f.clamp(0.0, 1.0);
         let scale2 = f * vo.scale_sigma.powi(2) + (1.0 - f) * self.scale_sigma.powi(2);
         (scale2.sqrt(), f * vo.random_walk_m2_per_m + (1.0 - f) * self.random_walk_m2_per_m)
     }
@@ -588,6 +603,11 @@ fn turn_about(pivot: &Vector3<f64>, angle: f64) -> Isometry3<f64> {
 fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -> PriorChain {
     let mut chain = PriorChain::default();
     let Some(first) = blocks.first() else { return chain };
+    // The path driven by time t (the prior's odometry), for the share of a motion VO covered.
+    let distance_at = |t: f64| -> f64 {
+        let k = prior.samples.partition_point(|s| s.tdb_s <= t);
+        k.checked_sub(1).map_or(0.0, |k| prior.samples[k].pose.distance_m)
+    };
     chain.first = Some((0, pose_vector(&pose_of(&first.onboard)), onboard_cov6(&first.pose_cov)));
     // Per drive: its start (time, position), the heading jump the sun fusion made there (fused
     // minus gyro-carried), the σ growth of its heading over the drive and the sun's own heading.
@@ -638,7 +658,7 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         let d_s = t_b.translation.vector - a.onboard.translation.vector;
         let path = (b.pose_cov.distance_m - a.pose_cov.distance_m).max(d_s.norm());
         let drift2: f64 = between.iter().map(|d| d.drift_sigma.powi(2)).sum();
-        let (scale_sigma, random_walk) = noise.between(a.t_last, b.t_first);
+        let (scale_sigma, random_walk) = noise.between(a.t_last, b.t_first, &distance_at);
         let mut ct = scale_sigma.powi(2) * d_s * d_s.transpose();
         ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (random_walk * path);
         let perp = Vector3::new(-d_s.y, d_s.x, 0.0);

@@ -296,8 +296,9 @@ pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
 /// Along each chain of `steps` the rover pose at every VO image is the previous one composed with
 /// the step's motion: VO's where the step converged (its rotation fused with the onboard
 /// attitude's change, [`fuse_rotation`]), else the onboard solution's own motion
-/// between the two images with the odometry prior's covariance (10 % of the distance + 1 cm per
-/// axis, 1° per rotation axis — what a failed step falls back to). The covariance is propagated
+/// between the two images with the odometry prior's translation covariance (10 % of the distance
+/// + 1 cm per axis — what a failed step falls back to) and the gyros' rotation σ (the onboard
+/// heading σ's growth over the step). The covariance is propagated
 /// through the composition (`Σ_k = F Σ_{k−1} Fᵀ + G Σ_step Gᵀ`, see `docs/notes/vo.md`). Every
 /// other pose of the solution (images, IMU samples, site origins) at or after a VO image is moved
 /// by that image's correction `t_s_rover(VO) · t_s_rover(onboard)⁻¹`, its covariance VO's at
@@ -342,7 +343,14 @@ fn solution_at_times(
                 let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
                 fuse_rotation(m, c, &onboard_motion.rotation, gyro_sigma * gyro_sigma)
             }
-            Err(_) => (onboard_motion, odometry_covariance(&s.prior)),
+            Err(_) => {
+                // The onboard motion: the wheels' translation with the odometry prior's σ, the
+                // gyros' rotation with theirs (as above), not the prior's 1°.
+                let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
+                let mut c = odometry_covariance(&s.prior);
+                c.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * gyro_sigma * gyro_sigma));
+                (onboard_motion, c)
+            }
         };
         let r = pose_prev.rotation.to_rotation_matrix().into_inner();
         let rt = r * motion.translation.vector;
