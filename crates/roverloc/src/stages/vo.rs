@@ -297,7 +297,7 @@ pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
 /// the step's motion: VO's where the step converged (its rotation fused with the onboard
 /// attitude's change, [`fuse_rotation`]), else the onboard solution's own motion
 /// between the two images with the odometry prior's translation covariance (10 % of the distance
-/// + 1 cm per axis — what a failed step falls back to) and the gyros' rotation σ (the onboard
+/// plus 1 cm per axis — what a failed step falls back to) and the gyros' rotation σ (the onboard
 /// heading σ's growth over the step). The covariance is propagated
 /// through the composition (`Σ_k = F Σ_{k−1} Fᵀ + G Σ_step Gᵀ`, see `docs/notes/vo.md`). Every
 /// other pose of the solution (images, IMU samples, site origins) at or after a VO image is moved
