@@ -260,13 +260,28 @@ fn onboard_cov6(p: &PoseWithCov) -> Matrix6<f64> {
     c
 }
 
+/// The growth of a covariance from `earlier` to `later`, `later − earlier` with its negative
+/// eigenvalues set to zero: the onboard covariance is rebuilt from the displacement (its scale
+/// term), so the difference of two of them can shrink along some axis, and a covariance plus an
+/// indefinite "growth" would be indefinite itself.
+pub fn covariance_growth(later: &Matrix3<f64>, earlier: &Matrix3<f64>) -> Matrix3<f64> {
+    let d = later - earlier;
+    let d = 0.5 * (d + d.transpose());
+    if !d.iter().all(|v| v.is_finite()) {
+        return Matrix3::zeros();
+    }
+    let e = d.symmetric_eigen();
+    let clamped = e.eigenvalues.map(|v| v.max(0.0));
+    e.eigenvectors * Matrix3::from_diagonal(&clamped) * e.eigenvectors.transpose()
+}
+
 /// `p` moved by the correction in force at `p`'s time (the latest at or before `tdb_s`).
 fn apply(corrections: &[Correction], tdb_s: f64, p: &PoseWithCov) -> PoseWithCov {
     let k = corrections.partition_point(|c| c.tdb_s <= tdb_s);
     let Some(c) = k.checked_sub(1).map(|k| &corrections[k]) else { return *p };
     let iso = c.correction * p.t_s_rover.iso;
     // Onboard growth since the correction's instant, added to VO's covariance there.
-    let growth = p.position_cov_s_m2 - c.onboard_pos_cov;
+    let growth = covariance_growth(&p.position_cov_s_m2, &c.onboard_pos_cov);
     let pos_cov = c.cov_vo.fixed_view::<3, 3>(3, 3).into_owned() + growth;
     let heading_var = c.cov_vo[(2, 2)] + (p.heading_sigma_rad.powi(2) - c.onboard_heading_var).max(0.0);
     let tilt_var = c.cov_vo[(0, 0)].max(c.cov_vo[(1, 1)]) + (p.tilt_sigma_rad.powi(2) - c.onboard_tilt_var).max(0.0);
@@ -381,7 +396,7 @@ fn solution_at_times(
         let Some(c) = k.checked_sub(1).map(|k| &corrections[k]) else { continue };
         let p = c.correction * nalgebra::Point3::from(site.t_s_site.translation());
         site.t_s_site = Pose::from_parts(UnitQuaternion::identity(), p.coords);
-        let growth = site.position_cov_s_m2 - c.onboard_pos_cov;
+        let growth = covariance_growth(&site.position_cov_s_m2, &c.onboard_pos_cov);
         let cov = c.cov_vo.fixed_view::<3, 3>(3, 3).into_owned() + growth;
         site.position_cov_s_m2 = 0.5 * (cov + cov.transpose());
     }
@@ -606,5 +621,23 @@ mod tests {
         let (f, p) = fuse_rotation(&m, &c, &gyro, 1e-6);
         assert!((f.rotation.scaled_axis().z - 0.009).abs() < 1e-9);
         assert!((p[(2, 2)] - 0.5e-6).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_covariance_grows_by_the_positive_part_of_the_difference() {
+        // Later − earlier = diag(0.04, −0.01, 0) rotated 30° about z: the negative axis is dropped,
+        // the positive one kept whole.
+        let r = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 30f64.to_radians()).matrix();
+        let earlier = Matrix3::identity() * 0.05;
+        let later = earlier + r * Matrix3::from_diagonal(&Vector3::new(0.04, -0.01, 0.0)) * r.transpose();
+        let g = covariance_growth(&later, &earlier);
+        let expect = r * Matrix3::from_diagonal(&Vector3::new(0.04, 0.0, 0.0)) * r.transpose();
+        assert!((g - expect).norm() < 1e-12, "{g}");
+        // A growth that is already positive is returned as it is.
+        let later = earlier + Matrix3::from_diagonal(&Vector3::new(0.01, 0.02, 0.03));
+        assert!(
+            (covariance_growth(&later, &earlier) - Matrix3::from_diagonal(&Vector3::new(0.01, 0.02, 0.03))).norm()
+                < 1e-12
+        );
     }
 }
