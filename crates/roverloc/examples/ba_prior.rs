@@ -92,41 +92,26 @@ fn main() -> Result<()> {
     let spans = roverloc::stages::vo::converged_spans(&ds, &steps);
     // Cumulative rotation error of VO and of the gyro (the odometry prior's rotation) per chain.
     let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
-    let mut chain = usize::MAX;
-    let (mut cv, mut cg, mut n) = (nalgebra::Vector3::<f64>::zeros(), nalgebra::Vector3::<f64>::zeros(), 0);
+    // Per chain: steps, VO's summed rotation error, the raw gyro's.
+    type Sums = (usize, nalgebra::Vector3<f64>, nalgebra::Vector3<f64>);
+    let mut sums: std::collections::BTreeMap<usize, Sums> = std::collections::BTreeMap::new();
     for s in &steps {
-        if s.chain != chain {
-            if n > 0 {
-                println!(
-                    "chain {chain}: {n} steps, cumulative rotation error (deg, x y z): VO {:+.3} {:+.3} {:+.3}  gyro {:+.3} {:+.3} {:+.3}",
-                    cv.x.to_degrees(),
-                    cv.y.to_degrees(),
-                    cv.z.to_degrees(),
-                    cg.x.to_degrees(),
-                    cg.y.to_degrees(),
-                    cg.z.to_degrees()
-                );
-            }
-            chain = s.chain;
-            cv = nalgebra::Vector3::zeros();
-            cg = nalgebra::Vector3::zeros();
-            n = 0;
-        }
         let (Some(a), Some(b)) = (pose(&s.prev), pose(&s.next)) else { continue };
         let t = a.inverse() * b;
+        let e = sums.entry(s.chain).or_insert((0, nalgebra::Vector3::zeros(), nalgebra::Vector3::zeros()));
         if let Ok((m, c)) = &s.vo {
-            let e = (m.rotation * t.rotation.inverse()).scaled_axis();
-            cv += e;
+            let r = (m.rotation * t.rotation.inverse()).scaled_axis();
+            e.1 += r;
             if std::env::var_os("PER_STEP").is_some() {
                 let te = m.translation.vector - t.translation.vector;
                 println!(
                     "  step {} yaw {:+.3}° err {:+.4}° (σ {:.4}) pitch err {:+.4}° roll err {:+.4}° | dx {:+.2} dy {:+.2} dz {:+.2} cm | tracked {}",
                     s.next,
                     t.rotation.scaled_axis().z.to_degrees(),
-                    e.z.to_degrees(),
+                    r.z.to_degrees(),
                     c[(2, 2)].sqrt().to_degrees(),
-                    e.y.to_degrees(),
-                    e.x.to_degrees(),
+                    r.y.to_degrees(),
+                    r.x.to_degrees(),
                     te.x * 100.0,
                     te.y * 100.0,
                     te.z * 100.0,
@@ -134,18 +119,16 @@ fn main() -> Result<()> {
                 );
             }
         }
-        cg += (s.prior.rotation * t.rotation.inverse()).scaled_axis();
-        n += 1;
+        e.2 += (s.prior.rotation * t.rotation.inverse()).scaled_axis();
+        e.0 += 1;
     }
-    println!(
-        "chain {chain}: {n} steps, cumulative rotation error (deg, x y z): VO {:+.3} {:+.3} {:+.3}  gyro {:+.3} {:+.3} {:+.3}",
-        cv.x.to_degrees(),
-        cv.y.to_degrees(),
-        cv.z.to_degrees(),
-        cg.x.to_degrees(),
-        cg.y.to_degrees(),
-        cg.z.to_degrees()
-    );
+    for (chain, (n, cv, cg)) in &sums {
+        let (v, g) = (cv.map(f64::to_degrees), cg.map(f64::to_degrees));
+        println!(
+            "chain {chain}: {n} steps, cumulative rotation error (deg, x y z): VO {:+.3} {:+.3} {:+.3}  gyro {:+.3} {:+.3} {:+.3}",
+            v.x, v.y, v.z, g.x, g.y, g.z
+        );
+    }
     if std::env::var_os("ONLY_ROT").is_some() {
         return Ok(());
     }

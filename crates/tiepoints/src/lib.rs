@@ -58,6 +58,7 @@ pub mod lsm;
 pub mod matching;
 pub mod ncc;
 pub mod network;
+pub mod pyramid;
 pub mod score;
 pub mod xsite;
 
@@ -75,5 +76,6 @@ pub use network::{
     CrossSiteConfig, ImagePair, ImageRole, Network, NetworkConfig, NetworkImage, Observation, PairReport, PlanConfig,
     Tie, TieKind, build_network, match_cross_site, plan_pairs, plan_pairs_with_roles, triangulate,
 };
+pub use pyramid::Pyramid;
 pub use score::{KindScore, OUTLIER_PX, TruthOfTie, score_ties};
-pub use xsite::{PoseConsistencyConfig, PoseCorrection, Pyramid, Seed, match_place_pair};
+pub use xsite::{PoseConsistencyConfig, PoseCorrection, Seed, match_place_pair};

@@ -21,8 +21,10 @@ use crate::error::{Result, TiepointError};
 use crate::grid::{GridConfig, select_grid};
 use crate::interest::{ForstnerConfig, forstner};
 use crate::matching::{MatchConfig, PairMatches, PointMatch, RejectionCounts, View, match_epipolar};
+use crate::pyramid::Pyramid;
 use crate::xsite::{
-    PlacePairConfig, PlacePairImage, PoseConsistencyConfig, Pyramid, Seed, comparable, match_place_pair, plane_affine,
+    PlacePairConfig, PlacePairImage, PoseConsistencyConfig, Seed, XSITE_MIN_LEVEL_PX, comparable, match_place_pair,
+    plane_affine,
 };
 
 /// What kind of tie.
@@ -394,7 +396,11 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
     for p in groups.values().flatten() {
         for i in [p.a, p.b] {
             if pyramids[i].is_none() {
-                pyramids[i] = Some(Pyramid::new(images[i].image, config.cross_site.consistency.max_level));
+                pyramids[i] = Some(Pyramid::new(
+                    images[i].image,
+                    config.cross_site.consistency.max_level + 1,
+                    XSITE_MIN_LEVEL_PX,
+                ));
             }
         }
     }
@@ -562,8 +568,10 @@ pub fn match_cross_site(
     matching: &MatchConfig,
     config: &CrossSiteConfig,
 ) -> PairMatches {
-    let (pa, pb) =
-        (Pyramid::new(a.image, config.consistency.max_level), Pyramid::new(b.image, config.consistency.max_level));
+    let (pa, pb) = (
+        Pyramid::new(a.image, config.consistency.max_level + 1, XSITE_MIN_LEVEL_PX),
+        Pyramid::new(b.image, config.consistency.max_level + 1, XSITE_MIN_LEVEL_PX),
+    );
     let view = PlacePairImage {
         image_a: a.image,
         pyramid_a: &pa,

@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::epipolar::{OrientationUncertainty, focal_px};
 use crate::matching::{MatchConfig, PairMatches, PointMatch, Rejection, SearchRegion, match_point_checked};
 use crate::ncc::Template;
+use crate::pyramid::Pyramid;
 
 /// A correction of one place's pose relative to another: points move by
 /// `x ↦ R_z(yaw)(x − about) + about + delta`.
@@ -112,40 +113,6 @@ impl Default for PoseConsistencyConfig {
             final_sigma_px: 0.5,
             fine_half_px: 4.0,
         }
-    }
-}
-
-/// An image pyramid: level 0 the image, each next level a 2 × 2 mean of the one before.
-#[derive(Debug, Clone)]
-pub struct Pyramid {
-    levels: Vec<GrayImage>,
-}
-
-impl Pyramid {
-    /// Builds `levels` levels beyond the image (fewer when the image gets below 16 px).
-    pub fn new(image: &GrayImage, levels: usize) -> Self {
-        let mut out = vec![image.clone()];
-        for _ in 0..levels {
-            let Some(prev) = out.last() else { break };
-            let (w, h) = (prev.width() / 2, prev.height() / 2);
-            if w < 16 || h < 16 {
-                break;
-            }
-            let d = prev.data();
-            let pw = prev.width();
-            let next = GrayImage::from_fn(w, h, |i, j| {
-                let k = 2 * j * pw + 2 * i;
-                0.25 * (d[k] + d[k + 1] + d[k + pw] + d[k + pw + 1])
-            });
-            out.push(next);
-        }
-        Self { levels: out }
-    }
-
-    /// The image at `level` (the deepest there is, if deeper).
-    pub fn level(&self, level: usize) -> (&GrayImage, usize) {
-        let l = level.min(self.levels.len() - 1);
-        (&self.levels[l], l)
     }
 }
 
@@ -305,6 +272,9 @@ fn fit_correction(
     Some(PoseCorrection::from_params(&v, about))
 }
 
+/// Smallest side of a pyramid level of the cross-site search, pixels.
+pub const XSITE_MIN_LEVEL_PX: usize = 16;
+
 /// One image pair between the two places.
 #[derive(Debug, Clone, Copy)]
 pub struct PlacePairImage<'a> {
@@ -392,9 +362,8 @@ pub fn match_place_pair(
             while level < cc.max_level && half / f64::from(1u32 << level) > cc.max_coarse_half_px {
                 level += 1;
             }
-            let (pa, la) = img.pyramid_a.level(level);
-            let (pb, lb) = img.pyramid_b.level(level);
-            let level = la.min(lb);
+            let level = level.min(img.pyramid_a.len() - 1).min(img.pyramid_b.len() - 1);
+            let (pa, pb) = (img.pyramid_a.level(level), img.pyramid_b.level(level));
             let scale = f64::from(1u32 << level);
             let template = affine
                 .try_inverse()
