@@ -350,18 +350,15 @@ fn solution_at_times(
             }
         };
         let onboard_motion = on_prev.t_s_rover.iso.inverse() * on_next.t_s_rover.iso;
+        // The onboard attitude's change over the step (the gyros, Mars' spin removed) is far more
+        // precise than VO's: its σ is the growth of the onboard heading σ over the step (the gyro
+        // bias ramps the heading error linearly), floored.
+        let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
         let (motion, cov_m) = match &s.vo {
-            Ok((m, c)) => {
-                // The onboard attitude's change over the step (the gyros, Mars' spin removed) is
-                // far more precise than VO's: its σ is the growth of the onboard heading σ over
-                // the step (the gyro bias ramps the heading error linearly), floored.
-                let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
-                fuse_rotation(m, c, &onboard_motion.rotation, gyro_sigma * gyro_sigma)
-            }
+            Ok((m, c)) => fuse_rotation(m, c, &onboard_motion.rotation, gyro_sigma * gyro_sigma),
             Err(_) => {
                 // The onboard motion: the wheels' translation with the odometry prior's σ, the
-                // gyros' rotation with theirs (as above), not the prior's 1°.
-                let gyro_sigma = (on_next.heading_sigma_rad - on_prev.heading_sigma_rad).max(GYRO_STEP_FLOOR_RAD);
+                // gyros' rotation with theirs, not the prior's 1°.
                 let mut c = odometry_covariance(&s.prior);
                 c.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * gyro_sigma * gyro_sigma));
                 (onboard_motion, c)
