@@ -439,6 +439,19 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         let hi = input.imu.partition_point(|s| s.tdb_s <= d.end_tdb_s + SAME_TIME_S);
         let samples = &input.imu[lo..hi];
         if samples.is_empty() {
+            // A drive shorter than one IMU interval over which no wheel turned (the rover was
+            // commanded and did not move: the target was already reached, or fault protection
+            // stopped it at once) changes nothing; anything else without IMU data is missing data.
+            let dt = input.imu.first().map_or(0.0, |s| s.dt_s);
+            let counts = |t: f64| encoder_before(input.encoders, t).map(|e| e.wheel_counts);
+            let still = counts(d.start_tdb_s).is_some() && counts(d.start_tdb_s) == counts(d.end_tdb_s);
+            if d.end_tdb_s - d.start_tdb_s < dt && still {
+                warnings.push(format!(
+                    "{label}: lasted {:.3} s, less than one IMU interval, and no wheel turned: the rover did not move; the drive is skipped",
+                    d.end_tdb_s - d.start_tdb_s
+                ));
+                continue;
+            }
             return Err(SappError::NoImu {
                 drive: d.id,
                 site: d.site,

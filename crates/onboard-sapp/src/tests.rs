@@ -330,6 +330,27 @@ fn degenerate_inputs_give_named_errors_or_flagged_fallbacks() {
     // No IMU for the drive.
     let e = estimate(&SappInput { imu: &[], ..base }, &cfg).unwrap_err();
     assert!(matches!(e, SappError::NoImu { drive: 1, .. }), "{e}");
+    // A commanded drive on which the rover did not move (1 ms, no IMU sample, no wheel turned):
+    // skipped with a warning, nothing else changes …
+    let mut drives = fx.drives.clone();
+    let t_still = s.end_tdb_s + 20.0;
+    drives.push(DriveRecord {
+        id: 1,
+        site: 1,
+        sol: 2,
+        start_tdb_s: t_still,
+        end_tdb_s: t_still + 1e-3,
+        commanded_length_m: 1.0,
+    });
+    let sol = estimate(&SappInput { drives: &drives, ..base }, &cfg).unwrap();
+    assert!(sol.warnings.iter().any(|w| w.contains("site 1") && w.contains("did not move")), "{:?}", sol.warnings);
+    let full = estimate(&base, &cfg).unwrap();
+    assert_eq!(sol.samples.last().unwrap().pose.t_s_rover, full.samples.last().unwrap().pose.t_s_rover);
+    assert_eq!(sol.image_poses["pano1"].t_s_rover, full.image_poses["pano1"].t_s_rover);
+    // … but a drive of an hour without IMU data is missing data.
+    drives.last_mut().unwrap().end_tdb_s = t_still + 3600.0;
+    let e = estimate(&SappInput { drives: &drives, ..base }, &cfg).unwrap_err();
+    assert!(matches!(e, SappError::NoImu { drive: 1, site: 1, .. }), "{e}");
     // No rover constants.
     let e = estimate(&SappInput { rover: None, ..base }, &cfg).unwrap_err();
     assert_eq!(e, SappError::NoRoverConstants);

@@ -115,6 +115,12 @@ pub struct VoImagingConfig {
     /// front-Hazcam image of the dataset then has this size).
     #[serde(default)]
     pub image_size_px: Option<usize>,
+    /// Within a VO stretch, also take a pair whenever the heading has turned by this much since
+    /// the last pair, degrees: MER's VO was commanded in steps of at most 75 cm *or 18° of turn*
+    /// (Maimone et al. 2007), so that a turn in place keeps the views overlapping. `None`: path
+    /// length alone.
+    #[serde(default)]
+    pub max_turn_deg: Option<f64>,
 }
 
 /// One sol of the traverse.
@@ -445,6 +451,11 @@ impl Scenario {
             return Err(bad("scene.imaging.hazcam_spacing_m", s.to_string(), "must be at least 0.1 m"));
         }
         if let Some(vo) = &im.visual_odometry {
+            if let Some(t) = vo.max_turn_deg
+                && !(t.is_finite() && (1.0..=90.0).contains(&t))
+            {
+                return Err(bad("scene.imaging.visual_odometry.max_turn_deg", t.to_string(), "must be 1–90°"));
+            }
             if !(vo.spacing_m.is_finite() && vo.spacing_m >= 0.05) {
                 return Err(bad(
                     "scene.imaging.visual_odometry.spacing_m",

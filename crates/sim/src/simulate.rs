@@ -694,20 +694,25 @@ fn vo_wanted(s: &TruthSample, vo: &VoImagingConfig, leg_vo: bool) -> bool {
 }
 
 /// The truth samples at which a VO pair is taken: the first sample of each stretch where VO is
-/// wanted, then every `spacing_m` of true path. A stretch lasts two spacings past the last sample
-/// that wanted VO, so that ground hovering at a threshold does not break it into pieces.
+/// wanted, then every `spacing_m` of true path or `max_turn_deg` of heading change, whichever
+/// comes first. A stretch lasts two spacings past the last sample that wanted VO, so that ground
+/// hovering at a threshold does not break it into pieces.
 fn vo_pairs(truth: &[TruthSample], vo: &VoImagingConfig, leg_vo: bool) -> Vec<bool> {
     let mut taken = vec![false; truth.len()];
     let mut until = f64::NEG_INFINITY;
     let mut next = f64::NEG_INFINITY;
+    let max_turn = vo.max_turn_deg.map_or(f64::INFINITY, f64::to_radians);
+    let mut heading_at_last = f64::NAN;
     for (k, s) in truth.iter().enumerate() {
         let active = s.distance_m <= until;
         if vo_wanted(s, vo, leg_vo) {
             until = s.distance_m + 2.0 * vo.spacing_m;
         }
-        if s.distance_m <= until && (!active || s.distance_m >= next) {
+        let turned = crate::rover::drive::wrap_pi(s.heading_rad - heading_at_last).abs() >= max_turn;
+        if s.distance_m <= until && (!active || s.distance_m >= next || turned) {
             taken[k] = true;
             next = s.distance_m + vo.spacing_m;
+            heading_at_last = s.heading_rad;
         }
     }
     taken
@@ -1335,6 +1340,55 @@ fn truth_dem(world: &World, truth: &[TruthSample]) -> Dem {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A turn in place of 90° (no path), then 3 m straight: with the 18° rule, pairs at the start
+    /// and every 18° of the turn, then every 0.75 m; without it, only the start and the path's.
+    #[test]
+    fn vo_pairs_follow_turns_in_place_as_well_as_the_path() {
+        let sample = |heading_deg: f64, distance_m: f64| TruthSample {
+            tdb_s: 0.0,
+            t_site_rover: mars_frames::Pose::identity(),
+            heading_rad: heading_deg.to_radians(),
+            pitch_rad: 0.0,
+            roll_rad: 0.0,
+            velocity_site_m_s: Vector3::zeros(),
+            rocker_rad: [0.0; 2],
+            bogie_rad: [0.0; 2],
+            wheel_slip: [0.0; 6],
+            wheel_soil: [Soil::Hard; 6],
+            distance_m,
+            commanded_distance_m: distance_m,
+            command_index: 0,
+            contact_residual_m: 0.0,
+        };
+        // Headings 170° → 260° across the ±180° wrap, 1° a sample; then 0.05 m a sample.
+        let mut truth: Vec<TruthSample> = (0..=90).map(|k| sample(170.0 + f64::from(k), 0.0)).collect();
+        truth.extend((1..=60).map(|k| sample(260.0, 0.05 * f64::from(k))));
+        let vo = |max_turn_deg| VoImagingConfig {
+            spacing_m: 0.75,
+            min_tilt_deg: None,
+            in_sand: false,
+            image_size_px: None,
+            max_turn_deg,
+        };
+        let at = |taken: &[bool]| -> Vec<(f64, f64)> {
+            truth
+                .iter()
+                .zip(taken)
+                .filter(|(_, t)| **t)
+                .map(|(s, _)| {
+                    ((s.heading_rad.to_degrees() * 10.0).round() / 10.0, (s.distance_m * 100.0).round() / 100.0)
+                })
+                .collect()
+        };
+        let with = at(&vo_pairs(&truth, &vo(Some(18.0)), true));
+        let turn: Vec<f64> = with.iter().filter(|p| p.1 == 0.0).map(|p| p.0).collect();
+        assert_eq!(turn, vec![170.0, 188.0, 206.0, 224.0, 242.0, 260.0]);
+        let path: Vec<f64> = with.iter().filter(|p| p.1 > 0.0).map(|p| p.1).collect();
+        assert_eq!(path, vec![0.75, 1.5, 2.25, 3.0]);
+        let without = at(&vo_pairs(&truth, &vo(None), true));
+        assert_eq!(without.iter().filter(|p| p.1 == 0.0).count(), 1);
+    }
 
     #[test]
     fn routes_go_round_hazards_and_stay_short() {

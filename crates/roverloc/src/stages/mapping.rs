@@ -388,7 +388,11 @@ pub fn run(
         return report;
     }
     if poses.is_empty() {
-        report.warnings.push(format!("mapping skipped: no rover poses from {pose_source}"));
+        report.warnings.push(if pose_source.is_empty() {
+            "mapping skipped: no estimator gave rover poses (see the onboard stage)".to_string()
+        } else {
+            format!("mapping skipped: no rover poses from {pose_source}")
+        });
         return report;
     }
     let sites = panorama_pairs(ds, poses, &mut report.warnings);

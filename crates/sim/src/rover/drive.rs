@@ -138,7 +138,7 @@ enum Segment {
 /// Minimum length of a waypoint leg worth driving, metres.
 const MIN_WAYPOINT_DISTANCE_M: f64 = 1e-3;
 
-pub(super) fn wrap_pi(a: f64) -> f64 {
+pub(crate) fn wrap_pi(a: f64) -> f64 {
     let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     if w <= -std::f64::consts::PI { w + std::f64::consts::TAU } else { w }
 }

@@ -43,6 +43,7 @@ fn tiny() -> Scenario {
         min_tilt_deg: None,
         in_sand: false,
         image_size_px: None,
+        max_turn_deg: None,
     });
     s.validate("tiny").unwrap();
     s
