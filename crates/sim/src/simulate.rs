@@ -878,6 +878,18 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             }
             record_meta.get_or_insert((record.counts_per_wheel_rev, record.wheel_radius_m, record.dt_s));
             let Some(last) = record.truth.last().copied() else { continue };
+            if let Some((n, e)) = target
+                && last.distance_m < 0.05
+                && (n - from.x).hypot(e - from.y) > 1.0
+            {
+                tracing::warn!(
+                    sol = sol_plan.sol,
+                    site,
+                    "the leg toward ({n:.1}, {e:.1}) m found no safe route from ({:.1}, {:.1}) m (steep ground or rocks all round): the rover did not move",
+                    from.x,
+                    from.y
+                );
+            }
             // Visual-odometry pairs where the plan asks for them, then the sparse Hazcam pairs along
             // the rest of the drive, at every `spacing` metres of true path.
             let vo_taken = match &scene.imaging.visual_odometry {
