@@ -444,7 +444,8 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             // stopped it at once) changes nothing; anything else without IMU data is missing data.
             let dt = input.imu.first().map_or(0.0, |s| s.dt_s);
             let counts = |t: f64| encoder_before(input.encoders, t).map(|e| e.wheel_counts);
-            let still = counts(d.start_tdb_s).is_some() && counts(d.start_tdb_s) == counts(d.end_tdb_s);
+            let at_start = counts(d.start_tdb_s);
+            let still = at_start.is_some() && at_start == counts(d.end_tdb_s);
             if d.end_tdb_s - d.start_tdb_s < dt && still {
                 warnings.push(format!(
                     "{label}: lasted {:.3} s, less than one IMU interval, and no wheel turned: the rover did not move; the drive is skipped",

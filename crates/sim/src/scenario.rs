@@ -452,7 +452,7 @@ impl Scenario {
         }
         if let Some(vo) = &im.visual_odometry {
             if let Some(t) = vo.max_turn_deg
-                && !(t.is_finite() && (1.0..=90.0).contains(&t))
+                && !(1.0..=90.0).contains(&t)
             {
                 return Err(bad("scene.imaging.visual_odometry.max_turn_deg", t.to_string(), "must be 1–90°"));
             }

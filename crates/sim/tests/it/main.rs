@@ -197,6 +197,24 @@ fn bad_scenario_files_name_the_field() {
     }
 }
 
+/// `gusev-1km-telemetry.ron` is gusev-1km with small images: apart from its name, image sizes and
+/// orbital GSD it must be the same scenario, so that its telemetry figures stay gusev-1km's.
+#[test]
+fn the_telemetry_fixture_is_gusev_1km_with_small_images() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenarios/gusev-1km-telemetry.ron");
+    let mut t = Scenario::load(path).unwrap();
+    let g = Scenario::load("gusev-1km").unwrap();
+    assert_eq!(t.name, "gusev-1km-telemetry");
+    assert!(t.scene.imaging.image_size_px < g.scene.imaging.image_size_px);
+    t.name.clone_from(&g.name);
+    t.scene.imaging.image_size_px = g.scene.imaging.image_size_px;
+    if let (Some(tv), Some(gv)) = (t.scene.imaging.visual_odometry.as_mut(), g.scene.imaging.visual_odometry.as_ref()) {
+        tv.image_size_px = gv.image_size_px;
+    }
+    t.scene.orbital.gsd_m = g.scene.orbital.gsd_m;
+    assert_eq!(t, g);
+}
+
 /// The cached scene with a bright disc painted round one point.
 struct Marked<'a> {
     inner: &'a CachedScene<'a>,
