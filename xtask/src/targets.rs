@@ -81,8 +81,12 @@ fn worst_pct(st: &[Value]) -> (Option<f64>, usize) {
 
 /// Whether a station's error lies inside its predicted 95 % bound (`None` without a σ).
 fn inside_95(s: &Value) -> Option<bool> {
+    // The station's own test against its predicted covariance ellipsoid, where the report has it.
     if let Some(b) = s.get("inside_95pct").and_then(Value::as_bool) {
         return Some(b);
+    }
+    if s.get("covariance_s_m2").is_some_and(|c| !c.is_null()) {
+        return None; // the datum, or a singular covariance: nothing predicted to check
     }
     // A station predicted exact (σ = 0) is the solution's datum, not a prediction to check.
     let sigma = num(s, "sigma_m").filter(|s| *s > 0.0)?;
@@ -159,7 +163,7 @@ pub fn evaluate(r: &Value) -> Vec<Row> {
             format!("{sol}: stations inside their predicted 95 % bound (≥ 80 %)"),
             format!("{:.0} % of {}", 100.0 * share, flags.len()),
             if share >= 0.8 { Status::Ok } else { Status::Missed },
-            "3-D error ≤ 2.796·σ/√3; stations with σ = 0 (the datum) left out",
+            "error inside the predicted 95 % ellipsoid (eᵀC⁻¹e ≤ 7.815; 3-D error ≤ 2.796·σ/√3 where only σ is given); the datum left out",
         ));
     }
     if !any {
@@ -400,5 +404,14 @@ mod tests {
         assert_eq!(inside_95(&json!({"error_m": 0.49, "sigma_m": 0.3})), Some(false));
         assert_eq!(inside_95(&json!({"error_m": 0.1})), None);
         assert_eq!(inside_95(&json!({"error_m": 1.6, "sigma_m": 0.0})), None);
+        // A station with a covariance but no flag is the datum (or singular): not counted.
+        assert_eq!(
+            inside_95(
+                &json!({"error_m": 0.0, "sigma_m": 0.01, "covariance_s_m2": [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]]})
+            ),
+            None
+        );
+        let s = json!({"error_m": 2.0, "sigma_m": 1.0, "covariance_s_m2": [[1, 0, 0], [0, 0.01, 0], [0, 0, 0.01]], "inside_95pct": true});
+        assert_eq!(inside_95(&s), Some(true));
     }
 }

@@ -144,6 +144,15 @@ impl GrayImage {
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (i, j) = (x0 as isize, y0 as isize);
+        if i + 1 < self.width as isize && j + 1 < self.height as isize {
+            // Inside (i, j ≥ 0 from the domain check): the four pixels directly, the same sums.
+            let (i, j) = (i as usize, j as usize);
+            let top_row = &self.data[j * self.width + i..][..2];
+            let bottom_row = &self.data[(j + 1) * self.width + i..][..2];
+            let top = (1.0 - fx) * f64::from(top_row[0]) + fx * f64::from(top_row[1]);
+            let bottom = (1.0 - fx) * f64::from(bottom_row[0]) + fx * f64::from(bottom_row[1]);
+            return Some((1.0 - fy) * top + fy * bottom);
+        }
         let top = (1.0 - fx) * self.at_clamped(i, j) + fx * self.at_clamped(i + 1, j);
         let bottom = (1.0 - fx) * self.at_clamped(i, j + 1) + fx * self.at_clamped(i + 1, j + 1);
         Some((1.0 - fy) * top + fy * bottom)
@@ -160,6 +169,19 @@ impl GrayImage {
         let wy = keys_weights(y - y0);
         let (i, j) = (x0 as isize, y0 as isize);
         let mut sum = 0.0;
+        if i >= 1 && j >= 1 && i + 2 < self.width as isize && j + 2 < self.height as isize {
+            // The 4×4 support inside the image: rows read directly, the same sums in the same order.
+            let (i, j) = (i as usize - 1, j as usize - 1);
+            for (dj, wyj) in wy.iter().enumerate() {
+                let px = &self.data[(j + dj) * self.width + i..][..4];
+                let mut row = 0.0;
+                for (wxi, v) in wx.iter().zip(px) {
+                    row += wxi * f64::from(*v);
+                }
+                sum += wyj * row;
+            }
+            return Some(sum);
+        }
         for (dj, wyj) in wy.iter().enumerate() {
             let mut row = 0.0;
             for (di, wxi) in wx.iter().enumerate() {
@@ -243,14 +265,22 @@ pub fn write_png_u16(image: &GrayImage, path: &Path) -> Result<()> {
 }
 
 /// The four Keys weights for offsets `−1, 0, 1, 2` at fraction `t ∈ [0, 1)`.
+#[inline]
 fn keys_weights(t: f64) -> [f64; 4] {
+    // For t ∈ [0, 1): 1 + t and 2 − t lie in [1, 2], t and 1 − t in [0, 1] (the kernel's outer
+    // piece is 0 at 2, as the branch there would give).
+    let a = KEYS_A;
+    let inner = |d: f64| ((a + 2.0) * d - (a + 3.0)) * d * d + 1.0;
+    let outer = |d: f64| ((a * d - 5.0 * a) * d + 8.0 * a) * d - 4.0 * a;
+    if (0.0..1.0).contains(&t) {
+        return [outer(1.0 + t), inner(t), inner(1.0 - t), outer(2.0 - t)];
+    }
     let w = |d: f64| -> f64 {
         let d = d.abs();
-        let a = KEYS_A;
         if d <= 1.0 {
-            ((a + 2.0) * d - (a + 3.0)) * d * d + 1.0
+            inner(d)
         } else if d < 2.0 {
-            ((a * d - 5.0 * a) * d + 8.0 * a) * d - 4.0 * a
+            outer(d)
         } else {
             0.0
         }

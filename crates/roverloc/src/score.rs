@@ -19,7 +19,12 @@ pub struct StationEstimate {
     pub position_s_m: [f64; 3],
     /// Predicted 1-σ of the 3-D position (sqrt of the covariance trace), when the solution has one.
     pub sigma_m: Option<f64>,
+    /// The predicted covariance of the position in the S frame, m², when the solution has one.
+    pub covariance_s_m2: Option<[[f64; 3]; 3]>,
 }
+
+/// χ² with 3 degrees of freedom at 95 %: the squared Mahalanobis radius of the 95 % ellipsoid.
+pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
 
 /// A true station.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,6 +50,13 @@ pub struct StationScore {
     pub error_m: f64,
     /// Predicted 1-σ, metres, when the solution has one.
     pub sigma_m: Option<f64>,
+    /// The predicted covariance of the position in the S frame, m², when the solution has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub covariance_s_m2: Option<[[f64; 3]; 3]>,
+    /// Whether the error lies inside the predicted 95 % ellipsoid (`eᵀ C⁻¹ e ≤ χ²₃(95 %)`); absent
+    /// without a covariance, for a singular one, and for the start of the traverse (the datum).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inside_95pct: Option<bool>,
     /// Estimated position in the S frame, metres (for the report's plan view).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub position_s_m: Option<[f64; 3]>,
@@ -70,12 +82,20 @@ pub fn score(estimates: &[StationEstimate], truth: &[StationTruth]) -> Localizat
     for t in truth {
         let Some(e) = estimates.iter().find(|e| e.site == t.site) else { continue };
         let d: f64 = (0..3).map(|k| (e.position_s_m[k] - t.position_s_m[k]).powi(2)).sum::<f64>().sqrt();
+        let inside_95pct = e.covariance_s_m2.filter(|_| t.distance_m > 0.0).and_then(|c| {
+            let c = nalgebra::Matrix3::from_fn(|i, j| c[i][j]);
+            let err = nalgebra::Vector3::from_fn(|k, _| e.position_s_m[k] - t.position_s_m[k]);
+            let d2 = err.dot(&(c.try_inverse()? * err));
+            d2.is_finite().then_some(d2 <= CHI2_3_95)
+        });
         stations.push(StationScore {
             site: t.site,
             distance_m: t.distance_m,
             range_from_lander_m: t.position_s_m[0].hypot(t.position_s_m[1]),
             error_m: d,
             sigma_m: e.sigma_m,
+            covariance_s_m2: e.covariance_s_m2,
+            inside_95pct,
             position_s_m: Some(e.position_s_m),
             truth_s_m: Some(t.position_s_m),
         });
@@ -103,10 +123,10 @@ mod tests {
             StationTruth { site: 3, position_s_m: [60.0, 80.0, 0.0], distance_m: 100.0 },
         ];
         let est = [
-            StationEstimate { site: 1, position_s_m: [12.0, 0.0, 0.0], sigma_m: Some(0.5) },
-            StationEstimate { site: 2, position_s_m: [30.0, 40.0, 1.0], sigma_m: None },
-            StationEstimate { site: 3, position_s_m: [60.0, 80.0, -0.5], sigma_m: None },
-            StationEstimate { site: 9, position_s_m: [0.0; 3], sigma_m: None },
+            StationEstimate { site: 1, position_s_m: [12.0, 0.0, 0.0], sigma_m: Some(0.5), covariance_s_m2: None },
+            StationEstimate { site: 2, position_s_m: [30.0, 40.0, 1.0], sigma_m: None, covariance_s_m2: None },
+            StationEstimate { site: 3, position_s_m: [60.0, 80.0, -0.5], sigma_m: None, covariance_s_m2: None },
+            StationEstimate { site: 9, position_s_m: [0.0; 3], sigma_m: None, covariance_s_m2: None },
         ];
         let s = score(&est, &truth);
         assert_eq!(s.stations.len(), 3);
@@ -115,5 +135,34 @@ mod tests {
         assert!((s.final_error_m.unwrap() - 0.5).abs() < 1e-12);
         assert!((s.stations[1].range_from_lander_m - 50.0).abs() < 1e-12);
         assert_eq!(score(&[], &truth).max_error_pct_of_distance, None);
+    }
+
+    #[test]
+    fn the_95_percent_test_is_the_predicted_ellipsoid() {
+        // σ 1 m across (east), 0.1 m along (north) and up: an error of 2 m east is inside
+        // (d² = 4 ≤ 7.815), though 2 m is more than 2.796·σ/√3 = 1.62 m of the trace's σ; 0.3 m
+        // north is outside (d² = 9), though it is far inside that isotropic bound.
+        let c = [[0.01, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.01]];
+        let truth = [
+            StationTruth { site: 0, position_s_m: [0.0; 3], distance_m: 0.0 },
+            StationTruth { site: 1, position_s_m: [50.0, 0.0, 0.0], distance_m: 50.0 },
+            StationTruth { site: 2, position_s_m: [90.0, 0.0, 0.0], distance_m: 90.0 },
+            StationTruth { site: 3, position_s_m: [99.0, 0.0, 0.0], distance_m: 99.0 },
+        ];
+        let at = |site, p: [f64; 3], cov| StationEstimate {
+            site,
+            position_s_m: p,
+            sigma_m: Some(1.0),
+            covariance_s_m2: cov,
+        };
+        let est = [
+            at(0, [0.0, 0.0, 0.001], Some(c)),
+            at(1, [50.0, 2.0, 0.0], Some(c)),
+            at(2, [90.3, 0.0, 0.0], Some(c)),
+            at(3, [99.0, 0.0, 0.0], Some([[0.0; 3]; 3])),
+        ];
+        let flags: Vec<Option<bool>> = score(&est, &truth).stations.iter().map(|s| s.inside_95pct).collect();
+        // The datum and a singular covariance have nothing to test.
+        assert_eq!(flags, [None, Some(true), Some(false), None]);
     }
 }

@@ -3,13 +3,15 @@
 //! Casting a ray exactly against the procedural terrain costs ~40 µs (~17 octaves of noise and
 //! craters, ≈ 0.5 µs a point). Around each camera position this cache samples the exact elevation
 //! of the bare terrain on nested square grids — 2 cm cells over ±5 m, then 4× coarser and 4× wider
-//! per level, out to ±5 km — with the maximum of every 16 × 16 block. A ray marches through the
-//! grids (skipping whole blocks it passes above) and, where it comes within a margin of the grid
-//! surface, the exact terrain takes over for that short stretch: every terrain hit is still the
-//! exact procedural surface, with its exact normal and albedo. The rocks are not in the grids: rays
-//! are cast against their exact 3-D shapes (faceted ellipsoids, overhangs and all) through the
-//! world's rock grid, and the nearer of the two hits is the surface seen. Shadow rays meet the
-//! rocks exactly and the terrain by its grids.
+//! per level, out to ±5 km — with the maximum of every 16 × 16 block. Each grid lies on the global
+//! lattice of its cell, so a grid moved with the camera (a VO step) copies the nodes it shares with
+//! the last one and samples only the new ones. A ray marches through the grids (skipping whole
+//! blocks it passes above, and the rest of a level once it rises above the level's highest block)
+//! and, where it comes within a margin of the grid surface, the exact terrain takes over for that
+//! short stretch: every terrain hit is still the exact procedural surface, with its exact normal
+//! and albedo. The rocks are not in the grids: rays are cast against their exact 3-D shapes
+//! (faceted ellipsoids, overhangs and all) through the world's rock grid, and the nearer of the two
+//! hits is the surface seen. Shadow rays meet the rocks exactly and the terrain by its grids.
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -42,6 +44,8 @@ struct Level {
     h: Vec<f32>,
     nb: usize,
     block_max: Vec<f32>,
+    /// The highest elevation of the whole grid (of its block maxima), metres.
+    max_m: f64,
     /// Half-width usable for lookups (keeps a border of two cells), metres.
     reach_m: f64,
     /// How far above the grid's bilinear surface the exact terrain may stand, metres: twice the
@@ -53,16 +57,33 @@ struct Level {
 }
 
 impl Level {
-    fn build(world: &World, centre: (f64, f64), cell_m: f64) -> Self {
+    /// The level of cell `cell_m` around `centre`, on the global lattice of that cell (node
+    /// `(i, j)` at `(i·cell, j·cell)`), so that a level built anew near an `old` one of the same
+    /// cell shares its nodes: those are copied from it (the same exact values, bit for bit) and
+    /// only the others are sampled.
+    fn build(world: &World, centre: (f64, f64), cell_m: f64, old: Option<&Level>) -> Self {
         let n = 2 * HALF_CELLS + 1;
-        let north0 = centre.0 - HALF_CELLS as f64 * cell_m;
-        let east0 = centre.1 - HALF_CELLS as f64 * cell_m;
+        let i0 = (centre.0 / cell_m).round() as i64 - HALF_CELLS as i64;
+        let j0 = (centre.1 / cell_m).round() as i64 - HALF_CELLS as i64;
+        let north0 = i0 as f64 * cell_m;
+        let east0 = j0 as f64 * cell_m;
+        // The old level's node (i, j) of this one, where it has it.
+        let old = old.filter(|o| o.cell_m == cell_m && o.n == n).map(|o| {
+            let (oi0, oj0) = ((o.north0_m / cell_m).round() as i64, (o.east0_m / cell_m).round() as i64);
+            (o, i0 - oi0, j0 - oj0)
+        });
         let h: Vec<f32> = (0..n)
             .into_par_iter()
             .flat_map_iter(|i| {
-                let north = north0 + i as f64 * cell_m;
+                let north = (i0 + i as i64) as f64 * cell_m;
                 (0..n).map(move |j| {
-                    let v = world.terrain_elevation_m(north, east0 + j as f64 * cell_m);
+                    if let Some((o, di, dj)) = old {
+                        let (oi, oj) = (i as i64 + di, j as i64 + dj);
+                        if (0..n as i64).contains(&oi) && (0..n as i64).contains(&oj) {
+                            return o.h[oi as usize * n + oj as usize];
+                        }
+                    }
+                    let v = world.terrain_elevation_m(north, (j0 + j as i64) as f64 * cell_m);
                     if v.is_finite() { v as f32 } else { f32::NEG_INFINITY }
                 })
             })
@@ -110,8 +131,10 @@ impl Level {
                     .fold(0.0, f64::max)
             })
             .reduce(|| 0.0, f64::max);
+        let max_m = padded.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         Self {
             cell_m,
+            max_m: f64::from(max_m),
             north0_m: north0,
             east0_m: east0,
             n,
@@ -120,7 +143,7 @@ impl Level {
             block_max: padded,
             reach_m: (HALF_CELLS as f64 - 2.0) * cell_m,
             primary_margin_m: (2.0 * gap + 0.002).min(cell_m),
-            centre,
+            centre: (north0 + HALF_CELLS as f64 * cell_m, east0 + HALF_CELLS as f64 * cell_m),
         }
     }
 
@@ -157,6 +180,21 @@ impl Level {
         let e_lo = self.east0_m + bj * size;
         (max, exit(p.x, d.x, n_lo).min(exit(p.y, d.y, e_lo)).max(0.0))
     }
+
+    /// The ray distance from `p` along `d` to where it leaves the square this level serves
+    /// (infinite for a vertical ray).
+    fn exit(&self, p: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+        let exit = |pos: f64, dir: f64, centre: f64| {
+            if dir > 1e-12 {
+                (centre + self.reach_m - pos) / dir
+            } else if dir < -1e-12 {
+                (centre - self.reach_m - pos) / dir
+            } else {
+                f64::INFINITY
+            }
+        };
+        exit(p.x, d.x, self.centre.0).min(exit(p.y, d.y, self.centre.1)).max(0.0)
+    }
 }
 
 /// The world seen from one place, for rendering.
@@ -168,8 +206,9 @@ pub struct CachedScene<'a> {
 impl<'a> CachedScene<'a> {
     /// Builds the grids around (north, east).
     pub fn new(world: &'a World, north_m: f64, east_m: f64) -> Self {
-        let levels =
-            (0..LEVELS).map(|k| Level::build(world, (north_m, east_m), FINEST_CELL_M * 4f64.powi(k as i32))).collect();
+        let levels = (0..LEVELS)
+            .map(|k| Level::build(world, (north_m, east_m), FINEST_CELL_M * 4f64.powi(k as i32), None))
+            .collect();
         Self { world, levels }
     }
 
@@ -185,7 +224,11 @@ impl<'a> CachedScene<'a> {
             .into_iter()
             .map(|l| {
                 let moved = (l.centre.0 - north_m).abs().max((l.centre.1 - east_m).abs());
-                if moved <= REUSE_FRACTION * l.reach_m { l } else { Level::build(world, (north_m, east_m), l.cell_m) }
+                if moved <= REUSE_FRACTION * l.reach_m {
+                    l
+                } else {
+                    Level::build(world, (north_m, east_m), l.cell_m, Some(&l))
+                }
             })
             .collect();
         Self { world, levels }
@@ -216,6 +259,17 @@ impl<'a> CachedScene<'a> {
             let up = -p.z;
             let (block_max, block_exit) = level.block(p.x, p.y, &p, dir);
             let m = margin.map_or(level.primary_margin_m, |c| c * level.cell_m);
+            // A ray that does not descend, above the highest block of the whole level, stays
+            // above every block of it: on to the next level at once (or out of the world) rather
+            // than block by block. Shadow rays and the sky are most of the steps otherwise.
+            if dir.z <= 0.0 && up > level.max_m + m.max(0.0) + level.cell_m {
+                let exit = level.exit(&p, dir);
+                if !exit.is_finite() {
+                    return None;
+                }
+                t += exit + 0.01 * level.cell_m;
+                continue;
+            }
             // Above the whole block, and still above it where the ray leaves the block?
             let up_at_exit = up - dir.z * block_exit;
             if up.min(up_at_exit) > block_max + m.max(0.0) + level.cell_m {
@@ -332,6 +386,8 @@ impl CachedScene<'_> {
                 // bisection at a step (a rock's flank), which it falls back to.
                 let mut side = 0i8;
                 let mut last = hi;
+                // The clearances at the bracket's ends as measured (Illinois scales them).
+                let (mut g_lo, mut g_hi) = (f_lo, f_hi);
                 for _ in 0..MAX_BISECTIONS {
                     if hi - lo < resolution {
                         break;
@@ -343,13 +399,13 @@ impl CachedScene<'_> {
                     let f = self.clearance(origin, dir, t);
                     last = t;
                     if f > 0.0 {
-                        (lo, f_lo) = (t, f);
+                        (lo, f_lo, g_lo) = (t, f, f);
                         if side == 1 {
                             f_hi *= 0.5;
                         }
                         side = 1;
                     } else {
-                        (hi, f_hi) = (t, f);
+                        (hi, f_hi, g_hi) = (t, f, f);
                         if side == -1 {
                             f_lo *= 0.5;
                         }
@@ -357,6 +413,22 @@ impl CachedScene<'_> {
                     }
                     if f.abs() < CLEARANCE_RESOLUTION_M {
                         break;
+                    }
+                    // Regula falsi closes in on the crossing from one side: when the bracket's
+                    // slope puts it within a quarter of the resolution of `t`, a probe half the
+                    // resolution beyond `t` usually closes the bracket to within the resolution.
+                    let slope = (g_lo - g_hi) / (hi - lo);
+                    if hi - lo >= resolution && f.abs() < 0.25 * resolution * slope {
+                        let probe = if f > 0.0 { t + 0.5 * resolution } else { t - 0.5 * resolution };
+                        if probe > lo && probe < hi {
+                            let fp = self.clearance(origin, dir, probe);
+                            last = probe;
+                            if fp > 0.0 {
+                                (lo, f_lo, g_lo) = (probe, fp, fp);
+                            } else {
+                                (hi, f_hi, g_hi) = (probe, fp, fp);
+                            }
+                        }
                     }
                 }
                 return Some(if hi - lo < resolution { hi } else { last });
@@ -387,5 +459,52 @@ impl RayScene for CachedScene<'_> {
         // below the grid surface is a shadow.
         self.world.cast_rocks(point, dir, ROCK_SHADOW_BIAS_M, max_range_m).is_some()
             || self.march(point, dir, 0.0, max_range_m, Some(-0.5)).is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::scenario::{Scenario, derive_seed, seeds};
+
+    #[test]
+    fn a_level_built_from_a_nearby_one_is_the_level_built_afresh() {
+        let s = Scenario::load("quick").unwrap();
+        let world = World::generate(&s.scene.world, derive_seed(s.seed, seeds::WORLD)).unwrap();
+        let cell = FINEST_CELL_M;
+        let old = Level::build(&world, (0.3, -0.2), cell, None);
+        // 0.75 m on (a VO step): most nodes are the old level's, the rest sampled anew.
+        let reused = Level::build(&world, (0.9, 0.25), cell, Some(&old));
+        let fresh = Level::build(&world, (0.9, 0.25), cell, None);
+        assert_eq!((reused.north0_m, reused.east0_m), (fresh.north0_m, fresh.east0_m));
+        assert!(reused.h.iter().zip(&fresh.h).all(|(a, b)| a.to_bits() == b.to_bits()), "grids differ");
+        assert_eq!(reused.block_max, fresh.block_max);
+        assert_eq!(reused.primary_margin_m.to_bits(), fresh.primary_margin_m.to_bits());
+        // The grid is on the lattice of its cell, centred within half a cell of the place asked.
+        assert!((fresh.centre.0 - 0.9).abs() <= 0.5 * cell && (fresh.centre.1 - 0.25).abs() <= 0.5 * cell);
+        assert!((fresh.north0_m / cell - (fresh.north0_m / cell).round()).abs() < 1e-9);
+        // A level of another cell size shares nothing and is built afresh.
+        let other = Level::build(&world, (0.9, 0.25), 4.0 * cell, Some(&old));
+        let other_fresh = Level::build(&world, (0.9, 0.25), 4.0 * cell, None);
+        assert!(other.h.iter().zip(&other_fresh.h).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn a_ray_rising_above_every_level_leaves_the_world_without_a_hit() {
+        let s = Scenario::load("quick").unwrap();
+        let world = World::generate(&s.scene.world, derive_seed(s.seed, seeds::WORLD)).unwrap();
+        let scene = CachedScene::new(&world, 0.0, 0.0);
+        let top = scene.levels.iter().map(|l| l.max_m).fold(f64::NEG_INFINITY, f64::max);
+        // Straight up from above the highest terrain of the grids, and slanting up from the mast.
+        let above = Vector3::new(0.0, 0.0, -(top + 1.0));
+        assert!(scene.march(&above, &Vector3::new(0.0, 0.0, -1.0), 0.0, 1e4, None).is_none());
+        let mast = Vector3::new(0.0, 0.0, -world.terrain_elevation_m(0.0, 0.0) - 1.5);
+        let up = Vector3::new(0.6, 0.3, -0.5).normalize();
+        assert!(scene.march(&mast, &up, 0.0, 1e4, None).is_none());
+        // The same ray turned down meets the ground near the mast.
+        let down = Vector3::new(0.6, 0.3, 0.5).normalize();
+        let hit = scene.cast_terrain(&mast, &down, 1e4).unwrap();
+        assert!(hit > 1.0 && hit < 4.0, "hit at {hit} m");
     }
 }

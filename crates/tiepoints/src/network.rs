@@ -14,6 +14,7 @@
 
 use camera::{CameraModel, GrayImage, ImageSize};
 use nalgebra::{Isometry3, Point2, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::epipolar::OrientationUncertainty;
@@ -335,6 +336,9 @@ pub struct Network {
     pub pairs: Vec<PairReport>,
 }
 
+/// A match found on a pair of images: (image a, image b, the match, its kind).
+type PairTie = (usize, usize, PointMatch, TieKind);
+
 /// Builds the network of `images` over `pairs` (see the module docs).
 pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &NetworkConfig) -> Result<Network> {
     for p in pairs {
@@ -352,39 +356,51 @@ pub fn build_network(images: &[NetworkImage<'_>], pairs: &[ImagePair], config: &
         }
     }
     let models: Vec<CameraModel> = images.iter().map(NetworkImage::model_s).collect();
-    // Interest points of every image that is the first of some pair.
+    // Interest points of every image that is the first of some pair, the images in parallel.
+    let mut firsts: Vec<usize> = pairs.iter().map(|p| p.a).collect();
+    firsts.sort_unstable();
+    firsts.dedup();
+    let picked: Vec<(usize, Vec<Point2<f64>>)> = firsts
+        .par_iter()
+        .map(|&a| -> Result<(usize, Vec<Point2<f64>>)> {
+            let pts = forstner(images[a].image, &config.forstner)?;
+            let picked = select_grid(images[a].image, &pts, &config.grid)?;
+            Ok((a, picked.into_iter().map(|q| q.position).collect()))
+        })
+        .collect::<Result<_>>()?;
     let mut features: Vec<Option<Vec<Point2<f64>>>> = vec![None; images.len()];
-    for p in pairs {
-        if features[p.a].is_none() {
-            let pts = forstner(images[p.a].image, &config.forstner)?;
-            let picked = select_grid(images[p.a].image, &pts, &config.grid)?;
-            features[p.a] = Some(picked.into_iter().map(|q| q.position).collect());
-        }
+    for (a, pts) in picked {
+        features[a] = Some(pts);
     }
-    let mut ties: Vec<(usize, usize, PointMatch, TieKind)> = Vec::new();
-    let mut reports = Vec::new();
-    let mut order: Vec<&ImagePair> = pairs.iter().collect();
+    let mut order: Vec<&ImagePair> = pairs.iter().filter(|p| p.kind != TieKind::CrossSite).collect();
     order.sort_by_key(|p| p.kind);
-    for pair in order {
-        let (a, b) = (&images[pair.a], &images[pair.b]);
-        let va = View { image: a.image, model: &models[pair.a] };
-        let vb = View { image: b.image, model: &models[pair.b] };
-        let pts = features[pair.a].as_deref().unwrap_or(&[]);
-        let result = match pair.kind {
-            TieKind::IntraStereo => match_epipolar(&va, &vb, pts, &config.intra),
-            TieKind::InterStereo => match_epipolar(&va, &vb, pts, &config.inter),
-            TieKind::CrossSite => continue,
-        };
-        reports.push(PairReport {
-            image_a: a.id.clone(),
-            image_b: b.id.clone(),
-            kind: pair.kind,
-            candidates: result.candidates,
-            matches: result.matches.len(),
-            rejected: result.rejected,
-            sigma_px_median: result.median_sigma_px(),
-        });
-        ties.extend(result.matches.into_iter().map(|m| (pair.a, pair.b, m, pair.kind)));
+    // The stereo pairs matched in parallel, gathered in `order`.
+    let matched: Vec<(PairReport, Vec<PairTie>)> = order
+        .par_iter()
+        .map(|pair| {
+            let (a, b) = (&images[pair.a], &images[pair.b]);
+            let va = View { image: a.image, model: &models[pair.a] };
+            let vb = View { image: b.image, model: &models[pair.b] };
+            let pts = features[pair.a].as_deref().unwrap_or(&[]);
+            let cfg = if pair.kind == TieKind::IntraStereo { &config.intra } else { &config.inter };
+            let result = match_epipolar(&va, &vb, pts, cfg);
+            let report = PairReport {
+                image_a: a.id.clone(),
+                image_b: b.id.clone(),
+                kind: pair.kind,
+                candidates: result.candidates,
+                matches: result.matches.len(),
+                rejected: result.rejected,
+                sigma_px_median: result.median_sigma_px(),
+            };
+            (report, result.matches.into_iter().map(|m| (pair.a, pair.b, m, pair.kind)).collect())
+        })
+        .collect();
+    let mut ties: Vec<PairTie> = Vec::new();
+    let mut reports = Vec::new();
+    for (report, pair_ties) in matched {
+        reports.push(report);
+        ties.extend(pair_ties);
     }
     // Cross-site pairs, grouped by the pair of places they join: one relative pose for each group.
     let place = places(images, config.cross_site.same_place_m);

@@ -94,8 +94,7 @@ pub const PARKED_M: f64 = 0.5;
 const LOOSE_RAD: f64 = 10.0;
 /// See [`LOOSE_RAD`], metres.
 const LOOSE_M: f64 = 1.0e4;
-/// χ²(3) at 95 %: an error inside its 95 % ellipsoid has `eᵀ Σ⁻¹ e` below this.
-pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
+pub use crate::score::CHI2_3_95;
 
 /// The bundle section of the report (a JSON contract).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -1204,6 +1203,7 @@ pub fn score_stations(stations: &[Station], truth: &Truth) -> Option<(Localizati
             site: s.site,
             position_s_m: [s.position_s_m.x, s.position_s_m.y, s.position_s_m.z],
             sigma_m: Some(s.covariance_m2.trace().max(0.0).sqrt()),
+            covariance_s_m2: Some(std::array::from_fn(|i| std::array::from_fn(|j| s.covariance_m2[(i, j)]))),
         })
         .collect();
     Some((score(&est, &truths), inside_95(stations, &truths)))

@@ -30,6 +30,7 @@ use dataset::{Dataset, Truth};
 use mars_frames::{Pose, S, Site};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 use onboard_sapp::{OnboardSolution, PoseWithCov};
+use rayon::prelude::*;
 use serde::Serialize;
 use vo_stereo::{MotionPrior, StepTrace, StereoPair, VoConfig, vo_step_traced};
 
@@ -128,9 +129,9 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
         let p = i.stereo_partner.as_ref()?;
         m.images.iter().find(|x| &x.id == p)
     };
-    let mut out = Vec::new();
+    // The steps, in time order: (earlier pair, later pair, prior, chain).
+    let mut plan = Vec::new();
     let mut chain = 0;
-    let mut cache: Option<(String, GrayImage, GrayImage)> = None;
     for w in lefts.windows(2) {
         let (a, b) = (w[0], w[1]);
         let Some(prior) = odometry_prior(ds, a.tdb_s, b.tdb_s) else { continue };
@@ -139,28 +140,47 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
             continue;
         }
         let (Some(ar), Some(br)) = (partner(a), partner(b)) else { continue };
-        let (al, arr) = match cache.take() {
-            Some((id, l, r)) if id == a.id => (l, r),
-            _ => (read(ds, a)?, read(ds, ar)?),
-        };
-        let (bl, brr) = (read(ds, b)?, read(ds, br)?);
-        let cfg = VoConfig::for_image_size(al.width());
-        let prev = StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &ar.model_rover };
-        let next = StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &br.model_rover };
-        let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
-        out.push(StepResult {
-            prev: a.id.clone(),
-            next: b.id.clone(),
-            prior: prior.t_prev_next,
-            tracked: step.as_ref().map_or(0, |s| s.tracked),
-            vo: step.map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
-            chain,
-            trace,
-        });
-        cache = Some((b.id.clone(), bl, brr));
+        plan.push(((a, ar), (b, br), prior, chain));
     }
-    Ok(out)
+    // Runs of consecutive steps in parallel (each step is independent of the others); within a
+    // run, the later pair of a step is the earlier pair of the next, read once. The order of the
+    // steps is kept, so the result does not depend on the number of threads.
+    let runs: Vec<Vec<StepResult>> = plan
+        .par_chunks(STEPS_PER_TASK)
+        .map(|run| -> Result<Vec<StepResult>> {
+            let mut out = Vec::with_capacity(run.len());
+            let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
+            for &((a, ar), (b, br), prior, chain) in run {
+                let (al, arr) = match cache.take() {
+                    Some((id, l, r)) if id == a.id => (l, r),
+                    _ => (read(ds, a)?, read(ds, ar)?),
+                };
+                let (bl, brr) = (read(ds, b)?, read(ds, br)?);
+                let cfg = VoConfig::for_image_size(al.width());
+                let prev =
+                    StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &ar.model_rover };
+                let next =
+                    StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &br.model_rover };
+                let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
+                out.push(StepResult {
+                    prev: a.id.clone(),
+                    next: b.id.clone(),
+                    prior: prior.t_prev_next,
+                    tracked: step.as_ref().map_or(0, |s| s.tracked),
+                    vo: step.map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
+                    chain,
+                    trace,
+                });
+                cache = Some((b.id.as_str(), bl, brr));
+            }
+            Ok(out)
+        })
+        .collect::<Result<_>>()?;
+    Ok(runs.into_iter().flatten().collect())
 }
+
+/// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
+const STEPS_PER_TASK: usize = 8;
 
 fn failure_kind(e: &str) -> String {
     e.split(':').next().unwrap_or(e).split(" (").next().unwrap_or(e).to_string()

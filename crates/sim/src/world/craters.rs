@@ -235,19 +235,6 @@ impl CraterField {
         Ok(Self { craters, grid, cell_slope, height_bound_m })
     }
 
-    /// Sum of the crater profiles at `(n, e)`, metres.
-    #[cfg(test)]
-    pub fn height(&self, n: f64, e: f64) -> f64 {
-        self.grid
-            .items_at(n, e)
-            .iter()
-            .map(|&k| {
-                let c = &self.craters[k as usize];
-                c.profile(((n - c.north_m).powi(2) + (e - c.east_m).powi(2)).sqrt())
-            })
-            .sum()
-    }
-
     /// Height, slope bound and cell at `(n, e)`.
     #[inline]
     pub fn sample(&self, n: f64, e: f64) -> CraterSample {
@@ -269,6 +256,24 @@ impl CraterField {
                 }
             }
             None => CraterSample { height_m: 0.0, slope_bound: 0.0, cell: None },
+        }
+    }
+
+    /// Sum of the crater profiles at `(n, e)`, metres: the height of [`CraterField::sample`] alone
+    /// (the same sum).
+    #[inline]
+    pub fn height(&self, n: f64, e: f64) -> f64 {
+        match self.grid.cell(n, e) {
+            Some((i, j)) => self
+                .grid
+                .items(i, j)
+                .iter()
+                .map(|&k| {
+                    let c = &self.craters[k as usize];
+                    c.profile(((n - c.north_m).powi(2) + (e - c.east_m).powi(2)).sqrt())
+                })
+                .sum(),
+            None => 0.0,
         }
     }
 

@@ -255,7 +255,21 @@ impl Terrain {
     /// Terrain height (rocks excluded) at a level of detail, metres.
     #[inline]
     pub fn height_at_level(&self, n: f64, e: f64, level: usize) -> f64 {
-        self.sample(n, e, level).height_m
+        // `sample`'s height without its step bounds (the ray caster's exact evaluations): the
+        // same sums in the same order, a hill adding its exact 0 outside its base.
+        let lv = self.levels[level.min(self.levels.len() - 1)];
+        let m = self.sand.weight(n, e);
+        let mut h = self.relief.eval_split(n, e, lv.octaves, self.smooth_from, 1.0 - self.smoothing * m);
+        if m > 0.0
+            && let Some(rp) = &self.ripples
+        {
+            h += m * rp.height(n, e);
+        }
+        for hill in &self.hills {
+            h += hill.height(n, e);
+        }
+        h += self.craters.height(n, e);
+        h - self.datum_m
     }
 
     /// Terrain at `level` (index into `levels`) with its step bounds.
