@@ -2,7 +2,7 @@
 //! times increase, numbers are finite, each image matches its camera's size. Each error names the
 //! file and the record.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use crate::error::{DatasetError, Result};
@@ -49,6 +49,8 @@ pub struct Truth {
     pub camera_models: Vec<CameraModelTruth>,
     /// The folder of the true range images, when the dataset has them.
     pub range_dir: Option<PathBuf>,
+    /// The fine terrain DEM about each site, by site id (empty when the dataset has none).
+    pub site_dems: BTreeMap<u32, Dem>,
 }
 
 impl Truth {
@@ -294,7 +296,11 @@ impl Dataset {
             None => Vec::new(),
         };
         let range_dir = files.range_images.as_ref().map(|rel| root.join(rel));
-        Ok(Some(Truth { summary, rover_poses, image_poses, dem, radio, camera_models, range_dir }))
+        let site_dems = match &files.site_dems {
+            Some(rel) => read_site_dems(&root.join(rel))?,
+            None => BTreeMap::new(),
+        };
+        Ok(Some(Truth { summary, rover_poses, image_poses, dem, radio, camera_models, range_dir, site_dems }))
     }
 
     /// The absolute path of a file named in the manifest.
@@ -636,15 +642,40 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
                 cx.exists(&format!("truth.{name}"), rel)?;
             }
         }
-        if let Some(rel) = &t.range_images
-            && !cx.root.join(rel).is_dir()
-        {
-            return Err(DatasetError::MissingFile {
-                file: cx.file.into(),
-                record: "truth.range_images".into(),
-                missing: rel.clone(),
-            });
+        for (name, dir) in [("range_images", &t.range_images), ("site_dems", &t.site_dems)] {
+            if let Some(rel) = dir
+                && !cx.root.join(rel).is_dir()
+            {
+                return Err(DatasetError::MissingFile {
+                    file: cx.file.into(),
+                    record: format!("truth.{name}"),
+                    missing: rel.clone(),
+                });
+            }
         }
     }
     Ok(())
+}
+
+/// The name of site `id`'s fine DEM in [`crate::manifest::TruthFiles::site_dems`].
+pub fn site_dem_file(id: u32) -> String {
+    format!("site_{id}.f32")
+}
+
+/// Every `site_ID.f32` in `dir`, by id.
+fn read_site_dems(dir: &Path) -> Result<BTreeMap<u32, Dem>> {
+    let entries = std::fs::read_dir(dir).map_err(|source| DatasetError::Io { path: dir.to_path_buf(), source })?;
+    let mut out = BTreeMap::new();
+    for entry in entries {
+        let path = entry.map_err(|source| DatasetError::Io { path: dir.to_path_buf(), source })?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
+        let Some(id) = name.strip_prefix("site_").and_then(|n| n.strip_suffix(".f32")) else { continue };
+        let id: u32 = id.parse().map_err(|_| DatasetError::Invalid {
+            file: path.display().to_string(),
+            record: "site DEM".into(),
+            message: format!("{name:?} is not site_ID.f32 with a numeric site id"),
+        })?;
+        out.insert(id, Dem::read(&path)?);
+    }
+    Ok(out)
 }

@@ -294,6 +294,10 @@ pub struct TruthFiles {
     /// Folder of true range images, one `ID.exr` per image ([`crate::range::RangeImage`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_images: Option<String>,
+    /// Folder of fine terrain DEMs about each site, one `site_ID.f32` (with its `.hdr`) per site,
+    /// in the form of [`TruthFiles::dem`]: the truth a DTM's near range is scored against.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site_dems: Option<String>,
 }
 
 /// The whole manifest.

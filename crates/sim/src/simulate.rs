@@ -1158,6 +1158,11 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     writer.write_file("truth/camera_models.ron", models_text.as_bytes())?;
     let dem = truth_dem(&world, &truth_samples);
     dem.write(&writer.prepare("truth/dem.f32")?)?;
+    for site in &site_truth {
+        let [n, e, _] = site.t_s_site.position_m;
+        site_dem(&world, n, e)
+            .write(&writer.prepare(&format!("truth/site_dem/{}", dataset::load::site_dem_file(site.id)))?)?;
+    }
     let summary = TruthSummary {
         lander_mbf_m: lander.origin_mbf.into(),
         sites: site_truth,
@@ -1266,6 +1271,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             radio: radio_truth,
             camera_models: Some("truth/camera_models.ron".into()),
             range_images: scene.imaging.truth_range_images.then(|| "truth/range".into()),
+            site_dems: Some("truth/site_dem".into()),
         }),
         radio: radio.map(|r| r.section),
     };
@@ -1323,6 +1329,33 @@ fn lander_ocentric(lander: &LocalFrame) -> [f64; 3] {
     match mars_frames::shape::Planetocentric::from_xyz(&lander.origin_mbf) {
         Ok(c) => [c.lat_rad.to_degrees(), c.lon_east_rad.to_degrees(), c.radius_m],
         Err(_) => [0.0, 0.0, 0.0],
+    }
+}
+
+/// Spacing of the fine truth DEM about each site, metres: bilinear interpolation of the terrain
+/// (relief down to 1 cm, rocks' flanks) on it is within 0.25 cm RMS of the exact surface within
+/// 5 m of the rover, against 1.05 cm on the 0.1 m DEM of the whole traverse (measured on `quick`'s
+/// world) — which was half the 2 cm a near-range DTM is held to.
+pub const SITE_DEM_SPACING_M: f64 = 0.01;
+/// Half-width of the fine truth DEM about each site, metres (the DTM's 0–5 m band and a margin).
+pub const SITE_DEM_HALF_WIDTH_M: f64 = 5.5;
+
+/// The fine truth DEM (terrain and rocks) about the site at (north, east).
+fn site_dem(world: &World, north_m: f64, east_m: f64) -> Dem {
+    let n = (2.0 * SITE_DEM_HALF_WIDTH_M / SITE_DEM_SPACING_M).round() as usize + 1;
+    let (n0, e0) = (north_m - SITE_DEM_HALF_WIDTH_M, east_m - SITE_DEM_HALF_WIDTH_M);
+    let northward = world.sample_dem(n0, e0, SITE_DEM_SPACING_M, n, n);
+    let mut elevation_m = Vec::with_capacity(n * n);
+    for r in (0..n).rev() {
+        elevation_m.extend_from_slice(&northward[r * n..(r + 1) * n]);
+    }
+    Dem {
+        north_first_m: n0 + (n - 1) as f64 * SITE_DEM_SPACING_M,
+        east_first_m: e0,
+        spacing_m: SITE_DEM_SPACING_M,
+        rows: n,
+        cols: n,
+        elevation_m,
     }
 }
 

@@ -9,8 +9,9 @@
 //! (given in the ROVER frame by the dataset) moved by `t_site_rover` are in the site frame, and so
 //! are the DTM and its products.
 //!
-//! Truth is read only by [`score_site`]: `truth/dem.f32` (the true terrain on an S-frame grid)
-//! and, to place a site frame in S, the truth summary's `t_s_site` (the site frame's axes are
+//! Truth is read only by [`score_site`]: `truth/site_dem/site_N.f32` (the true terrain on a 1 cm
+//! S-frame grid within 5.5 m of each site), `truth/dem.f32` (on a 0.1 m grid over the whole
+//! traverse, for the farther ranges) and, to place a site frame in S, the truth summary's `t_s_site` (the site frame's axes are
 //! parallel to S, so a site-frame height is the S-frame height plus the site origin's `Z`).
 //!
 //! # Conventions
@@ -310,11 +311,23 @@ fn dem_height(dem: &Dem, north_m: f64, east_m: f64) -> Option<f64> {
     h.is_finite().then_some(h)
 }
 
-/// Scores a site's DTM (site frame) against the truth DEM (S frame), the site placed in S by
-/// `t_s_site_true` (axes parallel): `h_site(n, e) = h_S(n + x₀, e + y₀) + z₀`. Cells outside the
-/// truth DEM are not scored (neither in the RMSE nor in the coverage); the returned number counts
-/// those that had data.
-fn score_site(dtm: &Dtm, dem: &Dem, t_s_site_true: &Vector3<f64>, min_range_m: f64) -> (mapping::dtm::DtmScore, usize) {
+/// The truth height at S-frame (north, east): from the site's fine DEM where it covers the point,
+/// else from the traverse's DEM.
+fn truth_height(fine: Option<&Dem>, dem: &Dem, north_m: f64, east_m: f64) -> Option<f64> {
+    fine.and_then(|f| dem_height(f, north_m, east_m)).or_else(|| dem_height(dem, north_m, east_m))
+}
+
+/// Scores a site's DTM (site frame) against the truth DEMs (S frame: the site's fine one where it
+/// reaches, the traverse's beyond), the site placed in S by `t_s_site_true` (axes parallel):
+/// `h_site(n, e) = h_S(n + x₀, e + y₀) + z₀`. Cells outside the truth DEM are not scored (neither in
+/// the RMSE nor in the coverage); the returned number counts those that had data.
+fn score_site(
+    dtm: &Dtm,
+    fine: Option<&Dem>,
+    dem: &Dem,
+    t_s_site_true: &Vector3<f64>,
+    min_range_m: f64,
+) -> (mapping::dtm::DtmScore, usize) {
     let mut outside = 0usize;
     for level in &dtm.levels {
         let g = &level.raster.grid;
@@ -322,7 +335,7 @@ fn score_site(dtm: &Dtm, dem: &Dem, t_s_site_true: &Vector3<f64>, min_range_m: f
             for col in 0..g.cols {
                 if level.raster.data[row * g.cols + col].is_finite() {
                     let (n, e) = g.cell_centre(col, row);
-                    if dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).is_none() {
+                    if truth_height(fine, dem, n + t_s_site_true.x, e + t_s_site_true.y).is_none() {
                         outside += 1;
                     }
                 }
@@ -330,7 +343,7 @@ fn score_site(dtm: &Dtm, dem: &Dem, t_s_site_true: &Vector3<f64>, min_range_m: f
         }
     }
     let score = score_dtm(dtm, min_range_m, |n, e| {
-        dem_height(dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
+        truth_height(fine, dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
     });
     (score, outside)
 }
@@ -469,7 +482,15 @@ pub fn run(
         build_s += maps.stats.match_s + maps.stats.grid_s;
         match (dem, true_sites.get(&site.site)) {
             (Some(dem), Some(t_s_site)) => {
-                let (score, outside) = score_site(&maps.dtm, dem, t_s_site, config.min_score_range_m);
+                let fine = truth.and_then(|t| t.site_dems.get(&site.site));
+                if fine.is_none() {
+                    report.warnings.push(format!(
+                        "site {}: no fine truth DEM (truth/site_dem): the near range is scored against the \
+                         traverse's coarser DEM, whose own interpolation error is then part of the figure",
+                        site.site
+                    ));
+                }
+                let (score, outside) = score_site(&maps.dtm, fine, dem, t_s_site, config.min_score_range_m);
                 if outside > 0 {
                     report
                         .warnings
@@ -497,8 +518,9 @@ pub fn run(
     if let Some(s) = combine(&scores) {
         report.summary = std::mem::take(&mut report.summary).with_dtm_score(&s);
         report.scoring = Some(
-            "each site's DTM (site frame) placed in S by the truth summary's t_s_site, against truth/dem.f32 \
-             (bilinear); cells nearer than the minimum range and outside the truth DEM left out"
+            "each site's DTM (site frame) placed in S by the truth summary's t_s_site, against the site's \
+             truth/site_dem (1 cm) where it reaches and truth/dem.f32 beyond (bilinear); cells nearer than \
+             the minimum range and outside the truth DEM left out"
                 .into(),
         );
     }
@@ -520,6 +542,29 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use nalgebra::UnitQuaternion;
+
+    /// A DEM of the plane `h = a + b·n + c·e` on a grid of `spacing` from (north_first, east_first).
+    fn plane_dem(north_first_m: f64, east_first_m: f64, spacing_m: f64, n: usize, h: impl Fn(f64, f64) -> f64) -> Dem {
+        let mut elevation_m = Vec::new();
+        for r in 0..n {
+            for c in 0..n {
+                elevation_m.push(h(north_first_m - r as f64 * spacing_m, east_first_m + c as f64 * spacing_m) as f32);
+            }
+        }
+        Dem { north_first_m, east_first_m, spacing_m, rows: n, cols: n, elevation_m }
+    }
+
+    #[test]
+    fn the_fine_site_dem_is_the_truth_where_it_reaches() {
+        // The traverse's DEM: 1 + 0.1 n over ±10 m; the site's: 2 + 0.1 n over [0, 1] × [0, 1].
+        let coarse = plane_dem(10.0, -10.0, 0.5, 41, |n, _| 1.0 + 0.1 * n);
+        let fine = plane_dem(1.0, 0.0, 0.01, 101, |n, _| 2.0 + 0.1 * n);
+        let at = |f: Option<&Dem>, n, e| truth_height(f, &coarse, n, e).unwrap();
+        assert!((at(Some(&fine), 0.5, 0.5) - 2.05).abs() < 1e-5);
+        assert!((at(Some(&fine), 5.0, 0.5) - 1.5).abs() < 1e-5, "beyond the fine DEM: the coarse one");
+        assert!((at(None, 0.5, 0.5) - 1.05).abs() < 1e-5);
+        assert!(truth_height(Some(&fine), &coarse, 50.0, 0.0).is_none());
+    }
 
     #[test]
     fn site_poses_move_s_poses_into_their_site_frames() {

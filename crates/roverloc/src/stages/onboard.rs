@@ -223,6 +223,7 @@ mod tests {
             radio: None,
             camera_models: Vec::new(),
             range_dir: None,
+            site_dems: Default::default(),
         };
         let fix = |t: f64, heading: f64| AttitudeFix {
             drive_index: 0,

@@ -596,6 +596,7 @@ mod tests {
             radio: None,
             camera_models: vec![],
             range_dir: None,
+            site_dems: Default::default(),
         };
         let r = score(&steps, Some(&truth));
         assert_eq!(r.steps, 2);
