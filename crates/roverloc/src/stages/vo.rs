@@ -391,7 +391,20 @@ fn solution_at_times(
         let mut g = Matrix6::zeros();
         g.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
         g.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
-        let cov = f * cov_prev * f.transpose() + g * cov_m * g.transpose();
+        let mut cov = f * cov_prev * f.transpose() + g * cov_m * g.transpose();
+        // The step's rotation is the gyros' (VO's is fused with it, and weaker), whose error a
+        // bias ramps through the drive: the errors of consecutive steps are one error, not
+        // independent ones, and their variances summed would grow like the number of steps, not
+        // its square. The onboard attitude σ carries that ramp; VO's attitude is no better, so its
+        // variance is raised to the onboard one where it falls short (the position error it
+        // causes then grows with the distance, through `f`, as a common tilt's does).
+        let onboard_var =
+            [on_next.tilt_sigma_rad.powi(2), on_next.tilt_sigma_rad.powi(2), on_next.heading_sigma_rad.powi(2)];
+        for (k, var) in onboard_var.into_iter().enumerate() {
+            if var.is_finite() && var > cov[(k, k)] {
+                cov[(k, k)] = var;
+            }
+        }
         let cov = 0.5 * (cov + cov.transpose());
         let pose = pose_prev * motion;
         corrections.push(Correction {
