@@ -15,7 +15,9 @@
 //! Mars' spin removed) and the accelerometers' tilt drift far less than VO's rotation does on a
 //! chain (on quick, VO's yaw ran 1.2° off over 90 steps, the gyro's 0.2° over the same leg; VO's
 //! tilt drift took 1.3 m of height at 100 m), so VO gives the translation (no slip) and the IMU
-//! the attitude, each where it is strong, as MER's ground processing combined them. Its stations are scored
+//! the attitude, each where it is strong, as MER's ground processing combined them. The attitude's
+//! variance is kept at least the onboard one (the gyro bias ramps the steps' rotation errors
+//! together; summed as independent they would shrink the chain's tilt σ). Its stations are scored
 //! as `localization.vo` by [`score_stations`], exactly as `localization.onboard`. A later stage
 //! (the bundle adjustment) can take it as its prior in place of the onboard solution:
 //! `let prior = stages::vo::solution(&ds, &onboard, &stages::vo::run(&ds)?);`.
