@@ -23,6 +23,18 @@ pub struct StationEstimate {
     pub covariance_s_m2: Option<[[f64; 3]; 3]>,
 }
 
+impl StationEstimate {
+    /// A station with its predicted covariance `c` (S frame, m²); `sigma_m` is √trace.
+    pub fn with_covariance(site: u32, position_s_m: [f64; 3], c: &nalgebra::Matrix3<f64>) -> Self {
+        Self {
+            site,
+            position_s_m,
+            sigma_m: Some(c.trace().max(0.0).sqrt()),
+            covariance_s_m2: Some(std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)]))),
+        }
+    }
+}
+
 /// χ² with 3 degrees of freedom at 95 %: the squared Mahalanobis radius of the 95 % ellipsoid.
 pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
 
@@ -74,6 +86,14 @@ pub struct LocalizationScore {
     pub max_error_pct_of_distance: Option<f64>,
     /// Error at the last station, metres.
     pub final_error_m: Option<f64>,
+}
+
+impl LocalizationScore {
+    /// Share of the stations with a 95 % test (`inside_95pct`) that pass it; `None` when none has one.
+    pub fn inside_95_share(&self) -> Option<f64> {
+        let flags: Vec<bool> = self.stations.iter().filter_map(|s| s.inside_95pct).collect();
+        (!flags.is_empty()).then(|| flags.iter().filter(|b| **b).count() as f64 / flags.len() as f64)
+    }
 }
 
 /// Scores `estimates` against `truth` (matched by site id; sites missing from either are skipped).

@@ -167,33 +167,29 @@ impl Level {
         let (bi_u, bj_u) = ((bi.max(0.0) as usize).min(self.nb - 1), (bj.max(0.0) as usize).min(self.nb - 1));
         let max = f64::from(self.block_max[bi_u * self.nb + bj_u]);
         let size = BLOCK as f64 * self.cell_m;
-        let exit = |pos: f64, dir: f64, lo: f64| {
-            if dir > 1e-12 {
-                (lo + size - pos) / dir
-            } else if dir < -1e-12 {
-                (lo - pos) / dir
-            } else {
-                f64::INFINITY
-            }
-        };
         let n_lo = self.north0_m + bi * size;
         let e_lo = self.east0_m + bj * size;
-        (max, exit(p.x, d.x, n_lo).min(exit(p.y, d.y, e_lo)).max(0.0))
+        (max, slab_exit(p.x, d.x, n_lo, n_lo + size).min(slab_exit(p.y, d.y, e_lo, e_lo + size)).max(0.0))
     }
 
     /// The ray distance from `p` along `d` to where it leaves the square this level serves
     /// (infinite for a vertical ray).
     fn exit(&self, p: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
-        let exit = |pos: f64, dir: f64, centre: f64| {
-            if dir > 1e-12 {
-                (centre + self.reach_m - pos) / dir
-            } else if dir < -1e-12 {
-                (centre - self.reach_m - pos) / dir
-            } else {
-                f64::INFINITY
-            }
-        };
-        exit(p.x, d.x, self.centre.0).min(exit(p.y, d.y, self.centre.1)).max(0.0)
+        let (r, (cn, ce)) = (self.reach_m, self.centre);
+        slab_exit(p.x, d.x, cn - r, cn + r).min(slab_exit(p.y, d.y, ce - r, ce + r)).max(0.0)
+    }
+}
+
+/// Distance along a ray at `pos`, moving at `dir` along one axis, to where it leaves `[lo, hi]`
+/// on that axis (infinite when it does not move along it).
+#[inline]
+fn slab_exit(pos: f64, dir: f64, lo: f64, hi: f64) -> f64 {
+    if dir > 1e-12 {
+        (hi - pos) / dir
+    } else if dir < -1e-12 {
+        (lo - pos) / dir
+    } else {
+        f64::INFINITY
     }
 }
 

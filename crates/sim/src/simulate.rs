@@ -1344,11 +1344,7 @@ pub const SITE_DEM_HALF_WIDTH_M: f64 = 5.5;
 fn site_dem(world: &World, north_m: f64, east_m: f64) -> Dem {
     let n = (2.0 * SITE_DEM_HALF_WIDTH_M / SITE_DEM_SPACING_M).round() as usize + 1;
     let (n0, e0) = (north_m - SITE_DEM_HALF_WIDTH_M, east_m - SITE_DEM_HALF_WIDTH_M);
-    let northward = world.sample_dem(n0, e0, SITE_DEM_SPACING_M, n, n);
-    let mut elevation_m = Vec::with_capacity(n * n);
-    for r in (0..n).rev() {
-        elevation_m.extend_from_slice(&northward[r * n..(r + 1) * n]);
-    }
+    let elevation_m = southward(&world.sample_dem(n0, e0, SITE_DEM_SPACING_M, n, n), n, n);
     Dem {
         north_first_m: n0 + (n - 1) as f64 * SITE_DEM_SPACING_M,
         east_first_m: e0,
@@ -1357,6 +1353,11 @@ fn site_dem(world: &World, north_m: f64, east_m: f64) -> Dem {
         cols: n,
         elevation_m,
     }
+}
+
+/// The rows of a grid sampled northward (`World::sample_dem`), in a DEM's order (going south).
+fn southward(northward: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    (0..rows).rev().flat_map(|r| northward[r * cols..(r + 1) * cols].iter().copied()).collect()
 }
 
 /// The true DEM around the traverse: its bounding box plus 30 m, at a spacing that keeps it
@@ -1374,11 +1375,8 @@ fn truth_dem(world: &World, truth: &[TruthSample]) -> Dem {
     let rows = ((n1 - n0) / spacing).ceil() as usize + 1;
     let cols = ((e1 - e0) / spacing).ceil() as usize + 1;
     // Rows of the DEM go south (north_first is the northern edge); the world samples northward.
-    let northward = world.sample_dem(n1 - (rows - 1) as f64 * spacing, e0, spacing, rows, cols);
-    let mut elevation_m = Vec::with_capacity(rows * cols);
-    for r in (0..rows).rev() {
-        elevation_m.extend_from_slice(&northward[r * cols..(r + 1) * cols]);
-    }
+    let elevation_m =
+        southward(&world.sample_dem(n1 - (rows - 1) as f64 * spacing, e0, spacing, rows, cols), rows, cols);
     Dem { north_first_m: n1, east_first_m: e0, spacing_m: spacing, rows, cols, elevation_m }
 }
 

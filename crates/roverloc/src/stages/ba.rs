@@ -1168,28 +1168,32 @@ impl MapBlock {
     }
 }
 
-/// Share of stations whose true error lies inside the predicted 95 % ellipsoid. The start of the
-/// traverse (path length 0: the datum, held at the S origin to the prior floor) is left out, as
-/// `cargo xtask validate` leaves out stations with σ = 0: the rover's true start is within a few
-/// centimetres of the S origin, which is a definition, not an estimate.
-fn inside_95(stations: &[Station], truths: &[StationTruth]) -> Option<f64> {
-    let (mut n, mut inside) = (0usize, 0usize);
-    for s in stations {
-        let Some(t) = truths.iter().find(|t| t.site == s.site) else { continue };
-        if t.distance_m <= 0.0 {
-            continue;
-        }
-        let e = s.position_s_m - Vector3::from(t.position_s_m);
-        let Some(inv) = s.covariance_m2.try_inverse() else { continue };
-        n += 1;
-        if e.dot(&(inv * e)) <= CHI2_3_95 {
-            inside += 1;
-        }
-    }
-    (n > 0).then(|| inside as f64 / n as f64)
+/// The stations as scored estimates, each with its covariance.
+fn estimates(stations: &[Station]) -> Vec<StationEstimate> {
+    stations
+        .iter()
+        .map(|s| {
+            StationEstimate::with_covariance(
+                s.site,
+                [s.position_s_m.x, s.position_s_m.y, s.position_s_m.z],
+                &s.covariance_m2,
+            )
+        })
+        .collect()
 }
 
-/// Scores stations against the truth summary (the only place truth is read).
+/// Share of stations whose true error lies inside the predicted 95 % ellipsoid (each station's
+/// `inside_95pct` from [`score`]). The start of the traverse (path length 0: the datum, held at the
+/// S origin to the prior floor) is left out, as `cargo xtask validate` leaves out stations with
+/// σ = 0: the rover's true start is within a few centimetres of the S origin, which is a
+/// definition, not an estimate.
+#[cfg(test)]
+fn inside_95(stations: &[Station], truths: &[StationTruth]) -> Option<f64> {
+    score(&estimates(stations), truths).inside_95_share()
+}
+
+/// Scores stations against the truth summary (the only place truth is read): the score, and the
+/// share of stations inside their predicted 95 % ellipsoid.
 pub fn score_stations(stations: &[Station], truth: &Truth) -> Option<(LocalizationScore, Option<f64>)> {
     let summary = truth.summary.as_ref()?;
     let truths: Vec<StationTruth> = summary
@@ -1197,16 +1201,9 @@ pub fn score_stations(stations: &[Station], truth: &Truth) -> Option<(Localizati
         .iter()
         .map(|s| StationTruth { site: s.id, position_s_m: s.t_s_site.position_m, distance_m: s.distance_m })
         .collect();
-    let est: Vec<StationEstimate> = stations
-        .iter()
-        .map(|s| StationEstimate {
-            site: s.site,
-            position_s_m: [s.position_s_m.x, s.position_s_m.y, s.position_s_m.z],
-            sigma_m: Some(s.covariance_m2.trace().max(0.0).sqrt()),
-            covariance_s_m2: Some(std::array::from_fn(|i| std::array::from_fn(|j| s.covariance_m2[(i, j)]))),
-        })
-        .collect();
-    Some((score(&est, &truths), inside_95(stations, &truths)))
+    let scored = score(&estimates(stations), &truths);
+    let inside = scored.inside_95_share();
+    Some((scored, inside))
 }
 
 /// Runs the stage: network, integrated and incremental adjustment, scoring when truth is present.

@@ -150,13 +150,7 @@ pub fn score_stations(solution: &OnboardSolution, truth: Option<&Truth>) -> Opti
         .values()
         .map(|s| {
             let p = s.t_s_site.translation();
-            let c = s.position_cov_s_m2;
-            StationEstimate {
-                site: s.id,
-                position_s_m: [p.x, p.y, p.z],
-                sigma_m: Some(s.sigma_m()),
-                covariance_s_m2: Some(std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)]))),
-            }
+            StationEstimate::with_covariance(s.id, [p.x, p.y, p.z], &s.position_cov_s_m2)
         })
         .collect();
     let truths: Vec<StationTruth> = summary

@@ -239,42 +239,32 @@ impl CraterField {
     #[inline]
     pub fn sample(&self, n: f64, e: f64) -> CraterSample {
         match self.grid.cell(n, e) {
-            Some((i, j)) => {
-                let height_m = self
-                    .grid
-                    .items(i, j)
-                    .iter()
-                    .map(|&k| {
-                        let c = &self.craters[k as usize];
-                        c.profile(((n - c.north_m).powi(2) + (e - c.east_m).powi(2)).sqrt())
-                    })
-                    .sum();
-                CraterSample {
-                    height_m,
-                    slope_bound: self.cell_slope[i * self.grid.cols() + j],
-                    cell: Some(self.grid.cell_box(i, j)),
-                }
-            }
+            Some((i, j)) => CraterSample {
+                height_m: self.profiles_sum(i, j, n, e),
+                slope_bound: self.cell_slope[i * self.grid.cols() + j],
+                cell: Some(self.grid.cell_box(i, j)),
+            },
             None => CraterSample { height_m: 0.0, slope_bound: 0.0, cell: None },
         }
     }
 
-    /// Sum of the crater profiles at `(n, e)`, metres: the height of [`CraterField::sample`] alone
-    /// (the same sum).
+    /// Sum of the crater profiles at `(n, e)`, metres: the height of [`CraterField::sample`] alone.
     #[inline]
     pub fn height(&self, n: f64, e: f64) -> f64 {
-        match self.grid.cell(n, e) {
-            Some((i, j)) => self
-                .grid
-                .items(i, j)
-                .iter()
-                .map(|&k| {
-                    let c = &self.craters[k as usize];
-                    c.profile(((n - c.north_m).powi(2) + (e - c.east_m).powi(2)).sqrt())
-                })
-                .sum(),
-            None => 0.0,
-        }
+        self.grid.cell(n, e).map_or(0.0, |(i, j)| self.profiles_sum(i, j, n, e))
+    }
+
+    /// Sum of the profiles of the craters of grid cell `(i, j)` at `(n, e)`.
+    #[inline]
+    fn profiles_sum(&self, i: usize, j: usize, n: f64, e: f64) -> f64 {
+        self.grid
+            .items(i, j)
+            .iter()
+            .map(|&k| {
+                let c = &self.craters[k as usize];
+                c.profile(((n - c.north_m).powi(2) + (e - c.east_m).powi(2)).sqrt())
+            })
+            .sum()
     }
 
     /// Largest infill weight of the craters at `(n, e)`.

@@ -257,14 +257,7 @@ impl Terrain {
     pub fn height_at_level(&self, n: f64, e: f64, level: usize) -> f64 {
         // `sample`'s height without its step bounds (the ray caster's exact evaluations): the
         // same sums in the same order, a hill adding its exact 0 outside its base.
-        let lv = self.levels[level.min(self.levels.len() - 1)];
-        let m = self.sand.weight(n, e);
-        let mut h = self.relief.eval_split(n, e, lv.octaves, self.smooth_from, 1.0 - self.smoothing * m);
-        if m > 0.0
-            && let Some(rp) = &self.ripples
-        {
-            h += m * rp.height(n, e);
-        }
+        let mut h = self.relief_and_sand(n, e, level);
         for hill in &self.hills {
             h += hill.height(n, e);
         }
@@ -272,9 +265,10 @@ impl Terrain {
         h - self.datum_m
     }
 
-    /// Terrain at `level` (index into `levels`) with its step bounds.
+    /// The relief at `level`, smoothed where there is sand, plus the sand's ripples: the first
+    /// terms of every height.
     #[inline]
-    pub fn sample(&self, n: f64, e: f64, level: usize) -> TerrainSample {
+    fn relief_and_sand(&self, n: f64, e: f64, level: usize) -> f64 {
         let lv = self.levels[level.min(self.levels.len() - 1)];
         let m = self.sand.weight(n, e);
         let mut h = self.relief.eval_split(n, e, lv.octaves, self.smooth_from, 1.0 - self.smoothing * m);
@@ -283,6 +277,14 @@ impl Terrain {
         {
             h += m * rp.height(n, e);
         }
+        h
+    }
+
+    /// Terrain at `level` (index into `levels`) with its step bounds.
+    #[inline]
+    pub fn sample(&self, n: f64, e: f64, level: usize) -> TerrainSample {
+        let lv = self.levels[level.min(self.levels.len() - 1)];
+        let mut h = self.relief_and_sand(n, e, level);
         let mut slope = lv.noise_slope + self.extra_slope;
         let mut free_radius_m = f64::INFINITY;
         for hill in &self.hills {
