@@ -269,6 +269,19 @@ fn vo(r: &Value, rows: &mut Vec<Row>) {
             rows.push(row(name, format!("{p:.3} %"), if p <= 0.7 { Status::Ok } else { Status::Missed }, ""))
         }
     }
+    // KITTI's translational error is measured from each segment's true start pose, as VO's chains
+    // are here (`vo.chain_error_pct_of_distance`: the chains' end errors over their true length,
+    // odometry where VO failed); the row above also holds the S frame's heading, which VO cannot see.
+    let name = "vo: chain drift from the true start pose (≤ 0.7 %, as KITTI measures ORB-SLAM2)";
+    if let Some(p) = r.pointer("/vo/chain_error_pct_of_distance").and_then(Value::as_f64) {
+        let length = r.pointer("/vo/chain_length_m").and_then(Value::as_f64);
+        rows.push(row(
+            name,
+            format!("{p:.3} %"),
+            if p <= 0.7 { Status::Ok } else { Status::Missed },
+            length.map_or(String::new(), |l| format!("over {l:.1} m of VO chains")),
+        ));
+    }
 }
 
 /// Issue 11's tie-point table (no numeric target is stated: reported).
@@ -333,6 +346,11 @@ fn mapping(r: &Value, rows: &mut Vec<Row>) {
             Status::Info,
             "",
         ));
+    }
+    if let Some(x) = num(m, "ortho_offset_m") {
+        let rocks =
+            m.get("ortho_rocks").and_then(Value::as_u64).map_or(String::new(), |n| format!("median of {n} rocks"));
+        rows.push(row("mapping: orthophoto offset at rocks", format!("{:.2} cm", 100.0 * x), Status::Info, &rocks));
     }
     let name = "mapping: mosaic seam discrepancy (≤ 0.5 px)";
     match num(m, "mosaic_seam_px") {
@@ -413,5 +431,23 @@ mod tests {
         );
         let s = json!({"error_m": 2.0, "sigma_m": 1.0, "covariance_s_m2": [[1, 0, 0], [0, 0.01, 0], [0, 0, 0.01]], "inside_95pct": true});
         assert_eq!(inside_95(&s), Some(true));
+    }
+
+    #[test]
+    fn the_vo_chain_drift_and_the_ortho_offset_are_rows_of_their_own() {
+        let r = json!({
+            "vo": {"convergence_rate": 0.99, "chain_error_pct_of_distance": 0.65, "chain_length_m": 98.7},
+            "mapping": {"ortho_offset_m": 0.0182, "ortho_rocks": 37},
+        });
+        let rows = evaluate(&r);
+        let chain = find(&rows, "vo: chain drift");
+        assert_eq!((chain.status, chain.value.as_str()), (Status::Ok, "0.650 %"));
+        assert!(chain.note.contains("98.7 m"), "{}", chain.note);
+        let ortho = find(&rows, "mapping: orthophoto offset");
+        assert_eq!((ortho.status, ortho.value.as_str()), (Status::Info, "1.82 cm"));
+        assert!(ortho.note.contains("37 rocks"));
+        let mut worse = r.clone();
+        worse["vo"]["chain_error_pct_of_distance"] = json!(0.97);
+        assert_eq!(find(&evaluate(&worse), "vo: chain drift").status, Status::Missed);
     }
 }

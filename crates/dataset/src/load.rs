@@ -13,7 +13,7 @@ use crate::telemetry::{
     EncoderSample, ImagePoseTruth, ImuSample, RoverPoseTruth, SunObservation, encoders_from_csv, image_truth_from_csv,
     imu_from_csv, read_text, rover_truth_from_csv, sun_from_csv,
 };
-use crate::truth::{CameraModelTruth, Dem, TruthSummary};
+use crate::truth::{CameraModelTruth, Dem, SiteOrtho, TruthSummary};
 
 /// A loaded, validated dataset (everything but the pixels and the truth).
 #[derive(Debug, Clone)]
@@ -51,6 +51,8 @@ pub struct Truth {
     pub range_dir: Option<PathBuf>,
     /// The fine terrain DEM about each site, by site id (empty when the dataset has none).
     pub site_dems: BTreeMap<u32, Dem>,
+    /// The true orthoimage about each site, by site id (empty when the dataset has none).
+    pub site_orthos: BTreeMap<u32, SiteOrtho>,
 }
 
 impl Truth {
@@ -297,10 +299,24 @@ impl Dataset {
         };
         let range_dir = files.range_images.as_ref().map(|rel| root.join(rel));
         let site_dems = match &files.site_dems {
-            Some(rel) => read_site_dems(&root.join(rel))?,
+            Some(rel) => read_per_site(&root.join(rel), "f32", "site DEM", Dem::read)?,
             None => BTreeMap::new(),
         };
-        Ok(Some(Truth { summary, rover_poses, image_poses, dem, radio, camera_models, range_dir, site_dems }))
+        let site_orthos = match &files.site_orthos {
+            Some(rel) => read_per_site(&root.join(rel), "png", "site ortho", SiteOrtho::read)?,
+            None => BTreeMap::new(),
+        };
+        Ok(Some(Truth {
+            summary,
+            rover_poses,
+            image_poses,
+            dem,
+            radio,
+            camera_models,
+            range_dir,
+            site_dems,
+            site_orthos,
+        }))
     }
 
     /// The absolute path of a file named in the manifest.
@@ -642,7 +658,9 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
                 cx.exists(&format!("truth.{name}"), rel)?;
             }
         }
-        for (name, dir) in [("range_images", &t.range_images), ("site_dems", &t.site_dems)] {
+        for (name, dir) in
+            [("range_images", &t.range_images), ("site_dems", &t.site_dems), ("site_orthos", &t.site_orthos)]
+        {
             if let Some(rel) = dir
                 && !cx.root.join(rel).is_dir()
             {
@@ -662,20 +680,26 @@ pub fn site_dem_file(id: u32) -> String {
     format!("site_{id}.f32")
 }
 
-/// Every `site_ID.f32` in `dir`, by id.
-fn read_site_dems(dir: &Path) -> Result<BTreeMap<u32, Dem>> {
+/// The name of site `id`'s true orthoimage in [`crate::manifest::TruthFiles::site_orthos`].
+pub fn site_ortho_file(id: u32) -> String {
+    format!("site_{id}.png")
+}
+
+/// Every `site_ID.EXT` in `dir`, read by `read`, by id.
+fn read_per_site<T>(dir: &Path, ext: &str, what: &str, read: impl Fn(&Path) -> Result<T>) -> Result<BTreeMap<u32, T>> {
     let entries = std::fs::read_dir(dir).map_err(|source| DatasetError::Io { path: dir.to_path_buf(), source })?;
     let mut out = BTreeMap::new();
+    let suffix = format!(".{ext}");
     for entry in entries {
         let path = entry.map_err(|source| DatasetError::Io { path: dir.to_path_buf(), source })?.path();
         let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
-        let Some(id) = name.strip_prefix("site_").and_then(|n| n.strip_suffix(".f32")) else { continue };
+        let Some(id) = name.strip_prefix("site_").and_then(|n| n.strip_suffix(suffix.as_str())) else { continue };
         let id: u32 = id.parse().map_err(|_| DatasetError::Invalid {
             file: path.display().to_string(),
-            record: "site DEM".into(),
-            message: format!("{name:?} is not site_ID.f32 with a numeric site id"),
+            record: what.into(),
+            message: format!("{name:?} is not site_ID{suffix} with a numeric site id"),
         })?;
-        out.insert(id, Dem::read(&path)?);
+        out.insert(id, read(&path)?);
     }
     Ok(out)
 }

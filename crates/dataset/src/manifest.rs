@@ -298,6 +298,10 @@ pub struct TruthFiles {
     /// in the form of [`TruthFiles::dem`]: the truth a DTM's near range is scored against.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub site_dems: Option<String>,
+    /// Folder of true orthoimages about each site, `site_ID.png` with its `.pgw` world file and
+    /// `.rocks.csv` ([`crate::truth::SiteOrtho`]): the truth an orthophoto is scored against.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site_orthos: Option<String>,
 }
 
 /// The whole manifest.

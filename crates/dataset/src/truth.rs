@@ -185,3 +185,146 @@ impl Dem {
         })
     }
 }
+
+/// A rock of the true world near a site: where the orthophoto's rocks are scored.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RockTruth {
+    /// Centre of the rock's footprint, S frame north, metres.
+    pub north_m: f64,
+    /// Centre of the rock's footprint, S frame east, metres.
+    pub east_m: f64,
+    /// Footprint diameter, metres.
+    pub diameter_m: f64,
+}
+
+/// The true orthoimage about a site: the ground seen straight down under the sun of the site's
+/// panorama, with cast shadows, and the rocks on it — what an orthophoto is scored against.
+///
+/// On disk (`truth/site_ortho/`, see [`crate::load::site_ortho_file`]): `site_ID.png` (16-bit
+/// grey, linear radiance, twice the median full scale), `site_ID.pgw` (the ESRI world file GIS
+/// tools read: pixel size, rotation terms, the centre of the upper-left pixel as easting and
+/// northing of the S frame) and `site_ID.rocks.csv` (`north_m,east_m,diameter_m`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SiteOrtho {
+    /// The image, rows going south, columns east.
+    pub image: camera::image::GrayImage,
+    /// Northing of the first row's centre, metres.
+    pub north_first_m: f64,
+    /// Easting of the first column's centre, metres.
+    pub east_first_m: f64,
+    /// Pixel size, metres.
+    pub spacing_m: f64,
+    /// The rocks whose footprint centre lies in the image.
+    pub rocks: Vec<RockTruth>,
+}
+
+impl SiteOrtho {
+    /// Bilinear radiance at S-frame (north, east); `None` outside the image's pixel centres.
+    pub fn radiance_at(&self, north_m: f64, east_m: f64) -> Option<f32> {
+        let x = (east_m - self.east_first_m) / self.spacing_m;
+        let y = (self.north_first_m - north_m) / self.spacing_m;
+        if !(x >= 0.0 && y >= 0.0) {
+            return None;
+        }
+        let (i, j) = (x.floor() as usize, y.floor() as usize);
+        if i + 1 >= self.image.width() || j + 1 >= self.image.height() {
+            return None;
+        }
+        let (fx, fy) = (x - i as f64, y - j as f64);
+        let g = |a: usize, b: usize| f64::from(self.image.get(a, b).unwrap_or(f32::NAN));
+        let top = g(i, j) * (1.0 - fx) + g(i + 1, j) * fx;
+        let bottom = g(i, j + 1) * (1.0 - fx) + g(i + 1, j + 1) * fx;
+        let v = top * (1.0 - fy) + bottom * fy;
+        v.is_finite().then_some(v as f32)
+    }
+
+    /// Writes `path` (the PNG), its `.pgw` world file and its `.rocks.csv`, each to a temporary
+    /// name first.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let file = path.display().to_string();
+        if !(self.spacing_m > 0.0 && self.spacing_m.is_finite()) {
+            return Err(DatasetError::Invalid {
+                file,
+                record: "site ortho".into(),
+                message: format!("pixel size {} m", self.spacing_m),
+            });
+        }
+        self.image.write_png_u16(path).map_err(|e| DatasetError::Invalid {
+            file: file.clone(),
+            record: "site ortho".into(),
+            message: e.to_string(),
+        })?;
+        // World file: A (x size), D, B (rotation), E (−y size), C, F (centre of the upper-left pixel).
+        let world =
+            format!("{}\n0\n0\n{}\n{}\n{}\n", self.spacing_m, -self.spacing_m, self.east_first_m, self.north_first_m);
+        crate::write::write_atomic(&path.with_extension("pgw"), world.as_bytes())?;
+        let mut csv = String::from("north_m,east_m,diameter_m\n");
+        for r in &self.rocks {
+            csv.push_str(&format!("{},{},{}\n", r.north_m, r.east_m, r.diameter_m));
+        }
+        crate::write::write_atomic(&path.with_extension("rocks.csv"), csv.as_bytes())
+    }
+
+    /// Reads a site ortho written by [`SiteOrtho::write`].
+    pub fn read(path: &Path) -> Result<Self> {
+        let image = camera::image::GrayImage::read_png(path).map_err(|e| DatasetError::Invalid {
+            file: path.display().to_string(),
+            record: "site ortho".into(),
+            message: e.to_string(),
+        })?;
+        let pgw_path = path.with_extension("pgw");
+        let pgw = crate::telemetry::read_text(&pgw_path)?;
+        let values: Vec<f64> =
+            pgw.split_whitespace().map(str::parse).collect::<std::result::Result<_, _>>().map_err(|e| {
+                DatasetError::Invalid {
+                    file: pgw_path.display().to_string(),
+                    record: "world file".into(),
+                    message: format!("{e}"),
+                }
+            })?;
+        let [a, d, b, e, c, f] = values[..] else {
+            return Err(DatasetError::Invalid {
+                file: pgw_path.display().to_string(),
+                record: "world file".into(),
+                message: format!("{} numbers, not 6", values.len()),
+            });
+        };
+        if !(a > 0.0
+            && a.is_finite()
+            && (e + a).abs() <= 1e-9 * a
+            && d == 0.0
+            && b == 0.0
+            && c.is_finite()
+            && f.is_finite())
+        {
+            return Err(DatasetError::Invalid {
+                file: pgw_path.display().to_string(),
+                record: "world file".into(),
+                message: format!("not a north-up square grid: A {a}, D {d}, B {b}, E {e}"),
+            });
+        }
+        let rocks_path = path.with_extension("rocks.csv");
+        let text = crate::telemetry::read_text(&rocks_path)?;
+        let file = rocks_path.display().to_string();
+        let mut rocks = Vec::new();
+        for (k, line) in text.lines().enumerate().skip(1) {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let v: Vec<f64> = line.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            match v[..] {
+                [north_m, east_m, diameter_m] if v.iter().all(|x| x.is_finite()) && diameter_m > 0.0 => {
+                    rocks.push(RockTruth { north_m, east_m, diameter_m });
+                }
+                _ => {
+                    return Err(DatasetError::Csv {
+                        file,
+                        line: k + 1,
+                        message: format!("{line:?} is not north_m,east_m,diameter_m (finite, diameter > 0)"),
+                    });
+                }
+            }
+        }
+        Ok(Self { image, north_first_m: f, east_first_m: c, spacing_m: a, rocks })
+    }
+}

@@ -109,10 +109,16 @@ pub fn orthophoto(dtm: &Raster, views: &[View<'_>], config: &OrthoConfig) -> Res
     Ok(Raster { grid: g.clone(), data })
 }
 
+/// Least share of a registration patch that must have data in `moving`.
+pub const REGISTER_MIN_SUPPORT: f64 = 0.5;
+
 /// The shift `(d_col, d_row)`, pixels, that best aligns `moving` to `fixed` around `(col, row)` in a
-/// `(2r+1)²` window, both on the same grid: integer search by normalised cross-correlation over
-/// `± search` pixels, then a parabolic subpixel peak. `None` when the window has no texture or
-/// data is missing.
+/// `(2r+1)²` window, both on the same grid (`moving(i + d) ≈ fixed(i)`), with its correlation:
+/// the cells of `moving`'s window that have data (at least [`REGISTER_MIN_SUPPORT`] of it: an
+/// orthophoto has no-data behind rocks) are the template, searched in `fixed` over `± search`
+/// pixels by normalised cross-correlation, then a parabolic subpixel peak. `None` when the
+/// window has too little data or texture, `fixed` lacks data in the search area, or the peak
+/// lies on the search's edge.
 pub fn register_patch(
     fixed: &GrayImage,
     moving: &Raster,
@@ -131,45 +137,105 @@ pub fn register_patch(
     {
         return None;
     }
-    let ncc = |dx: isize, dy: isize| -> Option<f64> {
-        let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        for v in -(r as isize)..=(r as isize) {
-            for u in -(r as isize)..=(r as isize) {
-                let (i, j) = ((col as isize + u) as usize, (row as isize + v) as usize);
-                let a = f64::from(fixed.get(i, j)?);
-                let b = f64::from(moving.get((i as isize + dx) as usize, (j as isize + dy) as usize)?);
-                sa += a;
-                sb += b;
-                saa += a * a;
-                sbb += b * b;
-                sab += a * b;
-                n += 1.0;
+    let ri = r as isize;
+    let template: Vec<(isize, isize, f64)> = (-ri..=ri)
+        .flat_map(|v| (-ri..=ri).map(move |u| (u, v)))
+        .filter_map(|(u, v)| {
+            let b = moving.get((col as isize + u) as usize, (row as isize + v) as usize)?;
+            Some((u, v, f64::from(b)))
+        })
+        .collect();
+    let n = template.len() as f64;
+    if n < REGISTER_MIN_SUPPORT * ((2 * r + 1) * (2 * r + 1)) as f64 {
+        return None;
+    }
+    let mb = template.iter().map(|t| t.2).sum::<f64>() / n;
+    let vb = template.iter().map(|t| (t.2 - mb) * (t.2 - mb)).sum::<f64>();
+    // NCC of the template against `fixed` (bilinear) at `moving`'s cells − (dx, dy).
+    let ncc = |dx: f64, dy: f64| -> Option<f64> {
+        let (mut sa, mut saa, mut sab) = (0.0, 0.0, 0.0);
+        for &(u, v, b) in &template {
+            let a = fixed.sample_bilinear(col as f64 + u as f64 - dx, row as f64 + v as f64 - dy)?;
+            if !a.is_finite() {
+                return None;
             }
+            sa += a;
+            saa += a * a;
+            sab += a * (b - mb);
         }
         let va = saa - sa * sa / n;
-        let vb = sbb - sb * sb / n;
-        (va > 1e-12 && vb > 1e-12).then(|| (sab - sa * sb / n) / (va * vb).sqrt())
+        (va > 1e-12 && vb > 1e-12).then(|| sab / (va * vb).sqrt())
     };
+    // Whole cells over the search area, then tenths of a cell about the best, then a parabola
+    // through the finest grid's peak (a parabola through whole cells alone is biased toward them
+    // by up to a quarter of a cell).
     let s = search as isize;
-    let mut scores = vec![f64::NAN; ((2 * s + 1) * (2 * s + 1)) as usize];
-    let mut best = (f64::MIN, 0isize, 0isize);
+    let mut best = (f64::MIN, 0.0, 0.0);
     for dy in -s..=s {
         for dx in -s..=s {
-            let c = ncc(dx, dy)?;
-            scores[((dy + s) * (2 * s + 1) + dx + s) as usize] = c;
+            let c = ncc(dx as f64, dy as f64)?;
             if c > best.0 {
+                best = (c, dx as f64, dy as f64);
+            }
+        }
+    }
+    if best.1.abs() == search as f64 || best.2.abs() == search as f64 {
+        return None;
+    }
+    const STEP: f64 = 0.1;
+    let (cx, cy) = (best.1, best.2);
+    for ky in -5..=5 {
+        for kx in -5..=5 {
+            let (dx, dy) = (cx + f64::from(kx) * STEP, cy + f64::from(ky) * STEP);
+            if let Some(c) = ncc(dx, dy)
+                && c > best.0
+            {
                 best = (c, dx, dy);
             }
         }
     }
     let (c0, bx, by) = best;
-    if bx.abs() == s || by.abs() == s {
-        return None;
-    }
-    let at = |dx: isize, dy: isize| scores[((dy + s) * (2 * s + 1) + dx + s) as usize];
-    let sub = |m: f64, p: f64| {
-        let den = m - 2.0 * c0 + p;
-        if den < 0.0 { 0.5 * (m - p) / den } else { 0.0 }
+    let sub = |m: Option<f64>, p: Option<f64>| match (m, p) {
+        (Some(m), Some(p)) if m - 2.0 * c0 + p < 0.0 => 0.5 * (m - p) / (m - 2.0 * c0 + p) * STEP,
+        _ => 0.0,
     };
-    Some((bx as f64 + sub(at(bx - 1, by), at(bx + 1, by)), by as f64 + sub(at(bx, by - 1), at(bx, by + 1)), c0))
+    Some((bx + sub(ncc(bx - STEP, by), ncc(bx + STEP, by)), by + sub(ncc(bx, by - STEP), ncc(bx, by + STEP)), c0))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::writers::GridSpec;
+
+    /// A smooth random-looking texture (sum of incommensurate sinusoids), so that a shift has a
+    /// unique, smooth correlation peak.
+    fn texture(x: f64, y: f64) -> f64 {
+        0.5 + 0.12 * (0.71 * x + 0.23 * y).sin()
+            + 0.1 * (0.37 * x - 0.61 * y + 1.0).sin()
+            + 0.08 * (1.13 * x + 0.9 * y + 2.0).cos()
+            + 0.06 * (0.2 * x * 0.53 + 1.7 * y).sin()
+    }
+
+    #[test]
+    fn a_shift_is_recovered_to_a_twentieth_of_a_cell_through_no_data() {
+        let (w, h) = (80, 80);
+        let (dx, dy) = (2.3, -1.6);
+        let fixed = GrayImage::from_fn(w, h, |i, j| texture(i as f64, j as f64) as f32);
+        let grid = GridSpec { east_min_m: 0.0, north_max_m: 0.0, cell_m: 0.02, cols: w, rows: h, frame: "t".into() };
+        // moving(i + d) = fixed(i), with a third of the window (a rock's hidden side) no-data.
+        let data = (0..h)
+            .flat_map(|j| (0..w).map(move |i| (i, j)))
+            .map(|(i, j)| if i > 40 && j < 40 { f32::NAN } else { texture(i as f64 - dx, j as f64 - dy) as f32 })
+            .collect();
+        let moving = Raster { grid, data };
+        let (sx, sy, ncc) = register_patch(&fixed, &moving, 40, 40, 12, 5).unwrap();
+        assert!((sx - dx).abs() < 0.05 && (sy - dy).abs() < 0.05, "shift ({sx:.3}, {sy:.3}) for ({dx}, {dy})");
+        assert!(ncc > 0.95, "ncc {ncc}");
+        // Beyond the search radius the peak is on the edge: no answer rather than a wrong one.
+        assert!(register_patch(&fixed, &moving, 40, 40, 12, 2).is_none());
+        // Too little data: the window almost all no-data.
+        let empty = Raster { grid: moving.grid.clone(), data: vec![f32::NAN; w * h] };
+        assert!(register_patch(&fixed, &empty, 40, 40, 12, 5).is_none());
+    }
 }

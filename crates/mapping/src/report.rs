@@ -18,9 +18,13 @@ pub struct MappingReport {
     /// Share of the cells within the DTM's reach that have a height.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtm_coverage: Option<f64>,
-    /// Offset of the orthophoto against truth, metres.
+    /// Offset of the orthophoto against truth, metres: the median plan-view shift of the rocks
+    /// registered against the true orthoimage.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ortho_offset_m: Option<f64>,
+    /// Rocks registered for [`Self::ortho_offset_m`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ortho_rocks: Option<usize>,
     /// Discrepancy across the seams of the panoramic mosaics, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mosaic_seam_px: Option<f64>,

@@ -45,6 +45,11 @@ enum Command {
         /// Output directory (created if needed).
         #[arg(long)]
         out: std::path::PathBuf,
+        /// Sites to map (DTM, orthophoto, mosaic): a number — the landing site, the last site,
+        /// then the ones between in order — or `all`. A site of a 1024² panorama takes about a
+        /// minute on 2 cores.
+        #[arg(long, default_value = "2", value_parser = parse_map_sites)]
+        map_sites: MapSites,
     },
     /// Import real rover products (PDS3 labels, VICAR files, Mars 2020 raw-image JSON) into a dataset.
     ///
@@ -352,8 +357,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run { dataset, out } => {
-            let report = roverloc::pipeline::run(&dataset, &out)?;
+        Command::Run { dataset, out, map_sites } => {
+            let options = roverloc::pipeline::RunOptions { map_sites: map_sites.0 };
+            let report = roverloc::pipeline::run_with(&dataset, &out, &options)?;
             let d = &report.dataset;
             eprintln!(
                 "roverloc: {}: {} images, {} sites, {} drives, {} sols, traverse {:.1} m; report {}",
@@ -373,6 +379,20 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// `--map-sites`: a number of sites, or every site (`None`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct MapSites(Option<usize>);
+
+fn parse_map_sites(s: &str) -> std::result::Result<MapSites, String> {
+    match s.trim() {
+        "all" => Ok(MapSites(None)),
+        n => match n.parse::<usize>() {
+            Ok(k) if k > 0 => Ok(MapSites(Some(k))),
+            _ => Err(format!("{s:?} is neither a number of sites (1 or more) nor \"all\"")),
+        },
     }
 }
 

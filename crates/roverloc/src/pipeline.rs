@@ -42,8 +42,28 @@ fn progress(stage: &str) -> indicatif::ProgressBar {
     pb
 }
 
-/// Runs the pipeline on the dataset at `dataset_dir` and writes `out_dir/report.json`.
+/// Choices of a run that are not in the dataset.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Sites mapped at most (`None`: every site); see
+    /// [`crate::stages::mapping::MappingConfig::max_sites`].
+    pub map_sites: Option<usize>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self { map_sites: crate::stages::mapping::MappingConfig::default().max_sites }
+    }
+}
+
+/// Runs the pipeline on the dataset at `dataset_dir` and writes `out_dir/report.json`, with the
+/// default [`RunOptions`].
 pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
+    run_with(dataset_dir, out_dir, &RunOptions::default())
+}
+
+/// [`run`] with `options`.
+pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Result<Report> {
     let mut timings = BTreeMap::new();
     let t0 = Instant::now();
     // What cannot be read (a missing or corrupted image, a telemetry table) is left out and
@@ -223,7 +243,7 @@ pub fn run(dataset_dir: &Path, out_dir: &Path) -> Result<Report> {
         Some(_) => StageStatus::new("radio", "ran", "", t2.elapsed().as_secs_f64()),
     });
     let t_map = Instant::now();
-    let mapping_config = crate::stages::mapping::MappingConfig::default();
+    let mapping_config = crate::stages::mapping::MappingConfig { max_sites: options.map_sites, ..Default::default() };
     // The maps are built on the best poses there are: the bundle-adjusted ones when BA exposes its
     // image poses (`MappingPoses::new`), else the onboard solution's.
     let mapping = crate::stages::mapping::run(&ds, &mapping_poses, truth.as_ref(), out_dir, &mapping_config);

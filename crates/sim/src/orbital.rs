@@ -47,9 +47,22 @@ pub fn render_orthoimage(
     gsd_m: f64,
     light: &Illumination,
 ) -> Orthoimage {
+    render_orthoimage_about(world, shadows, (0.0, 0.0), extent_m, gsd_m, light)
+}
+
+/// [`render_orthoimage`] centred on S-frame `(north, east)`: the first pixel's centre is
+/// `centre + (½(n − 1) gsd, −½(n − 1) gsd)` with `n = round(extent / gsd)`.
+pub fn render_orthoimage_about(
+    world: &World,
+    shadows: &dyn RayScene,
+    centre_ne_m: (f64, f64),
+    extent_m: f64,
+    gsd_m: f64,
+    light: &Illumination,
+) -> Orthoimage {
     let n = ((extent_m / gsd_m).round() as usize).max(2);
     let half = 0.5 * (n as f64 - 1.0) * gsd_m;
-    let (east0, north0) = (-half, half);
+    let (east0, north0) = (centre_ne_m.1 - half, centre_ne_m.0 + half);
     let rows: Vec<Vec<f32>> = (0..n)
         .into_par_iter()
         .map(|line| {

@@ -22,7 +22,9 @@ use dataset::manifest::{
     SiteRecord, TelemetryFiles, TruthFiles,
 };
 use dataset::telemetry::{self as tel, ImagePoseTruth, RoverPoseTruth};
-use dataset::truth::{CameraModelTruth, Dem, HaltTruth, LandmarkTruth, SiteTruth, SlipStat, TruthSummary};
+use dataset::truth::{
+    CameraModelTruth, Dem, HaltTruth, LandmarkTruth, RockTruth, SiteOrtho, SiteTruth, SlipStat, TruthSummary,
+};
 use dataset::{DatasetError, DatasetWriter, PoseRecord};
 use mars_frames::Epoch;
 use mars_frames::local::LocalFrame;
@@ -34,7 +36,7 @@ use rand_distr::StandardNormal;
 use thiserror::Error;
 
 use crate::Soil;
-use crate::orbital::{gaussian2, render_orthoimage};
+use crate::orbital::{gaussian2, render_orthoimage, render_orthoimage_about};
 use crate::render::{Exposure, Illumination, RenderSettings, expose, range_image, render};
 use crate::rover::{DriveCommand, DrivePlan, RoverError, RoverSim, TruthSample};
 use crate::scenario::{Scenario, ScenarioError, VoImagingConfig, derive_seed, seeds};
@@ -1162,6 +1164,18 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         let [n, e, _] = site.t_s_site.position_m;
         site_dem(&world, n, e)
             .write(&writer.prepare(&format!("truth/site_dem/{}", dataset::load::site_dem_file(site.id)))?)?;
+        // The true orthoimage under the sun of the site's panorama (the middle image's time).
+        let mut times: Vec<f64> = mission
+            .jobs
+            .iter()
+            .filter(|j| j.site == site.id && j.purpose == ImagePurpose::Panorama)
+            .map(|j| j.tdb_s)
+            .collect();
+        times.sort_by(f64::total_cmp);
+        if let Some(&t_mid) = times.get(times.len() / 2) {
+            site_ortho(&world, n, e, t_mid, &lander)
+                .write(&writer.prepare(&format!("truth/site_ortho/{}", dataset::load::site_ortho_file(site.id)))?)?;
+        }
     }
     let summary = TruthSummary {
         lander_mbf_m: lander.origin_mbf.into(),
@@ -1272,6 +1286,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             camera_models: Some("truth/camera_models.ron".into()),
             range_images: scene.imaging.truth_range_images.then(|| "truth/range".into()),
             site_dems: Some("truth/site_dem".into()),
+            site_orthos: Some("truth/site_ortho".into()),
         }),
         radio: radio.map(|r| r.section),
     };
@@ -1352,6 +1367,33 @@ fn site_dem(world: &World, north_m: f64, east_m: f64) -> Dem {
         rows: n,
         cols: n,
         elevation_m,
+    }
+}
+
+/// Pixel size of the true orthoimage about each site, metres: the orthophoto's finest cell.
+pub const SITE_ORTHO_SPACING_M: f64 = 0.02;
+
+/// The true orthoimage about the site at (north, east) under the sun at `tdb_s`, over the fine
+/// DEM's square, with the rocks whose footprint centre it holds.
+fn site_ortho(world: &World, north_m: f64, east_m: f64, tdb_s: f64, lander: &LocalFrame) -> SiteOrtho {
+    let solar = MarsSolarTime::at(epoch(tdb_s));
+    let light =
+        Illumination::mars(sun_at(&solar, lander).direction_s, solar.heliocentric_distance_au, DUST_OPTICAL_DEPTH);
+    let shadows = CachedScene::new(world, north_m, east_m);
+    let extent = 2.0 * SITE_DEM_HALF_WIDTH_M;
+    let o = render_orthoimage_about(world, &shadows, (north_m, east_m), extent, SITE_ORTHO_SPACING_M, &light);
+    let rocks = world
+        .rocks()
+        .iter()
+        .filter(|r| (r.center.x - north_m).abs() <= 0.5 * extent && (r.center.y - east_m).abs() <= 0.5 * extent)
+        .map(|r| RockTruth { north_m: r.center.x, east_m: r.center.y, diameter_m: r.diameter_m })
+        .collect();
+    SiteOrtho {
+        image: o.image,
+        north_first_m: o.true_north_first_m,
+        east_first_m: o.true_east_first_m,
+        spacing_m: o.gsd_m,
+        rocks,
     }
 }
 

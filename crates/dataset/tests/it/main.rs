@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use camera::{CameraModel, cahv::Cahv};
 use dataset::manifest::*;
 use dataset::telemetry::*;
-use dataset::truth::{Dem, TruthSummary};
+use dataset::truth::{Dem, RockTruth, SiteOrtho, TruthSummary};
 use dataset::{Dataset, DatasetError, DatasetWriter};
 use nalgebra::Vector3;
 
@@ -255,4 +255,43 @@ fn salvaging_leaves_out_what_cannot_be_read_and_names_it() {
     std::fs::write(root.join("dataset.ron"), "(format_version: 1,").unwrap();
     assert!(Dataset::load_salvaging(&root).is_err());
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_site_ortho_round_trips_with_its_world_file_and_rocks_and_bad_sidecars_are_named() {
+    let dir = temp_dir("site-ortho");
+    let image = camera::GrayImage::from_fn(7, 5, |i, j| (i * 5 + j) as f32 / 40.0);
+    let ortho = SiteOrtho {
+        image,
+        north_first_m: 12.25,
+        east_first_m: -3.5,
+        spacing_m: 0.02,
+        rocks: vec![RockTruth { north_m: 12.2, east_m: -3.4, diameter_m: 0.31 }],
+    };
+    let path = dir.join("site_3.png");
+    ortho.write(&path).unwrap();
+    let back = SiteOrtho::read(&path).unwrap();
+    assert_eq!((back.north_first_m, back.east_first_m, back.spacing_m), (12.25, -3.5, 0.02));
+    assert_eq!(back.rocks, ortho.rocks);
+    // 16-bit storage: within half a step of 1/65535.
+    for j in 0..5 {
+        for i in 0..7 {
+            let (a, b) = (ortho.image.get(i, j).unwrap(), back.image.get(i, j).unwrap());
+            assert!((a - b).abs() <= 0.5 / 65535.0 + 1e-7, "({i}, {j}): {a} vs {b}");
+        }
+    }
+    // The pixel centres' radiance, bilinear between them.
+    let v = back.radiance_at(12.25 - 0.01, -3.5 + 0.02).unwrap();
+    let want = 0.5 * (ortho.image.get(1, 0).unwrap() + ortho.image.get(1, 1).unwrap());
+    assert!((v - want).abs() < 1e-4, "{v} vs {want}");
+    assert!(back.radiance_at(20.0, 0.0).is_none());
+    // A rotated world file and a bad rock line are errors that name their file (and line).
+    std::fs::write(dir.join("site_3.pgw"), "0.02\n0.001\n0\n-0.02\n-3.5\n12.25\n").unwrap();
+    let e = SiteOrtho::read(&path).unwrap_err().to_string();
+    assert!(e.contains("site_3.pgw") && e.contains("north-up"), "{e}");
+    ortho.write(&path).unwrap();
+    std::fs::write(dir.join("site_3.rocks.csv"), "north_m,east_m,diameter_m\n1,2,0.3\n1,x,0.3\n").unwrap();
+    let e = SiteOrtho::read(&path).unwrap_err().to_string();
+    assert!(e.contains("site_3.rocks.csv") && e.contains("line 3"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
 }

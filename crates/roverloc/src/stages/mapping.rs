@@ -12,7 +12,9 @@
 //! Truth is read only by [`score_site`]: `truth/site_dem/site_N.f32` (the true terrain on a 1 cm
 //! S-frame grid within 5.5 m of each site), `truth/dem.f32` (on a 0.1 m grid over the whole
 //! traverse, for the farther ranges) and, to place a site frame in S, the truth summary's `t_s_site` (the site frame's axes are
-//! parallel to S, so a site-frame height is the S-frame height plus the site origin's `Z`).
+//! parallel to S, so a site-frame height is the S-frame height plus the site origin's `Z`); and
+//! by [`ortho_offsets`]: `truth/site_ortho/site_N.png` (the true orthoimage about each site, with
+//! its rocks), against which the orthophoto's rocks are registered for `ortho_offset_m`.
 //!
 //! # Conventions
 //!
@@ -34,6 +36,7 @@ use mapping::report::MappingReport;
 use mapping::site::{SiteConfig, SiteMaps, SiteStats, map_site, write_site};
 use mapping::stereo::StereoPair;
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// The rover pose of each image, `t_site_rover` in the image's site frame, by image id.
@@ -348,6 +351,62 @@ fn score_site(
     (score, outside)
 }
 
+/// Rocks scored in the orthophoto: footprint diameter above this, metres.
+const ORTHO_ROCK_MIN_DIAMETER_M: f64 = 0.15;
+/// Rocks scored in the orthophoto: between these ranges from the true site origin, metres (the
+/// finest DTM level's reach, clear of the rover's own footprint).
+const ORTHO_ROCK_RANGE_M: (f64, f64) = (1.5, 5.0);
+/// Half-width of the patch registered round each rock, metres.
+const ORTHO_PATCH_HALF_M: f64 = 0.5;
+/// Search radius of the registration, cells.
+const ORTHO_SEARCH_CELLS: usize = 5;
+/// Least normalised cross-correlation for a registered rock.
+const ORTHO_MIN_NCC: f64 = 0.6;
+
+/// The plan-view offsets, metres, of the rocks of `truth` in the orthophoto `ortho` (site frame,
+/// placed in S by the true `t_s_site`): for each rock of the truth list in range, a patch of the
+/// true orthoimage resampled onto the orthophoto's grid about the rock's true cell is registered
+/// by NCC against the orthophoto (`mapping::ortho::register_patch`, parabolic subpixel); rocks
+/// whose patch meets no-data or correlates below [`ORTHO_MIN_NCC`] are left out.
+fn ortho_offsets(
+    ortho: &mapping::writers::Raster,
+    truth: &dataset::truth::SiteOrtho,
+    t_s_site_true: &Vector3<f64>,
+) -> Vec<f64> {
+    let g = &ortho.grid;
+    // The true orthoimage on the orthophoto's grid (NaN where the truth does not reach).
+    let mut data = Vec::with_capacity(g.cols * g.rows);
+    for row in 0..g.rows {
+        for col in 0..g.cols {
+            let (n, e) = g.cell_centre(col, row);
+            data.push(truth.radiance_at(n + t_s_site_true.x, e + t_s_site_true.y).unwrap_or(f32::NAN));
+        }
+    }
+    let Ok(fixed) = camera::GrayImage::from_vec(g.cols, g.rows, data) else { return Vec::new() };
+    let half = (ORTHO_PATCH_HALF_M / g.cell_m).round() as usize;
+    truth
+        .rocks
+        .par_iter()
+        .filter_map(|rock| {
+            let range = (rock.north_m - t_s_site_true.x).hypot(rock.east_m - t_s_site_true.y);
+            if rock.diameter_m <= ORTHO_ROCK_MIN_DIAMETER_M
+                || !(ORTHO_ROCK_RANGE_M.0..=ORTHO_ROCK_RANGE_M.1).contains(&range)
+            {
+                return None;
+            }
+            let (c, r) = g.cell_of(rock.north_m - t_s_site_true.x, rock.east_m - t_s_site_true.y)?;
+            let (dx, dy, ncc) = mapping::ortho::register_patch(&fixed, ortho, c, r, half, ORTHO_SEARCH_CELLS)?;
+            (ncc >= ORTHO_MIN_NCC).then(|| dx.hypot(dy) * g.cell_m)
+        })
+        .collect()
+}
+
+/// The median of `v` (sorted in place), `None` when empty.
+fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
 /// Combines per-band RMSEs (weighted by their cell counts).
 fn combine(scores: &[mapping::dtm::DtmScore]) -> Option<mapping::dtm::DtmScore> {
     let first = scores.first()?;
@@ -425,6 +484,7 @@ pub fn run(
         .unwrap_or_default();
     let mut scores = Vec::new();
     let mut seams = Vec::new();
+    let mut ortho_offsets_all = Vec::new();
     let mut build_s = 0.0;
     for site in chosen {
         let mut pairs_in = site.pairs.clone();
@@ -503,6 +563,25 @@ pub fn run(
             (Some(_), None) => report.warnings.push(format!("site {}: no true site pose: DTM not scored", site.site)),
             _ => {}
         }
+        match (truth.and_then(|t| t.site_orthos.get(&site.site)), true_sites.get(&site.site)) {
+            (Some(truth_ortho), Some(t_s_site)) => {
+                let mut offsets = ortho_offsets(&maps.ortho, truth_ortho, t_s_site);
+                site_report.ortho_rocks = Some(offsets.len());
+                site_report.ortho_offset_m = median(&mut offsets);
+                if offsets.is_empty() {
+                    report.warnings.push(format!(
+                        "site {}: no rock of the truth list registered in the orthophoto: ortho_offset_m not measured",
+                        site.site
+                    ));
+                }
+                ortho_offsets_all.extend(offsets);
+            }
+            (None, _) if truth.is_some() => report.warnings.push(format!(
+                "site {}: no true orthoimage (truth/site_ortho): ortho_offset_m not measured",
+                site.site
+            )),
+            _ => {}
+        }
         report.pairs_used += pairs.len();
         report.sites_mapped.push(site.site);
         report.per_site.push(SiteMapping {
@@ -528,11 +607,9 @@ pub fn run(
     report.summary.mosaic_seam_px = (n > 0).then(|| (sq / n as f64).sqrt());
     report.summary.sites = report.sites_mapped.len();
     report.summary.dtm_build_s = (!report.sites_mapped.is_empty()).then_some(build_s);
-    // The orthophoto's offset needs a true orthoimage, which the dataset's truth does not hold.
-    if !report.sites_mapped.is_empty() {
-        report.warnings.push(
-            "ortho_offset_m not measured: the dataset's truth holds no orthoimage of the ground (only the DEM)".into(),
-        );
+    if !ortho_offsets_all.is_empty() {
+        report.summary.ortho_rocks = Some(ortho_offsets_all.len());
+        report.summary.ortho_offset_m = median(&mut ortho_offsets_all);
     }
     report
 }
@@ -585,5 +662,63 @@ mod tests {
         // Site 4 has none: its frame sits at its first image's rover position.
         assert!(p["c"].translation.vector.norm() < 1e-12);
         assert!((p["d"].translation.vector - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_orthophoto_offset_is_the_rocks_shift_against_the_true_orthoimage() {
+        use dataset::truth::{RockTruth, SiteOrtho};
+        use mapping::writers::{GridSpec, Raster};
+        // A textured ground (a speckle of bright and dark cells, smoothed) with bright rocks.
+        let texture = |n: f64, e: f64| -> f64 {
+            0.4 + 0.1 * (31.0 * n).sin() * (23.0 * e).cos()
+                + 0.08 * (17.0 * n + 11.0 * e).sin()
+                + 0.06 * (41.0 * e - 7.0 * n).cos()
+        };
+        let site = Vector3::new(20.0, -10.0, 1.0); // the true site origin in S
+        let rocks: Vec<RockTruth> = (0..12)
+            .map(|k| {
+                let a = f64::from(k) * 0.52;
+                let r = 2.0 + 0.2 * f64::from(k % 7);
+                RockTruth { north_m: site.x + r * a.cos(), east_m: site.y + r * a.sin(), diameter_m: 0.3 }
+            })
+            .collect();
+        let radiance = |n: f64, e: f64| -> f64 {
+            let rock = rocks.iter().any(|r| (n - r.north_m).hypot(e - r.east_m) < 0.5 * r.diameter_m);
+            if rock { 0.9 } else { texture(n, e) }
+        };
+        let spacing = 0.01;
+        let size = 1100;
+        let (n0, e0) = (site.x + 5.495, site.y - 5.495);
+        let image = camera::GrayImage::from_fn(size, size, |i, j| {
+            radiance(n0 - j as f64 * spacing, e0 + i as f64 * spacing) as f32
+        });
+        let truth = SiteOrtho { image, north_first_m: n0, east_first_m: e0, spacing_m: spacing, rocks: rocks.clone() };
+        // The orthophoto (site frame, 2 cm) sees the ground 3 cm east and 1 cm south of truth, with
+        // no-data on the far side of each rock.
+        let shift = (-0.01, 0.03);
+        let grid =
+            GridSpec { east_min_m: -5.0, north_max_m: 5.0, cell_m: 0.02, cols: 500, rows: 500, frame: "t".into() };
+        let data = (0..500)
+            .flat_map(|row| (0..500).map(move |col| (col, row)))
+            .map(|(col, row)| {
+                let (n, e) = grid.cell_centre(col, row);
+                let (ns, es) = (n + site.x - shift.0, e + site.y - shift.1);
+                let hidden = rocks.iter().any(|r| {
+                    let (dn, de) = (ns - r.north_m, es - r.east_m);
+                    let out = (r.north_m - site.x, r.east_m - site.y);
+                    dn.hypot(de) < 0.3 && dn * out.0 + de * out.1 > 0.1 * out.0.hypot(out.1)
+                });
+                if hidden { f32::NAN } else { radiance(ns, es) as f32 }
+            })
+            .collect();
+        let ortho = Raster { grid, data };
+        let mut offsets = ortho_offsets(&ortho, &truth, &site);
+        assert!(offsets.len() >= 10, "{} of 12 rocks registered", offsets.len());
+        let want = shift.0.hypot(shift.1);
+        let got = median(&mut offsets).unwrap();
+        assert!((got - want).abs() < 0.002, "median offset {got:.4} m for {want:.4} m");
+        // Nothing to register against: no offsets, not a made-up one.
+        let blank = Raster { grid: ortho.grid.clone(), data: vec![f32::NAN; 500 * 500] };
+        assert!(ortho_offsets(&blank, &truth, &site).is_empty());
     }
 }

@@ -218,6 +218,7 @@ mod tests {
             camera_models: Vec::new(),
             range_dir: None,
             site_dems: Default::default(),
+            site_orthos: Default::default(),
         };
         let fix = |t: f64, heading: f64| AttitudeFix {
             drive_index: 0,

@@ -612,6 +612,7 @@ mod tests {
             camera_models: vec![],
             range_dir: None,
             site_dems: Default::default(),
+            site_orthos: Default::default(),
         };
         let r = score(&steps, Some(&truth));
         assert_eq!(r.steps, 2);

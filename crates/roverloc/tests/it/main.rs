@@ -205,6 +205,16 @@ fn simulate_then_run_writes_the_report_contract() {
     assert!(f.get("error_m").is_none() && f["sigma_m"].as_f64().unwrap() > 0.0, "{f}");
     let text = roverloc(&["radio", ds.to_str().unwrap()], "");
     assert!(String::from_utf8_lossy(&text.stdout).contains("uhf_doppler"));
+    // The default maps both sites; `--map-sites 1` the landing site alone; a bad value is named.
+    let mapped = |r: &serde_json::Value| r["mapping"]["sites_mapped"].as_array().map(Vec::len);
+    assert_eq!(mapped(&report), Some(2), "{}", report["mapping"]);
+    let run1 = dir.join("run1");
+    let out = roverloc(&["run", ds.to_str().unwrap(), "--out", run1.to_str().unwrap(), "--map-sites", "1"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r1: serde_json::Value = serde_json::from_slice(&std::fs::read(run1.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r1["mapping"]["sites_mapped"], serde_json::json!([0]), "{}", r1["mapping"]);
+    let bad = roverloc(&["run", ds.to_str().unwrap(), "--out", run1.to_str().unwrap(), "--map-sites", "some"], "");
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("\"some\""));
     // A missing dataset is named.
     let bad = roverloc(&["run", dir.join("nope").to_str().unwrap(), "--out", run.to_str().unwrap()], "");
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("nope"));
