@@ -703,12 +703,19 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
 
     fn cost(&self, cams: &[SVector<f64, D>], pts: &[Vector3<f64>], active: &[bool]) -> Option<f64> {
         let prep = self.prepare(cams);
-        let obs: Option<f64> = (0..self.p.observations.len())
+        // The terms in parallel, their sum in observation order: a parallel float sum's order
+        // follows rayon's work stealing, and a cost that differs in its last bits from run to run
+        // can turn a step's acceptance, so the same problem would not give the same solution.
+        let terms: Vec<Option<f64>> = (0..self.p.observations.len())
             .into_par_iter()
             .with_min_len(256)
             .map(|o| if active[o] { self.residual(&prep, pts, o).map(|(_, c)| c) } else { Some(0.0) })
-            .sum();
-        let c = obs? + self.prior_cost(cams, pts);
+            .collect();
+        let mut obs = 0.0;
+        for t in terms {
+            obs += t?;
+        }
+        let c = obs + self.prior_cost(cams, pts);
         c.is_finite().then_some(c)
     }
 

@@ -139,8 +139,12 @@ pub struct BundleScore {
     /// Heading correction the integrated adjustment gives the first block (the datum's
     /// heading: sun at the lander, landmarks), degrees.
     pub first_heading_correction_deg: f64,
-    /// Incremental steps (sols).
+    /// Incremental steps (sols) adjusted.
     pub incremental_steps: usize,
+    /// Incremental steps that could not be adjusted, and why (their places keep the chain's
+    /// prediction).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub incremental_warnings: Vec<String>,
     /// Wall time of the tie-point network, seconds.
     pub tiepoints_s: f64,
     /// Wall time of the integrated adjustment and its covariance, seconds.
@@ -1054,9 +1058,11 @@ fn integrated(net: &Net) -> Result<Adjusted> {
 /// step that gave them.
 type Latest = Option<(SVector<f64, 6>, Matrix6<f64>, f64)>;
 
-/// The incremental adjustment, sol by sol; returns each block's latest pose and covariance and
-/// the number of steps adjusted.
-fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
+/// The incremental adjustment, sol by sol; returns each block's latest pose and covariance, the
+/// number of steps adjusted, and what went wrong in steps that could not be adjusted (their new
+/// blocks keep the chain's prediction, as a sol with nothing observed does, and the next step
+/// goes on from there).
+fn incremental(net: &Net) -> Result<(Vec<Latest>, usize, Vec<String>)> {
     let sols: Vec<u32> = net.blocks.iter().map(|b| b.sol).collect::<BTreeSet<u32>>().into_iter().collect();
     let sol_of = |image: usize| net.blocks[net.image_block[image]].sol;
     // The latest sol of each track and landmark: each is adjusted once, in that sol's step.
@@ -1066,6 +1072,7 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
     let mut latest: Vec<Latest> = vec![None; net.blocks.len()];
     let mut map_latest: Vec<(SVector<f64, 6>, Matrix6<f64>)> = net.maps.iter().map(|m| (m.init, m.cov)).collect();
     let mut steps = 0;
+    let mut warnings = Vec::new();
     for (k, &sol) in sols.iter().enumerate() {
         let old: Vec<usize> = match k {
             0 => Vec::new(),
@@ -1129,10 +1136,10 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
             points: init_points,
             landmarks,
         };
-        let built = w.build()?;
-        if built.problem.observations.is_empty() {
-            // Nothing observed in this sol: its blocks keep the chain's prediction, with the
-            // covariance grown by the motion (the predecessor's marginal plus the motion's).
+        // Nothing observed in this sol, or a step that cannot be adjusted: its new blocks keep the
+        // chain's prediction, with the covariance grown by the motion (the predecessor's marginal
+        // plus the motion's).
+        let predict = |latest: &mut Vec<Latest>| {
             for &b in &new {
                 let pred = net.priors.relative.iter().find(|r| r.1 == b).and_then(|(a, _, _, c)| {
                     let (_, ca, _) = latest[*a]?;
@@ -1141,9 +1148,23 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
                 let cov = pred.unwrap_or_else(|| onboard_cov6(&net.blocks[b].pose_cov));
                 latest[b] = Some((init[&b], cov, 1.0));
             }
+        };
+        let built = w.build()?;
+        if built.problem.observations.is_empty() {
+            predict(&mut latest);
             continue;
         }
-        let adj = adjust(built).with_context(|| format!("incremental step of sol {sol}"))?;
+        let adj = match adjust(built) {
+            Ok(adj) => adj,
+            Err(e) => {
+                warnings.push(format!(
+                    "incremental step of sol {sol} not adjusted ({e:#}): its {} new places keep the chain's prediction",
+                    new.len()
+                ));
+                predict(&mut latest);
+                continue;
+            }
+        };
         let vf = adj.covariance.variance_factor;
         for (i, &b) in window.iter().enumerate() {
             latest[b] = Some((adj.solution.cameras[i], adj.covariance.cameras[i], vf));
@@ -1154,7 +1175,7 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize)> {
         }
         steps += 1;
     }
-    Ok((latest, steps))
+    Ok((latest, steps, warnings))
 }
 
 impl MapBlock {
@@ -1263,7 +1284,7 @@ pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, trut
         .collect();
 
     let t2 = std::time::Instant::now();
-    let (latest, steps) = incremental(&net)?;
+    let (latest, steps, incremental_warnings) = incremental(&net)?;
     let incremental_s = t2.elapsed().as_secs_f64();
     let incremental_stations: Vec<Station> = sites
         .iter()
@@ -1298,6 +1319,7 @@ pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, trut
             wrap_pi(heading_of(&a.rotation()) - heading_of(&b.onboard.rotation)).to_degrees()
         }),
         incremental_steps: steps,
+        incremental_warnings,
         tiepoints_s,
         integrated_s,
         incremental_s,

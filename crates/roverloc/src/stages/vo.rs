@@ -355,6 +355,10 @@ fn solution_at_times(
     let mut corrections: Vec<Correction> = Vec::new();
     // The running VO pose and covariance at the last VO image of the current chain.
     let mut current: Option<(usize, String, Isometry3<f64>, Matrix6<f64>)> = None;
+    // The sum of VO's converged displacements so far (S frame): a scale error of the stereo
+    // calibration is one error for every step of every chain, so it moves a pose by its share
+    // of this sum, `σ_s² V Vᵀ`, not by independent per-step terms.
+    let mut vo_sum = Vector3::zeros();
     for s in steps {
         let (Some(&t_prev), Some(&t_next)) = (time_of.get(s.prev.as_str()), time_of.get(s.next.as_str())) else {
             continue;
@@ -409,10 +413,17 @@ fn solution_at_times(
         }
         let cov = 0.5 * (cov + cov.transpose());
         let pose = pose_prev * motion;
+        if s.vo.is_ok() {
+            vo_sum += rt;
+        }
+        let mut cov_out = cov;
+        let scale = crate::stages::ba::VO_SCALE_SIGMA.powi(2) * vo_sum * vo_sum.transpose();
+        let position = cov_out.fixed_view::<3, 3>(3, 3) + scale;
+        cov_out.fixed_view_mut::<3, 3>(3, 3).copy_from(&position);
         corrections.push(Correction {
             tdb_s: t_next,
             correction: pose * on_next.t_s_rover.iso.inverse(),
-            cov_vo: cov,
+            cov_vo: cov_out,
             onboard_pos_cov: on_next.position_cov_s_m2,
             onboard_heading_var: on_next.heading_sigma_rad.powi(2),
             onboard_tilt_var: on_next.tilt_sigma_rad.powi(2),
@@ -572,13 +583,18 @@ mod tests {
         assert!((sol.sites[&1].t_s_site.translation() - Vector3::new(3.1, 0.0, 0.0)).norm() < 1e-12);
         assert!((sol.sites[&1].t_parent_site.translation() - Vector3::new(3.1, 0.0, 0.0)).norm() < 1e-12);
         assert!(sol.image_poses["d"].t_site_rover.translation().norm() < 1e-12);
-        // Covariances: b = VO's 1e-6; c = 1e-6 + 0.11² (the fall-back's prior); d adds the
-        // onboard growth from c to d (0.06 − 0.02). Rotation terms are below 1e-9.
+        // Covariances along x: b = VO's 1e-6 plus the calibration's scale on VO's 1.1 m,
+        // σ_s²·1.1²; c adds the fall-back's prior 0.11² (the failed step adds no VO distance);
+        // d adds the onboard growth from c to d (0.06 − 0.02). Across (y), no scale term.
+        // Rotation terms are below 1e-9.
+        let scale = (crate::stages::ba::VO_SCALE_SIGMA * 1.1).powi(2);
         let var = |id: &str| sol.image_poses[id].position_cov_s_m2[(0, 0)];
-        assert!((var("b") - 1e-6).abs() < 1e-9, "{}", var("b"));
-        assert!((var("c") - (1e-6 + 0.11f64.powi(2))).abs() < 1e-9, "{}", var("c"));
-        assert!((var("d") - (1e-6 + 0.11f64.powi(2) + 0.04)).abs() < 1e-9, "{}", var("d"));
-        assert!((sol.sites[&1].position_cov_s_m2[(1, 1)] - var("d")).abs() < 1e-9);
+        assert!((var("b") - (1e-6 + scale)).abs() < 1e-9, "{}", var("b"));
+        assert!((var("c") - (1e-6 + scale + 0.11f64.powi(2))).abs() < 1e-9, "{}", var("c"));
+        assert!((var("d") - (1e-6 + scale + 0.11f64.powi(2) + 0.04)).abs() < 1e-9, "{}", var("d"));
+        let across = sol.image_poses["d"].position_cov_s_m2[(1, 1)];
+        assert!((across - (1e-6 + 0.11f64.powi(2) + 0.04)).abs() < 1e-9, "{across}");
+        assert!((sol.sites[&1].position_cov_s_m2[(0, 0)] - var("d")).abs() < 1e-9);
     }
 
     /// One converged step 1 cm off forward and one failed step: half the steps converge, the
