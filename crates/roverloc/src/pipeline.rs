@@ -160,12 +160,22 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
     if let Some(onboard) = &onboard_solution {
         let t3 = Instant::now();
         let pb = progress("bundle adjustment");
+        // Where the adjustment on VO's prior fails, it is run again on the onboard one, and the
+        // stage says so (gusev-1km seed 101: the integrated covariance on VO's prior does not
+        // factor, on the onboard prior it does; docs/notes/end-to-end.md).
+        let mut fell_back = None;
         let result = match &vo_prior {
-            Some((solution, noise)) => crate::stages::ba::run_with(&ds, solution, noise, truth.as_ref()),
+            Some((solution, noise)) => crate::stages::ba::run_with(&ds, solution, noise, truth.as_ref()).or_else(|e| {
+                fell_back = Some(format!("{e:#}"));
+                crate::stages::ba::run(&ds, onboard, truth.as_ref())
+            }),
             None => crate::stages::ba::run(&ds, onboard, truth.as_ref()),
         };
         pb.finish_and_clear();
         let dt = t3.elapsed().as_secs_f64();
+        let why = fell_back.map_or(String::new(), |e| {
+            format!("on visual odometry's prior the adjustment failed ({e}); run on the onboard prior instead")
+        });
         match result {
             Ok(ba) => {
                 // The maps are built on the adjusted poses, each site's origin moved with its
@@ -177,10 +187,11 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
                 localization.extend(ba.incremental.map(|s| ("ba_incremental".to_string(), s)));
                 localization.extend(ba.integrated.map(|s| ("ba_integrated".to_string(), s)));
                 bundle = Some(ba.bundle);
-                stages.push(StageStatus::new("bundle", "ran", "", dt));
+                stages.push(StageStatus::new("bundle", "ran", why, dt));
             }
             Err(e) => {
-                stages.push(StageStatus::new("bundle", "failed", format!("{e:#}"), dt));
+                let reason = if why.is_empty() { format!("{e:#}") } else { format!("{why}; that failed too: {e:#}") };
+                stages.push(StageStatus::new("bundle", "failed", reason, dt));
                 bundle_error = Some(format!("{e:#}"));
             }
         }
