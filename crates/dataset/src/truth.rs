@@ -223,19 +223,7 @@ impl SiteOrtho {
     pub fn radiance_at(&self, north_m: f64, east_m: f64) -> Option<f32> {
         let x = (east_m - self.east_first_m) / self.spacing_m;
         let y = (self.north_first_m - north_m) / self.spacing_m;
-        if !(x >= 0.0 && y >= 0.0) {
-            return None;
-        }
-        let (i, j) = (x.floor() as usize, y.floor() as usize);
-        if i + 1 >= self.image.width() || j + 1 >= self.image.height() {
-            return None;
-        }
-        let (fx, fy) = (x - i as f64, y - j as f64);
-        let g = |a: usize, b: usize| f64::from(self.image.get(a, b).unwrap_or(f32::NAN));
-        let top = g(i, j) * (1.0 - fx) + g(i + 1, j) * fx;
-        let bottom = g(i, j + 1) * (1.0 - fx) + g(i + 1, j + 1) * fx;
-        let v = top * (1.0 - fy) + bottom * fy;
-        v.is_finite().then_some(v as f32)
+        self.image.sample_bilinear(x, y).filter(|v| v.is_finite()).map(|v| v as f32)
     }
 
     /// Writes `path` (the PNG), its `.pgw` world file and its `.rocks.csv`, each to a temporary

@@ -46,10 +46,10 @@ enum Command {
         #[arg(long)]
         out: std::path::PathBuf,
         /// Sites to map (DTM, orthophoto, mosaic): a number — the landing site, the last site,
-        /// then the ones between in order — or `all`. A site of a 1024² panorama takes about a
-        /// minute on 2 cores.
-        #[arg(long, default_value = "2", value_parser = parse_map_sites)]
-        map_sites: MapSites,
+        /// then the ones between in order — or `all`; without it, the landing site and the last.
+        /// A site of a 1024² panorama takes about a minute on 2 cores.
+        #[arg(long, value_parser = parse_map_sites)]
+        map_sites: Option<MapSites>,
     },
     /// Import real rover products (PDS3 labels, VICAR files, Mars 2020 raw-image JSON) into a dataset.
     ///
@@ -358,7 +358,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run { dataset, out, map_sites } => {
-            let options = roverloc::pipeline::RunOptions { map_sites: map_sites.0 };
+            let mut options = roverloc::pipeline::RunOptions::default();
+            if let Some(MapSites(n)) = map_sites {
+                options.map_sites = n;
+            }
             let report = roverloc::pipeline::run_with(&dataset, &out, &options)?;
             let d = &report.dataset;
             eprintln!(
