@@ -34,6 +34,16 @@ pub const DENSE_MAX_UNKNOWNS: usize = 1200;
 /// Smallest and largest diagonal entry used for the damping (as Ceres does).
 const MIN_DIAGONAL: f64 = 1e-6;
 const MAX_DIAGONAL: f64 = 1e32;
+/// A point block whose smallest to largest Cholesky pivot, squared, is under this is singular.
+const SINGULAR_POINT_RATIO2: f64 = 1e-12;
+/// In the covariance, where the reduced system with every point does not factor, a point block
+/// this ill-conditioned (a depth known a million times worse than its bearing, e.g. a far point
+/// seen by one stereo pair) is left out and the covariance computed again: eliminating it moves
+/// `W V⁻¹ Wᵀ` by rounding of order `ε·cond(V)·‖W‖²/‖V‖`, which at `cond(V)` near 10¹² swamped the
+/// weakest directions of the reduced system (on gusev-1km seed 101 it made the system
+/// indefinite, −2.6·10⁻³ against 1.7·10⁶). What it leaves out is bearing information the other
+/// points carry, so the covariance errs on the large side.
+const COVARIANCE_POINT_RATIO2: f64 = 1e-6;
 /// A step is accepted when the actual cost decrease is at least this share of the model's.
 const MIN_RELATIVE_DECREASE: f64 = 1e-3;
 /// The smallest trust-region radius before the solver gives up.
@@ -212,6 +222,9 @@ pub struct Covariance<const D: usize> {
     /// `2·cost / (observations·2 − unknowns)`: the a-posteriori variance factor (≈ 1 when the
     /// σ are right). The covariances are a-priori (not scaled by it).
     pub variance_factor: f64,
+    /// Ill-conditioned points left out because with them the reduced system would not factor
+    /// (see [`covariance`]); 0 normally. Where it is not 0 the covariances err on the large side.
+    pub points_left_out: usize,
 }
 
 /// Adjusts `problem` (see the module docs).
@@ -296,6 +309,18 @@ pub fn covariance<const D: usize, M: CameraBlock<D>>(
     if !engine.schur(0.0, true) {
         return Err(BundleError::Singular { what: "point block", index: engine.bad_point });
     }
+    // With every point, or — where rounding in the elimination of ill-conditioned points leaves
+    // the reduced system indefinite — without those.
+    let factored = match engine.assemble_dense_or_sparse() {
+        Ok(f) => Ok(f),
+        Err(_) => {
+            engine.keep_ratio2 = COVARIANCE_POINT_RATIO2;
+            if !engine.schur(0.0, true) {
+                return Err(BundleError::Singular { what: "point block", index: engine.bad_point });
+            }
+            engine.assemble_dense_or_sparse()
+        }
+    };
     let cost = engine.cost(&solution.cameras, &solution.points, &solution.active).unwrap_or(f64::INFINITY);
     let n = engine.n;
     let active_obs = solution.active.iter().filter(|a| **a).count();
@@ -314,10 +339,13 @@ pub fn covariance<const D: usize, M: CameraBlock<D>>(
             }
             pts.push((j, engine.vinv[j]));
         }
-        return Ok(Covariance { cameras: cams, points: pts, variance_factor });
+        return Ok(Covariance { cameras: cams, points: pts, variance_factor, points_left_out: 0 });
     }
     // Columns of S⁻¹ wanted: D per free camera, 3 per requested point (S⁻¹ B, B from Y).
-    let s = engine.assemble_dense_or_sparse()?;
+    let s = match factored {
+        Ok(s) => s,
+        Err(e) => return Err(engine.singular_camera().unwrap_or(e)),
+    };
     let batch = (4096 / D).max(1);
     let free: Vec<usize> = engine.red_cams.clone();
     for chunk in free.chunks(batch).enumerate() {
@@ -375,7 +403,8 @@ pub fn covariance<const D: usize, M: CameraBlock<D>>(
         }
         pts.push((j, (m + m.transpose()) * 0.5));
     }
-    Ok(Covariance { cameras: cams, points: pts, variance_factor })
+    let points_left_out = engine.left_out;
+    Ok(Covariance { cameras: cams, points: pts, variance_factor, points_left_out })
 }
 
 struct LmResult {
@@ -479,6 +508,10 @@ struct Engine<'p, const D: usize, M> {
     vinv: Vec<Matrix3<f64>>,
     y: Vec<SMatrix<f64, D, 3>>,
     bad_point: usize,
+    /// Smallest squared pivot ratio of a point block kept in the elimination.
+    keep_ratio2: f64,
+    /// Points left out as ill-conditioned (not singular) by the last elimination.
+    left_out: usize,
     sparse: Option<Sparse>,
     linear_seconds: f64,
     masks: Vec<[bool; D]>,
@@ -571,6 +604,8 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             vinv: vec![Matrix3::zeros(); np],
             y: vec![SMatrix::zeros(); no],
             bad_point: 0,
+            keep_ratio2: SINGULAR_POINT_RATIO2,
+            left_out: 0,
             sparse: None,
             linear_seconds: 0.0,
             masks,
@@ -859,6 +894,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         let p = self.p;
         let (v, pt_ptr, pt_obs) = (&self.v, &self.pt_ptr, &self.pt_obs);
         let jp = &self.jp;
+        let keep = self.keep_ratio2;
         let bad: Option<usize> = self
             .vinv
             .par_iter_mut()
@@ -877,8 +913,12 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                     // Numerically rank-deficient (e.g. seen from one image only): treat as singular.
                     let d = c.l_dirty().diagonal();
                     let (lo, hi) = (d.min(), d.max());
-                    if lo * lo > 1e-12 * hi * hi {
+                    if lo * lo > keep * hi * hi {
                         *vi = c.inverse();
+                        return None;
+                    }
+                    if lo * lo > SINGULAR_POINT_RATIO2 * hi * hi {
+                        // Ill-conditioned, not singular: left out (of the covariance only).
                         return None;
                     }
                 }
@@ -905,6 +945,19 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             self.bad_point = j;
             return false;
         }
+        self.left_out = if keep > SINGULAR_POINT_RATIO2 {
+            (0..p.points.len())
+                .filter(|&j| !p.point_fixed[j] && self.vinv[j] == Matrix3::zeros())
+                .filter(|&j| {
+                    self.v[j].cholesky().is_some_and(|c| {
+                        let d = c.l_dirty().diagonal();
+                        d.min() * d.min() > SINGULAR_POINT_RATIO2 * d.max() * d.max()
+                    })
+                })
+                .count()
+        } else {
+            0
+        };
         let (w, vinv) = (&self.w, &self.vinv);
         self.y.par_iter_mut().enumerate().with_min_len(256).for_each(|(o, y)| {
             *y = w[o] * vinv[p.observations[o].point];
@@ -1046,6 +1099,15 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             }
             Ok(Factored::Sparse(Box::new(sp)))
         }
+    }
+
+    /// The first camera whose own block of the reduced system is not positive definite (a camera
+    /// nothing determines), for an error that names it.
+    fn singular_camera(&self) -> Option<BundleError> {
+        self.row_vals.iter().enumerate().find_map(|(i, vals)| {
+            let m = (vals[0] + vals[0].transpose()) * 0.5;
+            m.cholesky().is_none().then(|| BundleError::Singular { what: "camera", index: self.red_cams[i] })
+        })
     }
 
     fn restore(&mut self, f: Factored) {

@@ -87,15 +87,16 @@ fn main() -> Result<()> {
         }
     }
     let onboard = roverloc::stages::onboard::run(&ds, Some(&truth))?.solution;
-    let steps = roverloc::stages::vo::run(&ds)?;
-    let vo = roverloc::stages::vo::solution(&ds, &onboard, &steps);
-    let spans = roverloc::stages::vo::converged_spans(&ds, &steps);
+    let run = roverloc::stages::vo::run(&ds)?;
+    let steps = &run.steps;
+    let vo = roverloc::stages::vo::solution(&ds, &onboard, steps);
+    let spans = roverloc::stages::vo::converged_spans(&ds, steps);
     // Cumulative rotation error of VO and of the gyro (the odometry prior's rotation) per chain.
     let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
     // Per chain: steps, VO's summed rotation error, the raw gyro's.
     type Sums = (usize, nalgebra::Vector3<f64>, nalgebra::Vector3<f64>);
     let mut sums: std::collections::BTreeMap<usize, Sums> = std::collections::BTreeMap::new();
-    for s in &steps {
+    for s in steps {
         let (Some(a), Some(b)) = (pose(&s.prev), pose(&s.next)) else { continue };
         let t = a.inverse() * b;
         let e = sums.entry(s.chain).or_insert((0, nalgebra::Vector3::zeros(), nalgebra::Vector3::zeros()));
@@ -144,9 +145,11 @@ fn main() -> Result<()> {
     };
     print("onboard solution", &as_stations(&onboard), &truth);
     print("VO solution", &as_stations(&vo), &truth);
-    let base = ba::run(&ds, &onboard, Some(&truth))?;
-    print("onboard prior: integrated", &base.integrated_stations, &truth);
-    for scale in [0.02, 0.005] {
+    if std::env::var_os("ONLY_VO").is_none() {
+        let base = ba::run(&ds, &onboard, Some(&truth))?;
+        print("onboard prior: integrated", &base.integrated_stations, &truth);
+    }
+    for scale in [0.02, ba::VO_SCALE_SIGMA] {
         let noise = MotionNoise {
             visual_odometry: Some(VoMotionNoise {
                 spans_tdb_s: spans.clone(),

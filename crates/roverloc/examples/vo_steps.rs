@@ -13,10 +13,11 @@ fn main() -> Result<()> {
     let ds = Dataset::load(std::path::Path::new(&dir))?;
     let truth = ds.load_truth()?;
     let t0 = std::time::Instant::now();
-    let steps = roverloc::stages::vo::run(&ds)?;
+    let run = roverloc::stages::vo::run(&ds)?;
+    let steps = &run.steps;
     let dt = t0.elapsed().as_secs_f64();
     let pose = |id: &str| truth.as_ref()?.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
-    for s in &steps {
+    for s in steps {
         let tr = &s.trace.tracking;
         let truth_step = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b);
         let err = match (&s.vo, truth_step) {
@@ -67,8 +68,17 @@ fn main() -> Result<()> {
             tr.tracked
         );
     }
-    let report = roverloc::stages::vo::score(&steps, truth.as_ref());
+    let report = roverloc::stages::vo::score(&run, truth.as_ref());
     println!("{}", serde_json::to_string_pretty(&report)?);
+    if let Some((d, k)) = truth.as_ref().and_then(|t| roverloc::stages::vo::true_stereo_calibration_error(&ds, t)) {
+        println!(
+            "true stereo calibration error: disparity offset {:+.4} px, slope {:+.4} {:+.4} px, range scale {:+.3} %",
+            d[0],
+            d[1],
+            d[2],
+            k * 100.0
+        );
+    }
     println!("VO stage {dt:.1} s for {} steps", steps.len());
     Ok(())
 }

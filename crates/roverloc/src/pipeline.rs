@@ -124,11 +124,19 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
     // Visual odometry along the drives; its solution is the onboard one with VO's motion where VO
     // converged.
     let t_vo = Instant::now();
-    let vo_steps = crate::stages::vo::run(&ds);
-    let vo = match &vo_steps {
-        Ok(steps) if !steps.is_empty() => Some(crate::stages::vo::score(steps, truth.as_ref())),
+    let vo_run = crate::stages::vo::run(&ds);
+    let vo = match &vo_run {
+        Ok(run) if !run.steps.is_empty() => {
+            let d = truth.as_ref().and_then(|t| crate::stages::vo::true_disparity_offset(&ds, t));
+            Some(crate::stages::vo::VoReport {
+                disparity_offset_true_px: d.map(|d| d[0]),
+                disparity_offset_slope_true_px: d.map(|d| [d[1], d[2]]),
+                ..crate::stages::vo::score(run, truth.as_ref())
+            })
+        }
         _ => None,
     };
+    let vo_steps = vo_run.as_ref().map(|r| &r.steps);
     // `localization.vo`: the onboard solution with VO's motion where VO ran.
     let mut vo_prior = None;
     let mut vo_path = Vec::new();
@@ -144,11 +152,19 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         }
     }
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
-    stages.push(match &vo_steps {
-        Ok(steps) if steps.is_empty() => {
+    stages.push(match &vo_run {
+        Ok(run) if run.steps.is_empty() => {
             StageStatus::new("vo", "skipped", "no visual-odometry image pairs in the dataset", 0.0)
         }
-        Ok(_) => StageStatus::new("vo", "ran", "", t_vo.elapsed().as_secs_f64()),
+        Ok(run) => StageStatus::new(
+            "vo",
+            "ran",
+            match &run.disparity_offset {
+                Ok(_) => String::new(),
+                Err(e) => format!("no check of the stereo calibration: {e}"),
+            },
+            t_vo.elapsed().as_secs_f64(),
+        ),
         Err(e) => StageStatus::new("vo", "failed", format!("{e:#}"), t_vo.elapsed().as_secs_f64()),
     });
 

@@ -10,7 +10,8 @@
 //! template pre-warped by the predicted affine map, refined by affine least-squares matching (the
 //! paper's Eq. 1–2) and triangulated again in the later pair ([`step`]); the motion by RANSAC on
 //! 3-point sets and then the maximum-likelihood estimate of Eq. 3 by Gauss–Newton, with its 6×6
-//! covariance ([`motion`]). A step that cannot give a trustworthy motion fails by name
+//! covariance ([`motion`]). The disparity offset that would make the steps rigid (a check of the
+//! stereo calibration along the baseline) is estimated from their misfit ([`calibration`]). A step that cannot give a trustworthy motion fails by name
 //! ([`VoError`]); the caller keeps the odometry motion then.
 //!
 //! # Conventions
@@ -22,12 +23,14 @@
 //! translation in the earlier frame). Pixels are JPL `(sample, line)`, origin at the centre of
 //! the first pixel. Derivations: `docs/notes/vo.md`.
 
+pub mod calibration;
 pub mod features;
 pub mod motion;
 pub mod pyramid;
 pub mod step;
 pub mod stereo;
 
+pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_offset};
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
 pub use step::{

@@ -24,6 +24,16 @@ pub struct PointPair {
     pub next: Vector3<f64>,
     /// Its covariance, m².
     pub next_cov: Matrix3<f64>,
+    /// Movement of `prev` per pixel of the pair's disparity offset (see
+    /// [`crate::StereoPoint::d_position_d_disparity`]), m/px; zero where unknown.
+    pub prev_d_disparity: Vector3<f64>,
+    /// The same for `next`.
+    pub next_d_disparity: Vector3<f64>,
+    /// Where `prev` was seen in its right image, in half-widths from the image's centre
+    /// (`[u, v]`, each in −1…1): the disparity offset may vary across the image.
+    pub prev_right_uv: [f64; 2],
+    /// The same for `next`.
+    pub next_right_uv: [f64; 2],
 }
 
 /// Settings of the motion estimate.
@@ -221,6 +231,20 @@ mod tests {
     use super::*;
     use rand_distr::{Distribution, StandardNormal};
 
+    /// A point that did not move, with no disparity sensitivity.
+    fn still(p: Vector3<f64>, c: Matrix3<f64>) -> PointPair {
+        PointPair {
+            prev: p,
+            prev_cov: c,
+            next: p,
+            next_cov: c,
+            prev_d_disparity: Vector3::zeros(),
+            next_d_disparity: Vector3::zeros(),
+            prev_right_uv: [0.0; 2],
+            next_right_uv: [0.0; 2],
+        }
+    }
+
     fn cfg() -> MotionConfig {
         MotionConfig {
             ransac_iterations: 300,
@@ -254,7 +278,7 @@ mod tests {
             if k % 10 < 3 {
                 pn += Vector3::new(0.3 * g(), 0.3 * g(), 0.3 * g());
             }
-            pairs.push(PointPair { prev: pp, prev_cov: cov, next: pn, next_cov: cov });
+            pairs.push(PointPair { prev: pp, prev_cov: cov, next: pn, next_cov: cov, ..still(pp, cov) });
         }
         let m = estimate_motion(&pairs, &cfg()).unwrap();
         assert!(m.inliers >= 54 && m.inliers <= 60, "{}", m.inliers);
@@ -272,7 +296,7 @@ mod tests {
         let line: Vec<PointPair> = (0..20)
             .map(|k| {
                 let p = Vector3::new(1.0 + 0.1 * f64::from(k), 0.0, 1.0);
-                PointPair { prev: p, prev_cov: c, next: p, next_cov: c }
+                still(p, c)
             })
             .collect();
         assert!(matches!(

@@ -36,7 +36,7 @@ pub struct MotionPrior {
 }
 
 /// What a step found.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct VoStep {
     /// The motion and its covariance.
     pub motion: MotionEstimate,
@@ -46,6 +46,9 @@ pub struct VoStep {
     pub stereo_points: usize,
     /// Of them, tracked into the later pair and triangulated there.
     pub tracked: usize,
+    /// The tracked points (all of them, inliers or not), for a later check of the stereo
+    /// calibration ([`crate::calibration`]).
+    pub pairs: Vec<PointPair>,
 }
 
 /// The stereo points of a pair: features of the left image matched into the right one.
@@ -311,9 +314,25 @@ pub fn track(
             continue;
         };
         st.tracked += 1;
-        pairs.push(PointPair { prev: p.position, prev_cov: p.covariance, next: q.position, next_cov: q.covariance });
+        pairs.push(PointPair {
+            prev: p.position,
+            prev_cov: p.covariance,
+            next: q.position,
+            next_cov: q.covariance,
+            prev_d_disparity: p.d_position_d_disparity,
+            next_d_disparity: q.d_position_d_disparity,
+            prev_right_uv: half_widths(&p.right_px, prev.right),
+            next_right_uv: half_widths(&q.right_px, next.right),
+        });
     }
     (pairs, st)
+}
+
+/// `px` in half-widths from the centre of `image` (JPL pixels: the centre is at `(w − 1) / 2`).
+fn half_widths(px: &Point2<f64>, image: &GrayImage) -> [f64; 2] {
+    let half = 0.5 * image.width().max(1) as f64;
+    let (cx, cy) = (0.5 * (image.width() as f64 - 1.0), 0.5 * (image.height() as f64 - 1.0));
+    [(px.x - cx) / half, (px.y - cy) / half]
 }
 
 /// How far a step got, whether or not it gave a motion.
@@ -365,10 +384,17 @@ pub fn vo_step_traced(
     if pairs.len() < needed {
         return (Err(VoError::TooFewFeatures { stage: "tracking", found: pairs.len(), needed }), trace);
     }
-    let motion = match estimate_motion(&pairs, &cfg.motion) {
-        Ok(m) => m,
-        Err(e) => return (Err(e), trace),
-    };
+    match motion_checked(&pairs, prior, cfg) {
+        Ok(motion) => {
+            (Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len(), pairs }), trace)
+        }
+        Err(e) => (Err(e), trace),
+    }
+}
+
+/// The robust motion from `pairs`, held against the odometry `prior`.
+fn motion_checked(pairs: &[PointPair], prior: &MotionPrior, cfg: &VoConfig) -> Result<MotionEstimate, VoError> {
+    let motion = estimate_motion(pairs, &cfg.motion)?;
     // Agreement with the odometry: the difference in the prior's tangent space, Mahalanobis² with
     // the summed covariances.
     let d_rot = (motion.t_prev_next.rotation * prior.t_prev_next.rotation.inverse()).scaled_axis();
@@ -377,7 +403,7 @@ pub fn vo_step_traced(
     let chi2 =
         (motion.covariance + prior.covariance).try_inverse().map_or(f64::INFINITY, |w| (d.transpose() * w * d)[0]);
     if chi2.is_nan() || chi2 > cfg.max_prior_chi2 {
-        return (Err(VoError::InconsistentWithOdometry { chi2 }), trace);
+        return Err(VoError::InconsistentWithOdometry { chi2 });
     }
-    (Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len() }), trace)
+    Ok(motion)
 }

@@ -46,6 +46,10 @@ pub struct StereoPoint {
     pub position: Vector3<f64>,
     /// Its covariance, m².
     pub covariance: Matrix3<f64>,
+    /// How the position moves per pixel of disparity offset: the change of `position` when the
+    /// right pixel moves by +1 px along the image's x axis (metres per pixel), the linearisation of
+    /// the triangulation that [`crate::calibration`] estimates the pair's offset with.
+    pub d_position_d_disparity: Vector3<f64>,
 }
 
 /// The best correlation of `template` along the epipolar curve of the left ray `(o, d)` in `right`,
@@ -121,8 +125,15 @@ pub fn match_and_triangulate(
     // The feature's own position carries the floor; the match adds LSM's estimate.
     let cov_l = floor;
     let cov_r = floor + m.covariance_px2;
-    triangulate(left_model, right_model, left_px, &m.position, &cov_l, &cov_r, cfg.range_m)
-        .map(|(position, covariance)| StereoPoint { left_px: *left_px, right_px: m.position, position, covariance })
+    triangulate_with_sensitivity(left_model, right_model, left_px, &m.position, &cov_l, &cov_r, cfg.range_m).map(
+        |(position, covariance, d_position_d_disparity)| StereoPoint {
+            left_px: *left_px,
+            right_px: m.position,
+            position,
+            covariance,
+            d_position_d_disparity,
+        },
+    )
 }
 
 /// The point seen at `pl` in the left and `pr` in the right image: the least-squares intersection
@@ -137,6 +148,20 @@ pub fn triangulate(
     cov_r: &Matrix2<f64>,
     range_m: [f64; 2],
 ) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    triangulate_with_sensitivity(left_model, right_model, pl, pr, cov_l, cov_r, range_m).map(|(x, c, _)| (x, c))
+}
+
+/// [`triangulate`] and the point's sensitivity to the right pixel's x (m/px): at the solution the
+/// weighted least squares moves by `(Jᵀ W J)⁻¹ Jᵀ W e₃` per pixel (`e₃` the right pixel's x row).
+pub fn triangulate_with_sensitivity(
+    left_model: &CameraModel,
+    right_model: &CameraModel,
+    pl: &Point2<f64>,
+    pr: &Point2<f64>,
+    cov_l: &Matrix2<f64>,
+    cov_r: &Matrix2<f64>,
+    range_m: [f64; 2],
+) -> Option<(Vector3<f64>, Matrix3<f64>, Vector3<f64>)> {
     let rl = left_model.unproject(pl).ok()?;
     let rr = right_model.unproject(pr).ok()?;
     // Closest points of the two rays.
@@ -159,6 +184,7 @@ pub fn triangulate(
     w.fixed_view_mut::<2, 2>(0, 0).copy_from(&wl);
     w.fixed_view_mut::<2, 2>(2, 2).copy_from(&wr);
     let mut h = Matrix3::zeros();
+    let mut jtw_x = Vector3::zeros();
     for _ in 0..8 {
         let jl = left_model.project_with_jacobians(&x).ok()?;
         let jr = right_model.project_with_jacobians(&x).ok()?;
@@ -167,6 +193,7 @@ pub fn triangulate(
         j.fixed_view_mut::<2, 3>(2, 0).copy_from(&jr.d_pixel_d_point);
         let r = Vector4::new(pl.x - jl.pixel.x, pl.y - jl.pixel.y, pr.x - jr.pixel.x, pr.y - jr.pixel.y);
         h = j.transpose() * w * j;
+        jtw_x = (j.transpose() * w).column(2).into_owned();
         let dx = h.try_inverse()? * (j.transpose() * w * r);
         x += dx;
         if dx.norm() < 1e-9 {
@@ -178,5 +205,6 @@ pub fn triangulate(
         return None;
     }
     let cov = h.try_inverse()?;
-    cov.iter().all(|v| v.is_finite()).then_some((x, cov))
+    let sensitivity = cov * jtw_x;
+    (cov.iter().chain(sensitivity.iter()).all(|v| v.is_finite())).then_some((x, cov, sensitivity))
 }

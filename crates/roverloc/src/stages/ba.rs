@@ -121,6 +121,10 @@ pub struct BundleScore {
     pub inside_95pct_incremental: Option<f64>,
     /// A-posteriori variance factor of the integrated adjustment (≈ 1 when the σ are right).
     pub variance_factor: f64,
+    /// Ill-conditioned tie points the integrated covariance left out because with them the
+    /// reduced system would not factor (`bundle::Covariance::points_left_out`); its σ then err
+    /// on the large side. 0 normally.
+    pub covariance_points_left_out: usize,
     /// Blocks (rover places) adjusted.
     pub blocks: usize,
     /// Images in the network.
@@ -1307,6 +1311,7 @@ pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, trut
         inside_95pct: scored_int.as_ref().and_then(|s| s.1),
         inside_95pct_incremental: scored_inc.as_ref().and_then(|s| s.1),
         variance_factor: vf,
+        covariance_points_left_out: adj.covariance.points_left_out,
         blocks: net.blocks.len(),
         images: net.sensors.len(),
         points: adj.problem.points.len(),

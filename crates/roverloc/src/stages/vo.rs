@@ -34,7 +34,10 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector
 use onboard_sapp::{OnboardSolution, PoseWithCov};
 use rayon::prelude::*;
 use serde::Serialize;
-use vo_stereo::{MotionPrior, StepTrace, StereoPair, VoConfig, vo_step_traced};
+use vo_stereo::{
+    CalibrationConfig, DisparityOffset, MotionEstimate, MotionPrior, PointPair, StepTrace, StereoPair, VoConfig,
+    VoStep, estimate_disparity_offset, vo_step_traced,
+};
 
 /// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres).
 type Chain = (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64);
@@ -93,6 +96,26 @@ pub struct VoReport {
     pub chain_length_m: Option<f64>,
     /// Failures by reason.
     pub failures: BTreeMap<String, usize>,
+    /// The front Hazcams' disparity offset at the image's centre that would make the converged
+    /// steps rigid, pixels (absent when it could not be estimated; reported, not applied).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_px: Option<f64>,
+    /// Its 1-σ, pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_sigma_px: Option<f64>,
+    /// Its change per half-width across and down the right image, pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_slope_px: Option<[f64; 2]>,
+    /// Why no offset was estimated.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_note: Option<String>,
+    /// The offset the recorded calibration really leaves at the image's centre, from the true
+    /// camera models ([`true_disparity_offset`]), pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_true_px: Option<f64>,
+    /// Its true change per half-width across and down the image, pixels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_offset_slope_true_px: Option<[f64; 2]>,
 }
 
 /// The odometry motion between `t0` and `t1`.
@@ -118,8 +141,26 @@ fn read(ds: &Dataset, img: &ImageRecord) -> Result<GrayImage> {
     camera::image::read_png(&ds.path(&img.file)).with_context(|| format!("reading image {}", img.id))
 }
 
-/// Runs VO over every chain of VO pairs in `ds`.
-pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
+/// What the VO stage found: its steps and the front Hazcam pair's disparity offset that would make
+/// them rigid (or why it could not be estimated), a check of the stereo calibration. It is
+/// reported, not applied: on quick it comes out larger than the calibration's true offset by a
+/// range-dependent error of VO's own points (docs/notes/vo.md), and refitting the steps with it
+/// made the chains drift more.
+#[derive(Debug, Clone)]
+pub struct VoRun {
+    /// Every step, in time order.
+    pub steps: Vec<StepResult>,
+    /// The disparity offset that would make the converged steps rigid.
+    pub disparity_offset: std::result::Result<DisparityOffset, String>,
+}
+
+/// Fewest converged steps the disparity offset is estimated from: fewer keep the recorded
+/// calibration.
+pub const MIN_CALIBRATION_STEPS: usize = 10;
+
+/// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
+/// the converged steps' misfit ([`vo_stereo::calibration`]).
+pub fn run(ds: &Dataset) -> Result<VoRun> {
     let m = &ds.manifest;
     let mut lefts: Vec<&ImageRecord> = m
         .images
@@ -147,9 +188,10 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
     // Runs of consecutive steps in parallel (each step is independent of the others); within a
     // run, the later pair of a step is the earlier pair of the next, read once. The order of the
     // steps is kept, so the result does not depend on the number of threads.
-    let runs: Vec<Vec<StepResult>> = plan
+    type Done = (StepResult, Option<VoStep>);
+    let runs: Vec<Vec<Done>> = plan
         .par_chunks(STEPS_PER_TASK)
-        .map(|run| -> Result<Vec<StepResult>> {
+        .map(|run| -> Result<Vec<Done>> {
             let mut out = Vec::with_capacity(run.len());
             let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
             for &((a, ar), (b, br), prior, chain) in run {
@@ -164,21 +206,28 @@ pub fn run(ds: &Dataset) -> Result<Vec<StepResult>> {
                 let next =
                     StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &br.model_rover };
                 let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
-                out.push(StepResult {
+                let result = StepResult {
                     prev: a.id.clone(),
                     next: b.id.clone(),
                     prior: prior.t_prev_next,
                     tracked: step.as_ref().map_or(0, |s| s.tracked),
-                    vo: step.map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
+                    vo: step.as_ref().map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
                     chain,
                     trace,
-                });
+                };
+                out.push((result, step.ok()));
                 cache = Some((b.id.as_str(), bl, brr));
             }
             Ok(out)
         })
         .collect::<Result<_>>()?;
-    Ok(runs.into_iter().flatten().collect())
+    let done: Vec<Done> = runs.into_iter().flatten().collect();
+    let converged: Vec<(&[PointPair], &MotionEstimate)> =
+        done.iter().filter_map(|(_, s)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
+    let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
+    let disparity_offset = estimate_disparity_offset(&converged, &calibration).map_err(|e| e.to_string());
+    let steps = done.into_iter().map(|(r, _)| r).collect();
+    Ok(VoRun { steps, disparity_offset })
 }
 
 /// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
@@ -188,8 +237,10 @@ fn failure_kind(e: &str) -> String {
     e.split(':').next().unwrap_or(e).split(" (").next().unwrap_or(e).to_string()
 }
 
-/// Scores `steps` (truth optional).
-pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
+/// Scores the steps of `run` (truth optional). The true disparity offset, which needs the
+/// dataset's images, is [`true_disparity_offset`]'s.
+pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
+    let steps = &run.steps;
     let ok: Vec<&StepResult> = steps.iter().filter(|s| s.vo.is_ok()).collect();
     let mut failures = BTreeMap::new();
     for s in steps {
@@ -208,6 +259,12 @@ pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
         odometry_chain_error_pct_of_distance: None,
         chain_length_m: None,
         failures,
+        disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px),
+        disparity_offset_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.sigma_px),
+        disparity_offset_slope_px: run.disparity_offset.as_ref().ok().map(|d| d.slope_px),
+        disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
+        disparity_offset_true_px: None,
+        disparity_offset_slope_true_px: None,
     };
     let Some(truth) = truth else { return report };
     let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
@@ -254,6 +311,65 @@ pub fn score(steps: &[StepResult], truth: Option<&Truth>) -> VoReport {
         report.chain_length_m = Some(length);
     }
     report
+}
+
+/// The disparity offset that the recorded calibration of the front Hazcams leaves, from the true
+/// models of the first VO pair: points 1–4 m along the true left rays over the lower 60 % of the
+/// image are projected by the true models, triangulated through the recorded ones, and the plane
+/// of right-pixel offsets `δ₀ + δ_u u + δ_v v` (as [`DisparityOffset`]; with a range scale, the
+/// baseline's and focal lengths' error, beside it) fitted to the true ranges from each geometry's
+/// own left centre (ranges do not see an error common to the two cameras). Same sign as
+/// [`DisparityOffset::offset_px`]: what the right pixel needs added. Returns `[δ₀, δ_u, δ_v]`.
+pub fn true_disparity_offset(ds: &Dataset, truth: &Truth) -> Option<[f64; 3]> {
+    true_stereo_calibration_error(ds, truth).map(|(d, _)| d)
+}
+
+/// [`true_disparity_offset`] and the range scale fitted beside it (recorded over true ranges,
+/// minus 1).
+pub fn true_stereo_calibration_error(ds: &Dataset, truth: &Truth) -> Option<([f64; 3], f64)> {
+    let m = &ds.manifest;
+    let left = m.images.iter().find(|i| {
+        i.purpose == ImagePurpose::VisualOdometry && i.camera == "front_hazcam_left" && i.stereo_partner.is_some()
+    })?;
+    let right = m.images.iter().find(|x| left.stereo_partner.as_ref() == Some(&x.id))?;
+    let (lt, rt) = (&truth.camera_model(&left.id)?.model_rover, &truth.camera_model(&right.id)?.model_rover);
+    let image = read(ds, left).ok()?;
+    let (w, h) = (image.width() as f64, image.height() as f64);
+    let c = nalgebra::Matrix2::identity() * 0.04;
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Vector4::<f64>::zeros();
+    for i in 0..11 {
+        for j in 0..8 {
+            let px = nalgebra::Point2::new(w * (0.05 + 0.09 * f64::from(i)), h * (0.4 + 0.075 * f64::from(j)));
+            let Ok(ray) = lt.unproject(&px) else { continue };
+            for range in [1.0, 1.5, 2.0, 3.0, 4.0] {
+                let x = ray.origin + ray.direction.normalize() * range;
+                let Ok(pr) = rt.project(&x) else { continue };
+                let Some((x0, _, s)) = vo_stereo::stereo::triangulate_with_sensitivity(
+                    &left.model_rover,
+                    &right.model_rover,
+                    &px,
+                    &pr,
+                    &c,
+                    &c,
+                    [0.1, 1000.0],
+                ) else {
+                    continue;
+                };
+                let Ok(rec) = left.model_rover.unproject(&px) else { continue };
+                let v = x0 - rec.origin;
+                let r0 = v.norm();
+                let dr = s.dot(&v) / r0;
+                let (u, vv) = ((pr.x - 0.5 * (w - 1.0)) / (0.5 * w), (pr.y - 0.5 * (h - 1.0)) / (0.5 * w));
+                // range(δ, a) ≈ r₀ + ∂r/∂δ·δ(u, v) + a·r₀ matched to the true range.
+                let row = nalgebra::Vector4::new(dr, dr * u, dr * vv, r0);
+                ata += row * row.transpose();
+                atb += row * ((x - ray.origin).norm() - r0);
+            }
+        }
+    }
+    let x = ata.try_inverse()? * atb;
+    x.iter().all(|v| v.is_finite()).then_some(([x[0], x[1], x[2]], -x[3]))
 }
 
 /// A correction of the onboard solution from a VO image on: `t_s_rover(VO) = correction ·
@@ -630,7 +746,8 @@ mod tests {
             site_dems: Default::default(),
             site_orthos: Default::default(),
         };
-        let r = score(&steps, Some(&truth));
+        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()) };
+        let r = score(&run, Some(&truth));
         assert_eq!(r.steps, 2);
         assert!((r.convergence_rate - 0.5).abs() < 1e-12);
         let e = r.step_error_cm.unwrap();

@@ -1,0 +1,333 @@
+//! The stereo pair's disparity offset, estimated from the VO steps themselves.
+//!
+//! A real stereo calibration leaves the two principal points and the relative yaw of the cameras
+//! known to a few hundredths of a pixel; their error along the baseline acts as one offset `δ` of
+//! every disparity. Triangulated through the recorded models, a point at range `Z` then moves by
+//! about `Z² δ / (f B)` along its ray: near and far points move differently, so no rigid motion
+//! maps one pair's points onto the next pair's exactly, and the misfit grows with the step. The
+//! chain's scale takes the mean of it (on `quick`, 0.1 px at 256² is ~0.5 % of the distance,
+//! docs/notes/vo.md).
+//!
+//! Because the misfit depends on range and a rigid motion does not, `δ` is observable from the
+//! steps alone. The offset is allowed to vary across the right image as a plane,
+//! `δ(u, v) = δ₀ + δ_u u + δ_v v` (`u, v` in half-widths from the centre): a principal-point or
+//! yaw error is `δ₀`, a focal-length difference of the two eyes `δ_u`, a roll of one eye against
+//! the other `δ_v` — and on the ground `v` follows range, so a roll left out would pass for a
+//! constant offset. With `X(δ) = X + s δ(u, v)` (`s` the triangulation's sensitivity to the right
+//! pixel's x, [`crate::StereoPoint::d_position_d_disparity`]) the residual of Eq. 3 becomes
+//! `e = X_k + s_k δ(u_k, v_k) − R (X_{k+1} + s_{k+1} δ(u_{k+1}, v_{k+1})) − t`.
+//! [`estimate_disparity_offset`] solves for the three terms and every step's motion together by
+//! Gauss–Newton, with the motions eliminated (a Schur complement on the three shared unknowns),
+//! the inliers and weights those of each step's own estimate. A pure scale error (the baseline's
+//! length) fits every step rigidly and is not observable this way; it does not bias `δ`.
+
+use nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Rotation3, SVector, Vector3};
+
+use crate::VoError;
+use crate::motion::{MotionEstimate, PointPair};
+
+/// The estimated disparity offset of a stereo pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DisparityOffset {
+    /// Offset to add to a right pixel's x at the image's centre before triangulating with the
+    /// recorded models, pixels (`δ₀`).
+    pub offset_px: f64,
+    /// Its 1-σ, pixels (scaled by the fit's χ² per degree of freedom where that exceeds 1).
+    pub sigma_px: f64,
+    /// Its change per half-width across and down the image (`δ_u`, `δ_v`), pixels.
+    pub slope_px: [f64; 2],
+    /// Covariance of `[δ₀, δ_u, δ_v]`, px² (scaled as `sigma_px`).
+    pub covariance: Matrix3<f64>,
+    /// Steps used.
+    pub steps: usize,
+    /// Point pairs used (the steps' inliers).
+    pub points: usize,
+    /// χ² per degree of freedom of the joint fit.
+    pub chi2_per_dof: f64,
+}
+
+/// Settings of the estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationConfig {
+    /// Mahalanobis² below which a pair is an inlier of its step's motion (as the motion's).
+    pub inlier_chi2: f64,
+    /// Fewest steps to estimate from.
+    pub min_steps: usize,
+    /// Largest offset believed, pixels: a calibration that far off is a broken camera model, not
+    /// something to absorb.
+    pub max_offset_px: f64,
+}
+
+impl DisparityOffset {
+    /// No offset.
+    pub fn zero() -> Self {
+        Self {
+            offset_px: 0.0,
+            sigma_px: 0.0,
+            slope_px: [0.0; 2],
+            covariance: Matrix3::zeros(),
+            steps: 0,
+            points: 0,
+            chi2_per_dof: 0.0,
+        }
+    }
+
+    /// The offset at `uv` (half-widths from the centre), pixels.
+    pub fn at(&self, uv: [f64; 2]) -> f64 {
+        self.offset_px + self.slope_px[0] * uv[0] + self.slope_px[1] * uv[1]
+    }
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self { inlier_chi2: 16.27, min_steps: 5, max_offset_px: 2.0 }
+    }
+}
+
+struct StepFit<'a> {
+    pairs: Vec<&'a PointPair>,
+    weights: Vec<Matrix3<f64>>,
+    r: Rotation3<f64>,
+    t: Vector3<f64>,
+}
+
+/// Estimates the disparity offset shared by `steps` (each: its tracked point pairs and the motion
+/// VO found from them).
+///
+/// # Errors
+/// [`VoError::PoorGeometry`] when fewer than `min_steps` steps have inliers, when the offset is
+/// not determined (no spread of range), does not converge, or comes out beyond `max_offset_px`.
+pub fn estimate_disparity_offset(
+    steps: &[(&[PointPair], &MotionEstimate)],
+    cfg: &CalibrationConfig,
+) -> Result<DisparityOffset, VoError> {
+    let poor = |reason: String| VoError::PoorGeometry { reason };
+    let mut fits: Vec<StepFit<'_>> = Vec::new();
+    for (pairs, m) in steps {
+        let r = m.t_prev_next.rotation.to_rotation_matrix();
+        let t = m.t_prev_next.translation.vector;
+        let mut kept = Vec::new();
+        let mut weights = Vec::new();
+        for p in pairs.iter() {
+            let cov = p.prev_cov + r.matrix() * p.next_cov * r.matrix().transpose();
+            let Some(w) = cov.try_inverse() else { continue };
+            let e = p.prev - (r * p.next + t);
+            let d2 = (e.transpose() * w * e)[0];
+            if d2.is_finite() && d2 < cfg.inlier_chi2 && (p.prev_d_disparity + p.next_d_disparity).norm() > 0.0 {
+                kept.push(p);
+                weights.push(w);
+            }
+        }
+        if kept.len() >= 3 {
+            fits.push(StepFit { pairs: kept, weights, r, t });
+        }
+    }
+    if fits.len() < cfg.min_steps {
+        return Err(poor(format!("disparity offset: {} steps with inliers (needs {})", fits.len(), cfg.min_steps)));
+    }
+    let mut delta = Vector3::zeros();
+    let mut information = Matrix3::zeros();
+    let mut chi2 = 0.0;
+    let mut converged = false;
+    let basis = |uv: [f64; 2]| Vector3::new(1.0, uv[0], uv[1]);
+    for _ in 0..20 {
+        // Per step: H (motion), B (motion × δ), C (δ × δ), g (motion gradient), gd (δ gradient).
+        let mut n_dd = Matrix3::zeros();
+        let mut g_d = Vector3::zeros();
+        let mut solved = Vec::with_capacity(fits.len());
+        chi2 = 0.0;
+        for f in &fits {
+            let mut h = Matrix6::zeros();
+            let mut b = Matrix6x3::zeros();
+            let mut c = Matrix3::zeros();
+            let mut g = SVector::<f64, 6>::zeros();
+            let mut gd = Vector3::zeros();
+            for (p, w) in f.pairs.iter().zip(&f.weights) {
+                let (bp, bn) = (basis(p.prev_right_uv), basis(p.next_right_uv));
+                let next = p.next + p.next_d_disparity * bn.dot(&delta);
+                let rx = f.r * next;
+                let e = p.prev + p.prev_d_disparity * bp.dot(&delta) - rx - f.t;
+                let mut j = Matrix3x6::zeros();
+                j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rx.cross_matrix());
+                j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-Matrix3::identity()));
+                let jd = p.prev_d_disparity * bp.transpose() - (f.r * p.next_d_disparity) * bn.transpose();
+                let jtw = j.transpose() * w;
+                h += jtw * j;
+                b += jtw * jd;
+                c += jd.transpose() * w * jd;
+                g += jtw * e;
+                gd += jd.transpose() * w * e;
+                chi2 += (e.transpose() * w * e)[0];
+            }
+            let Some(hinv) = h.try_inverse() else {
+                return Err(poor("disparity offset: a step's motion is singular".into()));
+            };
+            n_dd += c - b.transpose() * hinv * b;
+            g_d += gd - b.transpose() * hinv * g;
+            solved.push((hinv, b, g));
+        }
+        let n_dd = (n_dd + n_dd.transpose()) * 0.5;
+        let Some(n_inv) = n_dd.cholesky().map(|c| c.inverse()) else {
+            return Err(poor("disparity offset: not determined (no spread of range or of image position)".into()));
+        };
+        information = n_dd;
+        let step = -(n_inv * g_d);
+        if !step.iter().all(|v| v.is_finite()) {
+            return Err(poor("disparity offset: not finite".into()));
+        }
+        delta += step;
+        for (f, (hinv, b, g)) in fits.iter_mut().zip(solved) {
+            let dx = -(hinv * (g + b * step));
+            f.r = Rotation3::new(Vector3::new(dx[0], dx[1], dx[2])) * f.r;
+            f.t += Vector3::new(dx[3], dx[4], dx[5]);
+        }
+        if step.norm() < 1e-7 {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return Err(poor("disparity offset: Gauss–Newton did not converge".into()));
+    }
+    let points: usize = fits.iter().map(|f| f.pairs.len()).sum();
+    let dof = (3 * points).saturating_sub(6 * fits.len() + 3).max(1) as f64;
+    let chi2_per_dof = chi2 / dof;
+    let Some(covariance) = information.try_inverse().map(|c| c * chi2_per_dof.max(1.0)) else {
+        return Err(poor("disparity offset: singular information".into()));
+    };
+    // The largest offset anywhere on the image (a corner) is what a calibration bounds.
+    let worst = delta[0].abs() + delta[1].abs() + delta[2].abs();
+    if worst.is_nan() || worst > cfg.max_offset_px {
+        return Err(poor(format!(
+            "disparity offset up to {worst:.3} px across the image, beyond the {} px a calibration leaves",
+            cfg.max_offset_px
+        )));
+    }
+    Ok(DisparityOffset {
+        offset_px: delta[0],
+        sigma_px: covariance[(0, 0)].sqrt(),
+        slope_px: [delta[1], delta[2]],
+        covariance,
+        steps: fits.len(),
+        points,
+        chi2_per_dof,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use nalgebra::{Isometry3, Point3, UnitQuaternion};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A pinhole stereo pair along +Y (baseline `b`, focal `f` px) looking along +X: the point
+    /// triangulated from true pixels with the right one moved by `bias` px, its covariance from
+    /// `sigma` px, and its sensitivity to the right pixel, all in closed form.
+    #[allow(clippy::type_complexity)]
+    fn stereo(
+        x: &Vector3<f64>,
+        f: f64,
+        b: f64,
+        bias: [f64; 3],
+        sigma: f64,
+    ) -> (Vector3<f64>, Matrix3<f64>, Vector3<f64>, [f64; 2]) {
+        // Left camera at the origin, right at (0, b, 0); u along +Y, v along +Z.
+        let (z, y, v) = (x.x, x.y, x.z);
+        let ul = f * y / z;
+        // The image: 256 px wide, centre at u = 0; the bias a plane in the right pixel.
+        let ur0 = f * (y - b) / z;
+        let uv = [ur0 / 128.0, f * v / z / 128.0];
+        let ur = ur0 + bias[0] + bias[1] * uv[0] + bias[2] * uv[1];
+        let vv = f * v / z;
+        let d = ul - ur;
+        let depth = f * b / d;
+        let p = Vector3::new(depth, ul * depth / f, vv * depth / f);
+        // ∂p/∂ur: depth grows with ur (d shrinks).
+        let dd = f * b / (d * d);
+        let s = Vector3::new(dd, ul * dd / f, vv * dd / f);
+        let sz = depth * depth / (f * b) * sigma * std::f64::consts::SQRT_2;
+        let sl = depth / f * sigma;
+        let cov = Matrix3::from_diagonal(&Vector3::new(sz * sz, sl * sl, sl * sl));
+        (p, cov, s, uv)
+    }
+
+    /// Steps of 0.5 m forward with a little yaw through a field of points 1–5 m ahead, triangulated
+    /// through a calibration whose disparity is 0.12 px off at the centre, 0.05 px more per
+    /// half-width across and 0.08 px less down, with 0.2 px noise: each term comes back within
+    /// 3σ of its own σ, and the centre's σ is well under the offset.
+    #[test]
+    fn a_disparity_offset_is_recovered_from_the_misfit_of_rigid_steps() {
+        let (f, b, bias, sigma) = (220.0, 0.1, [0.12, 0.05, -0.08], 0.2);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
+        let mut steps_pairs = Vec::new();
+        let mut motions = Vec::new();
+        for k in 0..30 {
+            let motion = Isometry3::from_parts(
+                Vector3::new(0.5, 0.02 * (k as f64).sin(), 0.0).into(),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, 0.02 * (k as f64 * 0.7).cos()),
+            );
+            let mut pairs = Vec::new();
+            for i in 0..60 {
+                let u = i as f64;
+                let xn = Vector3::new(
+                    1.0 + 4.0 * (u * 0.618).fract(),
+                    -1.5 + 3.0 * (u * 0.414).fract(),
+                    0.3 + 0.6 * (u * 0.732).fract(),
+                );
+                let xp = (motion * Point3::from(xn)).coords;
+                let (pn, cn, sn, un) = stereo(&xn, f, b, bias, sigma);
+                let (pp, cp, sp, up) = stereo(&xp, f, b, bias, sigma);
+                let noise = |c: &Matrix3<f64>, g: &mut dyn FnMut() -> f64| {
+                    Vector3::new(c[(0, 0)].sqrt() * g(), c[(1, 1)].sqrt() * g(), c[(2, 2)].sqrt() * g())
+                };
+                let pp = pp + noise(&cp, &mut g);
+                let pn = pn + noise(&cn, &mut g);
+                pairs.push(PointPair {
+                    prev: pp,
+                    prev_cov: cp,
+                    next: pn,
+                    next_cov: cn,
+                    prev_d_disparity: sp,
+                    next_d_disparity: sn,
+                    prev_right_uv: up,
+                    next_right_uv: un,
+                });
+            }
+            let est = crate::motion::estimate_motion(
+                &pairs,
+                &crate::MotionConfig {
+                    ransac_iterations: 200,
+                    inlier_chi2: 16.27,
+                    min_inliers: 8,
+                    max_rotation_sigma_rad: 0.05,
+                    max_translation_sigma_m: 0.1,
+                    seed: 1,
+                },
+            )
+            .unwrap();
+            steps_pairs.push(pairs);
+            motions.push(est);
+        }
+        let steps: Vec<(&[PointPair], &MotionEstimate)> =
+            steps_pairs.iter().map(Vec::as_slice).zip(motions.iter()).collect();
+        let d = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap();
+        // The correction undoes the bias.
+        let est = [d.offset_px, d.slope_px[0], d.slope_px[1]];
+        for k in 0..3 {
+            assert!((est[k] + bias[k]).abs() < 3.0 * d.covariance[(k, k)].sqrt(), "term {k}: {d:?}");
+        }
+        assert!(d.sigma_px < 0.03, "{d:?}");
+        assert_eq!(d.steps, 30);
+    }
+
+    #[test]
+    fn too_few_steps_fail_by_name() {
+        let steps: Vec<(&[PointPair], &MotionEstimate)> = Vec::new();
+        let e = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap_err();
+        assert!(e.to_string().contains("0 steps"), "{e}");
+    }
+}
