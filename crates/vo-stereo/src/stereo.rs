@@ -208,3 +208,41 @@ pub fn triangulate_with_sensitivity(
     let sensitivity = cov * jtw_x;
     (cov.iter().chain(sensitivity.iter()).all(|v| v.is_finite())).then_some((x, cov, sensitivity))
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use camera::Cahv;
+
+    /// A linear stereo pair along +Y, 10 cm apart, looking along +X (rover frame), f = 200 px.
+    fn pair() -> (CameraModel, CameraModel) {
+        // Optical frame: x right (rover +Y), y down (rover +Z), z forward (rover +X).
+        let r = Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+        let pp = Point2::new(127.5, 127.5);
+        let l = Cahv::from_optical_frame(Vector3::zeros(), &r, 200.0, 200.0, pp).unwrap();
+        let rt = Cahv::from_optical_frame(Vector3::new(0.0, 0.1, 0.0), &r, 200.0, 200.0, pp).unwrap();
+        (CameraModel::Cahv(l), CameraModel::Cahv(rt))
+    }
+
+    /// The sensitivity to the right pixel's x is the derivative of the triangulated point: central
+    /// differences of ±0.01 px agree to 1 % at 1.5 and 4 m, and a larger right x (less disparity)
+    /// moves the point away.
+    #[test]
+    fn the_disparity_sensitivity_is_the_derivative_of_the_triangulation() {
+        let (l, r) = pair();
+        let c = Matrix2::identity() * 0.04;
+        for x in [Vector3::new(1.5, 0.2, 0.4), Vector3::new(4.0, -0.5, 0.6)] {
+            let (pl, pr) = (l.project(&x).unwrap(), r.project(&x).unwrap());
+            let (x0, _, s) = triangulate_with_sensitivity(&l, &r, &pl, &pr, &c, &c, [0.5, 50.0]).unwrap();
+            assert!((x0 - x).norm() < 1e-6, "{x0} vs {x}");
+            let h = 0.01;
+            let at = |dx: f64| {
+                triangulate_with_sensitivity(&l, &r, &pl, &Point2::new(pr.x + dx, pr.y), &c, &c, [0.5, 50.0]).unwrap().0
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h);
+            assert!((fd - s).norm() < 0.01 * fd.norm(), "finite difference {fd} vs {s}");
+            assert!(s.x > 0.0, "{s}");
+        }
+    }
+}
