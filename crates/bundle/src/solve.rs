@@ -895,7 +895,9 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         let (v, pt_ptr, pt_obs) = (&self.v, &self.pt_ptr, &self.pt_obs);
         let jp = &self.jp;
         let keep = self.keep_ratio2;
-        let bad: Option<usize> = self
+        // Per point: whether it makes the system singular, and whether it was left out as
+        // ill-conditioned.
+        let (bad, left_out): (Option<usize>, usize) = self
             .vinv
             .par_iter_mut()
             .enumerate()
@@ -903,7 +905,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             .map(|(j, vi)| {
                 *vi = Matrix3::zeros();
                 if p.point_fixed[j] {
-                    return None;
+                    return (None, 0);
                 }
                 let mut m = v[j];
                 for a in 0..3 {
@@ -915,11 +917,11 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                     let (lo, hi) = (d.min(), d.max());
                     if lo * lo > keep * hi * hi {
                         *vi = c.inverse();
-                        return None;
+                        return (None, 0);
                     }
                     if lo * lo > SINGULAR_POINT_RATIO2 * hi * hi {
                         // Ill-conditioned, not singular: left out (of the covariance only).
-                        return None;
+                        return (None, 1);
                     }
                 }
                 // A point observed (actively) by at most one camera block carries no information
@@ -937,27 +939,14 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                         _ => {}
                     }
                 }
-                if several && strict { Some(j) } else { None }
+                (if several && strict { Some(j) } else { None }, 0)
             })
-            .reduce_with(|a, b| a.or(b))
-            .flatten();
+            .reduce(|| (None, 0), |a, b| (a.0.or(b.0), a.1 + b.1));
         if let Some(j) = bad {
             self.bad_point = j;
             return false;
         }
-        self.left_out = if keep > SINGULAR_POINT_RATIO2 {
-            (0..p.points.len())
-                .filter(|&j| !p.point_fixed[j] && self.vinv[j] == Matrix3::zeros())
-                .filter(|&j| {
-                    self.v[j].cholesky().is_some_and(|c| {
-                        let d = c.l_dirty().diagonal();
-                        d.min() * d.min() > SINGULAR_POINT_RATIO2 * d.max() * d.max()
-                    })
-                })
-                .count()
-        } else {
-            0
-        };
+        self.left_out = left_out;
         let (w, vinv) = (&self.w, &self.vinv);
         self.y.par_iter_mut().enumerate().with_min_len(256).for_each(|(o, y)| {
             *y = w[o] * vinv[p.observations[o].point];

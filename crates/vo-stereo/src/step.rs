@@ -328,8 +328,9 @@ pub fn track(
     (pairs, st)
 }
 
-/// `px` in half-widths from the centre of `image` (JPL pixels: the centre is at `(w − 1) / 2`).
-fn half_widths(px: &Point2<f64>, image: &GrayImage) -> [f64; 2] {
+/// `px` in half-widths from the centre of `image` (JPL pixels: the centre is at `(w − 1) / 2`),
+/// as [`PointPair::prev_right_uv`] holds it.
+pub fn half_widths(px: &Point2<f64>, image: &GrayImage) -> [f64; 2] {
     let half = 0.5 * image.width().max(1) as f64;
     let (cx, cy) = (0.5 * (image.width() as f64 - 1.0), 0.5 * (image.height() as f64 - 1.0));
     [(px.x - cx) / half, (px.y - cy) / half]
@@ -384,17 +385,10 @@ pub fn vo_step_traced(
     if pairs.len() < needed {
         return (Err(VoError::TooFewFeatures { stage: "tracking", found: pairs.len(), needed }), trace);
     }
-    match motion_checked(&pairs, prior, cfg) {
-        Ok(motion) => {
-            (Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len(), pairs }), trace)
-        }
-        Err(e) => (Err(e), trace),
-    }
-}
-
-/// The robust motion from `pairs`, held against the odometry `prior`.
-fn motion_checked(pairs: &[PointPair], prior: &MotionPrior, cfg: &VoConfig) -> Result<MotionEstimate, VoError> {
-    let motion = estimate_motion(pairs, &cfg.motion)?;
+    let motion = match estimate_motion(&pairs, &cfg.motion) {
+        Ok(m) => m,
+        Err(e) => return (Err(e), trace),
+    };
     // Agreement with the odometry: the difference in the prior's tangent space, Mahalanobis² with
     // the summed covariances.
     let d_rot = (motion.t_prev_next.rotation * prior.t_prev_next.rotation.inverse()).scaled_axis();
@@ -403,7 +397,7 @@ fn motion_checked(pairs: &[PointPair], prior: &MotionPrior, cfg: &VoConfig) -> R
     let chi2 =
         (motion.covariance + prior.covariance).try_inverse().map_or(f64::INFINITY, |w| (d.transpose() * w * d)[0]);
     if chi2.is_nan() || chi2 > cfg.max_prior_chi2 {
-        return Err(VoError::InconsistentWithOdometry { chi2 });
+        return (Err(VoError::InconsistentWithOdometry { chi2 }), trace);
     }
-    Ok(motion)
+    (Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len(), pairs }), trace)
 }

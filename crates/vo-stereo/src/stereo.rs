@@ -125,7 +125,7 @@ pub fn match_and_triangulate(
     // The feature's own position carries the floor; the match adds LSM's estimate.
     let cov_l = floor;
     let cov_r = floor + m.covariance_px2;
-    triangulate_with_sensitivity(left_model, right_model, left_px, &m.position, &cov_l, &cov_r, cfg.range_m).map(
+    triangulate(left_model, right_model, left_px, &m.position, &cov_l, &cov_r, cfg.range_m).map(
         |(position, covariance, d_position_d_disparity)| StereoPoint {
             left_px: *left_px,
             right_px: m.position,
@@ -138,22 +138,10 @@ pub fn match_and_triangulate(
 
 /// The point seen at `pl` in the left and `pr` in the right image: the least-squares intersection
 /// of the rays, refined by Gauss–Newton on the reprojection error weighted by the pixel
-/// covariances; its covariance is `(Jᵀ Σ⁻¹ J)⁻¹` with `J` the models' 4×3 projection Jacobian.
+/// covariances; its covariance is `(Jᵀ Σ⁻¹ J)⁻¹` with `J` the models' 4×3 projection Jacobian; and
+/// its sensitivity to the right pixel's x (m/px): at the solution the weighted least squares
+/// moves by `(Jᵀ W J)⁻¹ Jᵀ W e₃` per pixel (`e₃` the right pixel's x row).
 pub fn triangulate(
-    left_model: &CameraModel,
-    right_model: &CameraModel,
-    pl: &Point2<f64>,
-    pr: &Point2<f64>,
-    cov_l: &Matrix2<f64>,
-    cov_r: &Matrix2<f64>,
-    range_m: [f64; 2],
-) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-    triangulate_with_sensitivity(left_model, right_model, pl, pr, cov_l, cov_r, range_m).map(|(x, c, _)| (x, c))
-}
-
-/// [`triangulate`] and the point's sensitivity to the right pixel's x (m/px): at the solution the
-/// weighted least squares moves by `(Jᵀ W J)⁻¹ Jᵀ W e₃` per pixel (`e₃` the right pixel's x row).
-pub fn triangulate_with_sensitivity(
     left_model: &CameraModel,
     right_model: &CameraModel,
     pl: &Point2<f64>,
@@ -234,12 +222,10 @@ mod tests {
         let c = Matrix2::identity() * 0.04;
         for x in [Vector3::new(1.5, 0.2, 0.4), Vector3::new(4.0, -0.5, 0.6)] {
             let (pl, pr) = (l.project(&x).unwrap(), r.project(&x).unwrap());
-            let (x0, _, s) = triangulate_with_sensitivity(&l, &r, &pl, &pr, &c, &c, [0.5, 50.0]).unwrap();
+            let (x0, _, s) = triangulate(&l, &r, &pl, &pr, &c, &c, [0.5, 50.0]).unwrap();
             assert!((x0 - x).norm() < 1e-6, "{x0} vs {x}");
             let h = 0.01;
-            let at = |dx: f64| {
-                triangulate_with_sensitivity(&l, &r, &pl, &Point2::new(pr.x + dx, pr.y), &c, &c, [0.5, 50.0]).unwrap().0
-            };
+            let at = |dx: f64| triangulate(&l, &r, &pl, &Point2::new(pr.x + dx, pr.y), &c, &c, [0.5, 50.0]).unwrap().0;
             let fd = (at(h) - at(-h)) / (2.0 * h);
             assert!((fd - s).norm() < 0.01 * fd.norm(), "finite difference {fd} vs {s}");
             assert!(s.x > 0.0, "{s}");

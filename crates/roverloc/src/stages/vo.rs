@@ -154,8 +154,7 @@ pub struct VoRun {
     pub disparity_offset: std::result::Result<DisparityOffset, String>,
 }
 
-/// Fewest converged steps the disparity offset is estimated from: fewer keep the recorded
-/// calibration.
+/// Fewest converged steps the disparity offset is estimated from: with fewer, none is.
 pub const MIN_CALIBRATION_STEPS: usize = 10;
 
 /// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
@@ -345,7 +344,7 @@ pub fn true_stereo_calibration_error(ds: &Dataset, truth: &Truth) -> Option<([f6
             for range in [1.0, 1.5, 2.0, 3.0, 4.0] {
                 let x = ray.origin + ray.direction.normalize() * range;
                 let Ok(pr) = rt.project(&x) else { continue };
-                let Some((x0, _, s)) = vo_stereo::stereo::triangulate_with_sensitivity(
+                let Some((x0, _, s)) = vo_stereo::stereo::triangulate(
                     &left.model_rover,
                     &right.model_rover,
                     &px,
@@ -360,7 +359,7 @@ pub fn true_stereo_calibration_error(ds: &Dataset, truth: &Truth) -> Option<([f6
                 let v = x0 - rec.origin;
                 let r0 = v.norm();
                 let dr = s.dot(&v) / r0;
-                let (u, vv) = ((pr.x - 0.5 * (w - 1.0)) / (0.5 * w), (pr.y - 0.5 * (h - 1.0)) / (0.5 * w));
+                let [u, vv] = vo_stereo::step::half_widths(&pr, &image);
                 // range(δ, a) ≈ r₀ + ∂r/∂δ·δ(u, v) + a·r₀ matched to the true range.
                 let row = nalgebra::Vector4::new(dr, dr * u, dr * vv, r0);
                 ata += row * row.transpose();
