@@ -180,6 +180,7 @@ pub fn evaluate(r: &Value) -> Vec<Row> {
     }
 
     radio(r, &mut rows);
+    orbital(r, &mut rows);
     vo(r, &mut rows);
     tiepoints(r, &mut rows);
     mapping(r, &mut rows);
@@ -244,6 +245,23 @@ fn radio(r: &Value, rows: &mut Vec<Row>) {
             ));
         }
     }
+}
+
+/// The sites fixed on the orbital map: how many, and their errors against truth (no target of
+/// its own; it serves the bundle adjustment's).
+fn orbital(r: &Value, rows: &mut Vec<Row>) {
+    let Some(o) = r.get("orbital") else { return };
+    let fixes = o.get("fixes").and_then(Value::as_array).map_or(0, Vec::len);
+    let tried = o.get("sites_tried").and_then(Value::as_u64).unwrap_or(0);
+    let err = num(o, "error_m_rms").map_or("unscored".to_string(), |e| format!("error RMS {:.2} m", e));
+    let inside =
+        num(o, "inside_95pct").map_or(String::new(), |x| format!(", {:.0} % inside their 95 % circle", 100.0 * x));
+    rows.push(row(
+        "orbital: sites fixed on the orbital map",
+        format!("{fixes} of {tried}"),
+        Status::Info,
+        format!("{err}{inside}"),
+    ));
 }
 
 /// Issue 11: VO convergence (MER 95–97 %, aim 99 %) and error (ORB-SLAM2 ≈ 0.7 % on KITTI).

@@ -113,6 +113,12 @@ pub enum MappingError {
         /// The missing tag.
         missing: &'static str,
     },
+    /// A registration that found no reliable match.
+    #[error("{what}")]
+    NoMatch {
+        /// What was not found, and why.
+        what: String,
+    },
     /// A camera-model failure.
     #[error(transparent)]
     Camera(#[from] camera::CameraError),

@@ -39,6 +39,7 @@ pub mod dtm;
 pub mod error;
 pub mod lsm;
 pub mod mosaic;
+pub mod orbital;
 pub mod ortho;
 pub mod products;
 pub mod raster;

@@ -143,6 +143,15 @@ fn main() -> Result<()> {
             })
             .collect()
     };
+    // `FIXES=REPORT.json`: the orbital fixes of an earlier run's report enter the adjustment.
+    let fixes: Vec<roverloc::stages::orbital::OrbitalFix> = match std::env::var_os("FIXES") {
+        Some(path) => {
+            let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path)?)?;
+            serde_json::from_value(v["orbital"]["fixes"].clone())?
+        }
+        None => Vec::new(),
+    };
+    println!("{} orbital fixes", fixes.len());
     print("onboard solution", &as_stations(&onboard), &truth);
     print("VO solution", &as_stations(&vo), &truth);
     if std::env::var_os("ONLY_VO").is_none() {
@@ -158,7 +167,7 @@ fn main() -> Result<()> {
             }),
             ..MotionNoise::default()
         };
-        let r = ba::run_with(&ds, &vo, &noise, Some(&truth))?;
+        let r = ba::run_with_fixes(&ds, &vo, &noise, Some(&truth), &fixes)?;
         print(&format!("VO prior (scale σ {scale}): integrated"), &r.integrated_stations, &truth);
         print(&format!("VO prior (scale σ {scale}): incremental"), &r.incremental_stations, &truth);
         println!("  heading correction {:.2}°", r.bundle.first_heading_correction_deg);

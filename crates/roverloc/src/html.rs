@@ -30,7 +30,7 @@ const SOLUTIONS: [(&str, &str, &str); 4] = [
 ];
 
 /// Sections this module lays out itself; any other top-level key is shown generically.
-const KNOWN: [&str; 14] = [
+const KNOWN: [&str; 15] = [
     "plan",
     "scenario",
     "traverse_length_m",
@@ -41,6 +41,7 @@ const KNOWN: [&str; 14] = [
     "timings_s",
     "dataset",
     "radio",
+    "orbital",
     "stages",
     "bundle",
     "vo",
@@ -100,6 +101,7 @@ pub fn render(report: &Value, images: &[(String, Vec<u8>)]) -> Rendered {
     }
     localization_table(report, &mut body);
     radio(report, &mut body);
+    orbital(report, &mut body);
     if let Some(svg) = attitude(report, &mut body) {
         plots.push(("attitude.svg".to_string(), svg));
     }
@@ -798,6 +800,43 @@ fn radio(r: &Value, body: &mut String) {
     if let Some(fails) = radio.get("failures").and_then(Value::as_array).filter(|a| !a.is_empty()) {
         let items: Vec<String> = fails.iter().map(|x| format!("<li>{}</li>", num(Some(x), 0))).collect();
         let _ = write!(body, "<p class=note>Fixes that could not be made:</p><ul class=note>{}</ul>", items.concat());
+    }
+}
+
+fn orbital(r: &Value, body: &mut String) {
+    let Some(o) = r.get("orbital") else { return };
+    section(
+        body,
+        "orbital",
+        "The sites on the orbital map",
+        "Each site's panorama orthophoto registered on the orbital image by correlation (quick-looks in \
+         orbital/: template left, orbital image at the fix right). The correction is the fix minus the \
+         prior's predicted map position; the error is against truth.",
+    );
+    body.push_str(
+        "<table><tr><th class=l>Site</th><th>Correction E / N (m)</th><th>Search ± (m)</th><th>NCC</th>\
+         <th>Next peak</th><th>z / chance (σ)</th><th>σ (m)</th><th>Error (m)</th></tr>",
+    );
+    for f in o.get("fixes").and_then(Value::as_array).into_iter().flatten() {
+        let c = f.get("correction_m").and_then(Value::as_array);
+        let corr = c.map_or("—".to_string(), |c| format!("{} / {}", num(c.first(), 2), num(c.get(1), 2)));
+        let _ = write!(
+            body,
+            "<tr><td class=l>{}</td><td>{corr}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}</td><td>{}</td></tr>",
+            num(f.get("site"), 0),
+            num(f.get("search_m"), 0),
+            num(f.get("ncc"), 3),
+            num(f.get("second_ncc"), 3),
+            num(f.get("z"), 1),
+            num(f.get("z_chance"), 1),
+            num(f.get("sigma_m"), 2),
+            num(f.get("error_m"), 2)
+        );
+    }
+    body.push_str("</table>");
+    if let Some(fails) = o.get("failures").and_then(Value::as_array).filter(|a| !a.is_empty()) {
+        let items: Vec<String> = fails.iter().map(|x| format!("<li>{}</li>", num(Some(x), 0))).collect();
+        let _ = write!(body, "<p class=note>Sites without a fix:</p><ul class=note>{}</ul>", items.concat());
     }
 }
 

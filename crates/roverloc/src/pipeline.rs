@@ -168,6 +168,31 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         Err(e) => StageStatus::new("vo", "failed", format!("{e:#}"), t_vo.elapsed().as_secs_f64()),
     });
 
+    // The sites on the orbital map: each panorama's orthophoto registered on the orbital image,
+    // through the poses the bundle adjustment starts from.
+    let mut orbital = None;
+    if let Some(prior) = vo_prior.as_ref().map(|v| &v.0).or(onboard_solution.as_ref()) {
+        let t_orb = Instant::now();
+        let pb = progress("orbital registration");
+        let result = crate::stages::orbital::run(&ds, prior, truth.as_ref(), Some(out_dir));
+        pb.finish_and_clear();
+        let dt = t_orb.elapsed().as_secs_f64();
+        stages.push(match &result {
+            Ok(r) if r.fixes.is_empty() => StageStatus::new("orbital", "ran", "no site registered", dt),
+            Ok(r) if !r.failures.is_empty() => StageStatus::new(
+                "orbital",
+                "ran",
+                format!("{} of {} sites without a fix (see orbital.failures)", r.failures.len(), r.sites_tried),
+                dt,
+            ),
+            Ok(_) => StageStatus::new("orbital", "ran", "", dt),
+            Err(e) => StageStatus::new("orbital", "skipped", format!("{e:#}"), dt),
+        });
+        orbital = result.ok();
+        timings.insert("orbital".to_string(), dt);
+    }
+    let fixes: &[crate::stages::orbital::OrbitalFix] = orbital.as_ref().map_or(&[], |o| o.fixes.as_slice());
+
     // Bundle adjustment of the image network, incremental and integrated.
     let (mut bundle, mut bundle_error) = (None, None);
     let mut map_frames = Vec::new();
@@ -181,11 +206,12 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         // factor, on the onboard prior it does; docs/notes/end-to-end.md).
         let mut fell_back = None;
         let result = match &vo_prior {
-            Some((solution, noise)) => crate::stages::ba::run_with(&ds, solution, noise, truth.as_ref()).or_else(|e| {
-                fell_back = Some(format!("{e:#}"));
-                crate::stages::ba::run(&ds, onboard, truth.as_ref())
-            }),
-            None => crate::stages::ba::run(&ds, onboard, truth.as_ref()),
+            Some((solution, noise)) => crate::stages::ba::run_with_fixes(&ds, solution, noise, truth.as_ref(), fixes)
+                .or_else(|e| {
+                    fell_back = Some(format!("{e:#}"));
+                    crate::stages::ba::run_with_fixes(&ds, onboard, &Default::default(), truth.as_ref(), fixes)
+                }),
+            None => crate::stages::ba::run_with_fixes(&ds, onboard, &Default::default(), truth.as_ref(), fixes),
         };
         pb.finish_and_clear();
         let dt = t3.elapsed().as_secs_f64();
@@ -311,6 +337,7 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         radio,
         tiepoints,
         vo,
+        orbital,
         stages,
         mapping: Some(mapping),
         plan: Some(plan),

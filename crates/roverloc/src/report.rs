@@ -94,6 +94,9 @@ pub struct Report {
     /// Visual odometry, when the dataset has VO pairs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vo: Option<crate::stages::vo::VoReport>,
+    /// The sites' panoramas registered on the orbital image (`stages::orbital`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orbital: Option<crate::stages::orbital::OrbitalReport>,
     /// Which stages ran, were skipped or failed, and why (`pipeline::StageStatus`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub stages: Vec<crate::pipeline::StageStatus>,

@@ -73,6 +73,7 @@ use tiepoints::network::{NetworkConfig, NetworkImage, PlanConfig, build_network,
 use tiepoints::{OrientationUncertainty, TieKind};
 
 use crate::score::{LocalizationScore, StationEstimate, StationTruth, score};
+use crate::stages::orbital::OrbitalFix;
 
 /// Images whose onboard rover positions are closer than this (same site) share one block, metres.
 pub const SAME_PLACE_M: f64 = 0.05;
@@ -137,6 +138,8 @@ pub struct BundleScore {
     pub ties: BTreeMap<String, usize>,
     /// Orbital landmarks adjusted as control points (sighted in the network's images).
     pub landmarks: usize,
+    /// Places fixed on the orbital map by registration (`orbital` section).
+    pub orbital_fixes: usize,
     /// RMS of their map residuals (adjusted point against map position, map translation
     /// applied) after the integrated adjustment, metres.
     pub landmark_map_rms_m: Option<f64>,
@@ -362,6 +365,8 @@ struct Net {
     maps: Vec<MapBlock>,
     /// Landmarks sighted in the network's images.
     landmarks: Vec<LandmarkTrack>,
+    /// Orbital fixes of places.
+    fixes: Vec<PlaceFix>,
     /// The priors of the blocks.
     priors: PriorChain,
 }
@@ -433,7 +438,13 @@ fn s_frame_of(ds: &Dataset) -> Result<mars_frames::local::LocalFrame> {
 }
 
 /// Builds the image network: blocks, sensors, tie points and their initial positions.
-fn assemble(ds: &Dataset, onboard: &OnboardSolution, noise: &MotionNoise, config: &NetworkConfig) -> Result<Net> {
+fn assemble(
+    ds: &Dataset,
+    onboard: &OnboardSolution,
+    noise: &MotionNoise,
+    config: &NetworkConfig,
+    orbital: &[OrbitalFix],
+) -> Result<Net> {
     let m = &ds.manifest;
     // Images of the network: panoramas and site links with an onboard pose.
     let mut recs: Vec<&dataset::manifest::ImageRecord> = m
@@ -534,9 +545,102 @@ fn assemble(ds: &Dataset, onboard: &OnboardSolution, noise: &MotionNoise, config
         bail!("the tie-point network has no triangulable track ({} images, {} pairs)", recs.len(), pairs.len());
     }
     let first = blocks.first().map(|b| b.onboard.translation.vector);
-    let (maps, landmarks) = landmark_tracks(ds, &index, first, &models_s, &floor_px)?;
+    let (mut maps, landmarks) = landmark_tracks(ds, &index, first, &models_s, &floor_px)?;
+    let fixes = orbital_fixes(ds, &index, &image_block, &blocks, orbital, &mut maps)?;
     let priors = prior_chain(&blocks, onboard, noise);
-    Ok(Net { blocks, image_block, sensors, image_in_block, floor_px, tracks, points, ties, maps, landmarks, priors })
+    Ok(Net {
+        blocks,
+        image_block,
+        sensors,
+        image_in_block,
+        floor_px,
+        tracks,
+        points,
+        ties,
+        maps,
+        landmarks,
+        fixes,
+        priors,
+    })
+}
+
+/// The map frame of orbital image `orb`: axes held, translation unknown by the georeference's tie
+/// σ and the lander's a-priori σ together.
+fn map_block(
+    s_frame: &mars_frames::local::LocalFrame,
+    orb: &dataset::manifest::OrbitalImage,
+    lander_sigma_m: f64,
+) -> Result<MapBlock> {
+    let g = &orb.georeference;
+    let t_s_map = map_frame_in_s(s_frame, g)?;
+    let (w, t) = (t_s_map.rotation.scaled_axis(), t_s_map.translation.vector);
+    let sigma = g.sigma_m.hypot(lander_sigma_m);
+    if !(sigma.is_finite() && sigma > 0.0) {
+        bail!("orbital image {}: georeference σ {} m is not positive", orb.id, g.sigma_m);
+    }
+    let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+        1.0,
+        1.0,
+        1.0,
+        sigma * sigma,
+        sigma * sigma,
+        1.0,
+    ]));
+    Ok(MapBlock { image: orb.id.clone(), init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z), cov })
+}
+
+/// A place fixed on the orbital map: its block's east and north in a map frame, with σ per axis.
+#[derive(Debug, Clone, Copy)]
+struct PlaceFix {
+    block: usize,
+    map: usize,
+    en_m: [f64; 2],
+    sigma_m: f64,
+}
+
+/// The orbital fixes of the network's places (`stages::orbital`), each on the map frame of its
+/// orbital image (the landmarks' frame when they share it, else a new one whose translation
+/// starts where the first fix puts it).
+fn orbital_fixes(
+    ds: &Dataset,
+    index: &BTreeMap<&str, usize>,
+    image_block: &[usize],
+    blocks: &[Block],
+    orbital: &[OrbitalFix],
+    maps: &mut Vec<MapBlock>,
+) -> Result<Vec<PlaceFix>> {
+    let m = &ds.manifest;
+    let mut out = Vec::new();
+    for f in orbital {
+        let Some(&k) = index.get(f.image.as_str()) else { continue };
+        if !(f.map_en_m.iter().all(|v| v.is_finite()) && f.sigma_m.is_finite() && f.sigma_m > 0.0) {
+            bail!("orbital fix of site {} ({}): position or σ not finite and positive", f.site, f.image);
+        }
+        let Some(orb) = m.orbital_images.iter().find(|o| o.id == f.orbital_image) else {
+            bail!("orbital fix of site {}: no orbital image {} in the dataset", f.site, f.orbital_image);
+        };
+        let g = &orb.georeference;
+        let same = |o: &dataset::manifest::OrbitalImage| {
+            o.georeference.map_origin_ocentric_deg_deg_m == g.map_origin_ocentric_deg_deg_m
+                && o.georeference.sigma_m == g.sigma_m
+        };
+        let map = match maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o))) {
+            Some(q) => q,
+            None => {
+                let mut mb = map_block(&s_frame_of(ds)?, orb, m.landing_site.lander_sigma_m)?;
+                // The translation where this fix holds at the block's prior position.
+                let r = vector_pose::<S, Rover>(&mb.init).rotation();
+                let p = blocks[image_block[k]].onboard.translation.vector;
+                let t = p - r * Vector3::new(f.map_en_m[0], f.map_en_m[1], 0.0);
+                mb.init[3] = t.x;
+                mb.init[4] = t.y;
+                maps.push(mb);
+                maps.len() - 1
+            }
+        };
+        out.push(PlaceFix { block: image_block[k], map, en_m: f.map_en_m, sigma_m: f.sigma_m });
+    }
+    Ok(out)
 }
 
 /// The orbital map frames and the landmarks sighted in the network's images (issue 12's control
@@ -574,25 +678,7 @@ fn landmark_tracks(
         let map = match maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o))) {
             Some(k) => k,
             None => {
-                let t_s_map = map_frame_in_s(&s_frame, g)?;
-                let (w, t) = (t_s_map.rotation.scaled_axis(), t_s_map.translation.vector);
-                let sigma = g.sigma_m.hypot(m.landing_site.lander_sigma_m);
-                if !(sigma.is_finite() && sigma > 0.0) {
-                    bail!("orbital image {}: georeference σ {} m is not positive", orb.id, g.sigma_m);
-                }
-                let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
-                    1.0,
-                    1.0,
-                    1.0,
-                    sigma * sigma,
-                    sigma * sigma,
-                    1.0,
-                ]));
-                maps.push(MapBlock {
-                    image: orb.id.clone(),
-                    init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z),
-                    cov,
-                });
+                maps.push(map_block(&s_frame, orb, m.landing_site.lander_sigma_m)?);
                 maps.len() - 1
             }
         };
@@ -942,6 +1028,8 @@ struct Window<'n> {
     points: Vec<Vector3<f64>>,
     /// Landmarks adjusted (global indices).
     landmarks: Vec<usize>,
+    /// Blocks whose orbital fixes enter this window.
+    fixes: BTreeSet<usize>,
 }
 
 /// What a window's problem holds besides the problem: the global track of each tie point and
@@ -1012,6 +1100,19 @@ impl Window<'_> {
             }
             relative.push(RelativePrior::from_covariance(i, k, *mean, cov)?);
         }
+        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma } in &net.fixes {
+            let (Some(&i), Some(&mc)) = (local.get(&b), map_cam.get(&map)) else { continue };
+            if !self.fixes.contains(&b) {
+                continue;
+            }
+            // The block's position in the map frame, east and north (the relative motion's
+            // translation from the map frame); its rotation and height are not observed.
+            let mut sqrt_info = nalgebra::SMatrix::<f64, 6, 6>::zeros();
+            sqrt_info[(3, 3)] = 1.0 / sigma;
+            sqrt_info[(4, 4)] = 1.0 / sigma;
+            let mean = SVector::<f64, 6>::new(0.0, 0.0, 0.0, en[0], en[1], 0.0);
+            relative.push(RelativePrior { from: mc, to: i, mean, sqrt_info });
+        }
         let mut masks = vec![[false; 6]; self.blocks.len()];
         for (i, m) in self.maps.iter().enumerate() {
             priors.push(CameraPrior::from_covariance(self.blocks.len() + i, m.1, &m.2)?);
@@ -1054,6 +1155,7 @@ fn integrated(net: &Net) -> Result<Adjusted> {
         tracks: (0..net.tracks.len()).collect(),
         points: net.points.clone(),
         landmarks: (0..net.landmarks.len()).collect(),
+        fixes: net.fixes.iter().map(|f| f.block).collect(),
     };
     adjust(window.build()?)
 }
@@ -1128,7 +1230,13 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize, Vec<String>)> {
             }
         }
         let landmarks: Vec<usize> = (0..net.landmarks.len()).filter(|&l| landmark_sol[l] == sol).collect();
-        let map_ids: BTreeSet<usize> = landmarks.iter().map(|&l| net.landmarks[l].map).collect();
+        // A place's orbital fix enters the step where the place is new.
+        let fixes: BTreeSet<usize> = net.fixes.iter().map(|f| f.block).filter(|b| new.contains(b)).collect();
+        let map_ids: BTreeSet<usize> = landmarks
+            .iter()
+            .map(|&l| net.landmarks[l].map)
+            .chain(net.fixes.iter().filter(|f| fixes.contains(&f.block)).map(|f| f.map))
+            .collect();
         let maps: Vec<_> = map_ids.iter().map(|&m| (m, map_latest[m].0, map_latest[m].1)).collect();
         let w = Window {
             net,
@@ -1139,6 +1247,7 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize, Vec<String>)> {
             tracks,
             points: init_points,
             landmarks,
+            fixes,
         };
         // Nothing observed in this sol, or a step that cannot be adjusted: its new blocks keep the
         // chain's prediction, with the covariance grown by the motion (the predecessor's marginal
@@ -1239,9 +1348,21 @@ pub fn run(ds: &Dataset, onboard: &OnboardSolution, truth: Option<&Truth>) -> Re
 /// Runs the stage on the poses and motion of `prior` (the onboard solution, or VO's in the same
 /// form) with `noise` the error model of its motion between places.
 pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, truth: Option<&Truth>) -> Result<BaStage> {
+    run_with_fixes(ds, prior, noise, truth, &[])
+}
+
+/// [`run_with`] with orbital fixes of places (`stages::orbital`) as observations of their blocks
+/// in the orbital map frame.
+pub fn run_with_fixes(
+    ds: &Dataset,
+    prior: &OnboardSolution,
+    noise: &MotionNoise,
+    truth: Option<&Truth>,
+    orbital: &[OrbitalFix],
+) -> Result<BaStage> {
     let onboard = prior;
     let t0 = std::time::Instant::now();
-    let net = assemble(ds, onboard, noise, &NetworkConfig::default())?;
+    let net = assemble(ds, onboard, noise, &NetworkConfig::default(), orbital)?;
     let tiepoints_s = t0.elapsed().as_secs_f64();
 
     let t1 = std::time::Instant::now();
@@ -1318,6 +1439,7 @@ pub fn run_with(ds: &Dataset, prior: &OnboardSolution, noise: &MotionNoise, trut
         observations: adj.problem.observations.len(),
         ties: net.ties.clone(),
         landmarks: adj.landmark_points.len(),
+        orbital_fixes: net.fixes.len(),
         landmark_map_rms_m: landmark_map_rms(&adj),
         first_heading_correction_deg: net.blocks.first().map_or(0.0, |b| {
             let a = vector_pose::<S, Rover>(&sol.cameras[0]);

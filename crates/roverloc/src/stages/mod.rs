@@ -3,6 +3,7 @@
 pub mod ba;
 pub mod mapping;
 pub mod onboard;
+pub mod orbital;
 pub mod plan;
 pub mod radio;
 pub mod tiepoints;

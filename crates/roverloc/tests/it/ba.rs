@@ -19,7 +19,8 @@ fn final_m(report: &Value, solution: &str) -> f64 {
 // The mission target (integrated BA within 1 % of distance at every station past 20 m, goal 0.2 %)
 // is checked by `cargo xtask validate` on every scenario, and here on quick. This test holds what
 // the stage does against truth: it runs on VO's prior, meets the 1 %, lowers the image residuals,
-// corrects the first heading by the landmarks, leaves no station worse than the onboard solution
+// corrects the first heading by the landmarks, fixes the sites on the orbital map, leaves no
+// station worse than the onboard solution
 // and the percentage no worse than VO's solution's, and its 95 % bounds hold.
 fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let dir = std::env::temp_dir().join(format!("roverloc-ba-quick-{}", std::process::id()));
@@ -66,6 +67,19 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let fixes = report["radio"]["fixes"].as_array().unwrap();
     let lm = fixes.iter().find(|f| f["method"] == "orbital_landmarks").unwrap_or_else(|| panic!("{}", report["radio"]));
     assert!(lm["heading_error_deg"].as_f64().unwrap().abs() < 1.0, "{lm}");
+    // Every site's panorama registered on the orbital image (4 of 4 on this seed and on seeds 7
+    // and 11), each fix within 0.93 m of the truth — 3.72 σ of its stated 0.25 m per axis, the
+    // 99.9 % circle — and every fix in the adjustment. The search of the first site spans the
+    // georeference's 100 m σ and the lander's together, so a wrong peak would be metres off.
+    let orb = &report["orbital"];
+    let orb_fixes = orb["fixes"].as_array().unwrap_or_else(|| panic!("orbital section: {orb}"));
+    assert!(orb_fixes.len() >= 3, "sites fixed on the orbital map: {orb}");
+    for f in orb_fixes {
+        let (e, s) = (f["error_m"].as_f64().unwrap(), f["sigma_m"].as_f64().unwrap());
+        assert!(e < 3.72 * s, "orbital fix of site {}: {e} m off (σ {s} m)", f["site"]);
+    }
+    assert_eq!(b["orbital_fixes"].as_u64(), Some(orb_fixes.len() as u64));
+    assert!(run.join("orbital/site_0000.png").is_file(), "the registration's quick-look");
     // The maps are built on the adjusted poses. Their DTM within 5 m of the rover against the
     // truth terrain: 2.1 cm on this seed (2.6 cm on the onboard poses, 1.8 cm on the true ones);
     // tolerance 3 cm here, the 2 cm goal is `cargo xtask validate`'s.

@@ -1,0 +1,55 @@
+//! Registers every site's panorama orthophoto against the orbital orthoimage (the `orbital`
+//! stage) on the onboard poses (`PRIOR=vo`: VO's solution) and prints each fix against truth:
+//! its error in the stated map frame, and the prior's error it corrected. A diagnostic, not a test.
+//!
+//! `cargo run --release -p roverloc --example orbital_reg -- DATASET` (`OUT=DIR`: the quick-looks
+//! in `DIR/orbital/`).
+#![allow(clippy::print_stdout, missing_docs)]
+
+use anyhow::{Context, Result};
+use dataset::Dataset;
+
+fn main() -> Result<()> {
+    let dir = std::env::args().nth(1).context("usage: orbital_reg DATASET")?;
+    let ds = Dataset::load(std::path::Path::new(&dir))?;
+    let truth = ds.load_truth()?.context("the dataset has no truth")?;
+    let mut prior = roverloc::stages::onboard::run(&ds, Some(&truth))?.solution;
+    if std::env::var("PRIOR").is_ok_and(|v| v == "vo") {
+        let run = roverloc::stages::vo::run(&ds)?;
+        prior = roverloc::stages::vo::solution(&ds, &prior, &run.steps);
+    }
+    let r = roverloc::stages::orbital::run(
+        &ds,
+        &prior,
+        Some(&truth),
+        std::env::var_os("OUT").as_deref().map(std::path::Path::new),
+    )?;
+    for f in &r.fixes {
+        println!(
+            "site {:2} {}: correction E {:+7.2} N {:+7.2} m (search ±{:.0} m) ncc {:.3} next {:.3} z {:.1} (chance {:.1}) support {} error {:.2} m",
+            f.site,
+            f.image,
+            f.correction_m[0],
+            f.correction_m[1],
+            f.search_m,
+            f.ncc,
+            f.second_ncc,
+            f.z,
+            f.z_chance,
+            f.support,
+            f.error_m.unwrap_or(f64::NAN)
+        );
+    }
+    for e in &r.failures {
+        println!("no fix: {e}");
+    }
+    println!(
+        "{} of {} sites fixed, error RMS {:.3} m, inside 95 %: {:?}, {:.1} s",
+        r.fixes.len(),
+        r.sites_tried,
+        r.error_m_rms.unwrap_or(f64::NAN),
+        r.inside_95pct,
+        r.seconds
+    );
+    Ok(())
+}

@@ -1,0 +1,396 @@
+//! The rover's position on the orbital map, from pixels: each site's panorama orthophoto
+//! registered against the dataset's orbital orthoimage (`mapping::orbital`), the way rover
+//! operations place a rover on a HiRISE base map.
+//!
+//! Per site with a panorama:
+//! 1. **Heights.** Every panorama pair matched densely (`mapping::stereo::triangulate_pair`, SGM
+//!    without least-squares refinement) through the prior solution's pose of the site, out to
+//!    1.5 × [`TEMPLATE_HALF_M`]; a one-level DTM of [`DTM_CELL_M`] cells.
+//! 2. **Orthophoto on the orbital grid.** The orbital pixels within [`TEMPLATE_HALF_M`] of the
+//!    rover's predicted map position, each split into cells of about [`ORTHO_CELL_M`]; every
+//!    cell projected on the DTM into the panorama's left images (`mapping::ortho::orthophoto`),
+//!    and the cells of an orbital pixel averaged (the orbital image is an area average too).
+//! 3. **Registration.** The first site is searched over three σ of the map's tie and the
+//!    lander's a-priori position together (the georeference of an orbital product is off by
+//!    tens to hundreds of metres); each later site about the previous fix's correction, over
+//!    three times the growth of the prior's σ since then (at least 10 % of the distance) plus
+//!    [`SEARCH_FLOOR_M`]. A site whose peak is weak, not distinct or no more than chance gives
+//!    no fix and is named.
+//!
+//! A fix is the rover's horizontal position in the orbital image's map frame (its stated
+//! georeference), with σ [`FIX_SIGMA_PX`] orbital pixels per axis. The bundle adjustment takes
+//! each fix as an observation of its place's block in the map frame, whose translation is
+//! adjusted (the tie's error is common to all fixes), so the fixes measure the path between
+//! sites and leave the datum to the lander. Truth is read only by the scoring
+//! ([`score_fix`]). Figures: `docs/notes/mapping.md` §11.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use dataset::manifest::{ImagePurpose, ImageRecord, OrbitalImage};
+use dataset::{Dataset, Truth};
+use mapping::dtm::{DtmConfig, LevelSpec, build_dtm};
+use mapping::orbital::{OrbitalTemplate, PreparedOrbital, RegistrationConfig, register};
+use mapping::ortho::{OrthoConfig, View, orthophoto};
+use mapping::stereo::{StereoPair, TriangulateConfig, triangulate_pair};
+use mapping::writers::{GridSpec, Raster};
+use nalgebra::{Isometry3, Point3, Vector3};
+use onboard_sapp::OnboardSolution;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Half-size of the orthophoto registered, metres.
+pub const TEMPLATE_HALF_M: f64 = 20.0;
+/// Cell of the DTM the orthophoto is projected on, metres.
+pub const DTM_CELL_M: f64 = 0.25;
+/// Target cell of the orthophoto before it is averaged into orbital pixels, metres.
+pub const ORTHO_CELL_M: f64 = 0.1;
+/// 1-σ of a fix per axis, orbital pixels.
+pub const FIX_SIGMA_PX: f64 = 0.5;
+/// Added to every later site's search half-width, metres.
+pub const SEARCH_FLOOR_M: f64 = 5.0;
+
+/// One site's fix on the orbital map.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct OrbitalFix {
+    /// Site id.
+    pub site: u32,
+    /// The panorama image whose rover pose the fix is of.
+    pub image: String,
+    /// The orbital image it is on.
+    pub orbital_image: String,
+    /// The rover's horizontal position in the map frame of the stated georeference, east and
+    /// north, metres.
+    pub map_en_m: [f64; 2],
+    /// 1-σ per axis, metres.
+    pub sigma_m: f64,
+    /// The fix minus the prior's predicted map position, east and north, metres.
+    pub correction_m: [f64; 2],
+    /// Search half-width, metres.
+    pub search_m: f64,
+    /// Peak correlation, the next peak's, and the peak in σ of chance (and what chance reaches).
+    pub ncc: f64,
+    /// See `ncc`.
+    pub second_ncc: f64,
+    /// See `ncc`.
+    pub z: f64,
+    /// See `ncc`.
+    pub z_chance: f64,
+    /// Orbital pixels of the template with data.
+    pub support: usize,
+    /// Horizontal distance from the true position in the stated map frame, metres (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error_m: Option<f64>,
+}
+
+/// The `orbital` section of `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct OrbitalReport {
+    /// The orbital image registered against.
+    pub orbital_image: String,
+    /// Its ground sample distance, metres.
+    pub gsd_m: f64,
+    /// Sites with a panorama tried.
+    pub sites_tried: usize,
+    /// The fixes.
+    pub fixes: Vec<OrbitalFix>,
+    /// Sites without a fix, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failures: Vec<String>,
+    /// RMS of the fixes' errors, metres (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error_m_rms: Option<f64>,
+    /// Share of the fixes whose error lies inside their 95 % circle (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inside_95pct: Option<f64>,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// The orbital image to register against: the finest one.
+fn finest_orbital(ds: &Dataset) -> Option<&OrbitalImage> {
+    ds.manifest.orbital_images.iter().min_by(|a, b| a.georeference.gsd_m.total_cmp(&b.georeference.gsd_m))
+}
+
+/// A site's panorama pairs with their models in S through the prior's poses, and the rover pose.
+fn site_pairs(
+    ds: &Dataset,
+    prior: &OnboardSolution,
+    lefts: &[&ImageRecord],
+) -> Result<(Vec<StereoPair>, String, Isometry3<f64>)> {
+    let by_id: BTreeMap<&str, &ImageRecord> = ds.manifest.images.iter().map(|i| (i.id.as_str(), i)).collect();
+    let mut pairs = Vec::new();
+    let mut rover = None;
+    for l in lefts {
+        let Some(r) = l.stereo_partner.as_deref().and_then(|p| by_id.get(p)) else { continue };
+        let (Some(pl), Some(pr)) = (prior.image_poses.get(&l.id), prior.image_poses.get(&r.id)) else { continue };
+        let read = |img: &ImageRecord| {
+            mapping::raster::read_gray(&ds.path(&img.file)).with_context(|| format!("image {}", img.id))
+        };
+        rover.get_or_insert((l.id.clone(), pl.t_s_rover.iso));
+        pairs.push(StereoPair {
+            name: l.id.clone(),
+            left: Some(read(l)?),
+            right: Some(read(r)?),
+            left_model: l.model_rover.transformed(&pl.t_s_rover.iso),
+            right_model: r.model_rover.transformed(&pr.t_s_rover.iso),
+            rectified: false,
+        });
+    }
+    let Some((image, pose)) = rover else { bail!("no panorama pair with a prior pose") };
+    Ok((pairs, image, pose))
+}
+
+/// The site's orthophoto on the orbital grid about the rover's predicted map position.
+fn template(
+    pairs: &[StereoPair],
+    rover_s: &Vector3<f64>,
+    orbital: &OrbitalImage,
+    t_s_map: &Isometry3<f64>,
+) -> Result<OrbitalTemplate> {
+    let g = &orbital.georeference;
+    let tc = TriangulateConfig {
+        max_range_m: 1.5 * TEMPLATE_HALF_M,
+        dense: mapping::disparity::DenseConfig { lsm: None, ..Default::default() },
+        ..TriangulateConfig::default()
+    };
+    let clouds: Vec<Vec<Vector3<f64>>> = pairs
+        .par_iter()
+        .map(|p| triangulate_pair(p, &tc).map(|t| t.points.iter().map(|q| q.p).collect()))
+        .collect::<Result<_, _>>()?;
+    let points: Vec<Vector3<f64>> = clouds.into_iter().flatten().collect();
+    let dc = DtmConfig {
+        levels: vec![LevelSpec { cell_m: DTM_CELL_M, outer_range_m: TEMPLATE_HALF_M * std::f64::consts::SQRT_2 + 1.0 }],
+        max_edge_cells: 6.0,
+        min_points_per_bin: 1,
+    };
+    let dtm = build_dtm(&points, (rover_s.x, rover_s.y), "S frame", &dc)?;
+    let pm = t_s_map.inverse() * Point3::from(*rover_s);
+    let n = (2.0 * TEMPLATE_HALF_M / g.gsd_m).round().max(1.0) as usize;
+    let sample0 = ((pm.x - g.easting_of_first_pixel_m) / g.gsd_m - 0.5 * n as f64).round() as i64;
+    let line0 = ((g.northing_of_first_pixel_m - pm.y) / g.gsd_m - 0.5 * n as f64).round() as i64;
+    let sub = (g.gsd_m / ORTHO_CELL_M).round().max(1.0) as usize;
+    // The S grid whose sub × sub blocks are the orbital pixels (the map's rotation in S, ~10⁻⁵
+    // rad over a landing site, is left out: under a millimetre across the template).
+    let corner = t_s_map
+        * Point3::new(
+            g.easting_of_first_pixel_m + (sample0 as f64 - 0.5) * g.gsd_m,
+            g.northing_of_first_pixel_m - (line0 as f64 - 0.5) * g.gsd_m,
+            0.0,
+        );
+    let grid = GridSpec {
+        east_min_m: corner.y,
+        north_max_m: corner.x,
+        cell_m: g.gsd_m / sub as f64,
+        cols: n * sub,
+        rows: n * sub,
+        frame: "S frame".into(),
+    };
+    let heights: Vec<f32> = (0..grid.rows * grid.cols)
+        .map(|k| {
+            let (nn, ee) = grid.cell_centre(k % grid.cols, k / grid.cols);
+            dtm.height_at(nn, ee).map_or(f32::NAN, |h| h as f32)
+        })
+        .collect();
+    let views: Vec<View<'_>> =
+        pairs.iter().filter_map(|p| p.left.as_ref().map(|image| View { image, model: &p.left_model })).collect();
+    let ortho = orthophoto(&Raster { grid: grid.clone(), data: heights }, &views, &OrthoConfig::default())?;
+    let fine = mapping::orbital::Plane {
+        cols: grid.cols,
+        rows: grid.rows,
+        data: ortho.data.iter().map(|&v| f64::from(v)).collect(),
+    };
+    let data = mapping::orbital::block_mean(&fine, sub).data;
+    Ok(OrbitalTemplate { sample0, line0, cols: n, rows: n, data })
+}
+
+/// The quick-look of a registration (see [`run`]).
+fn quicklook(path: &Path, t: &OrbitalTemplate, orbital: &PreparedOrbital, shift: [i64; 2]) -> Result<()> {
+    const ZOOM: usize = 4;
+    let hp = mapping::orbital::high_pass(&t.data, t.cols, t.rows, orbital.config.high_pass_radius_px);
+    let o = &orbital.fine;
+    let at = |i: usize, j: usize| -> f64 {
+        let (x, y) = (t.sample0 + i as i64 + shift[0], t.line0 + j as i64 + shift[1]);
+        match (usize::try_from(x), usize::try_from(y)) {
+            (Ok(x), Ok(y)) if x < o.cols && y < o.rows => o.data[y * o.cols + x],
+            _ => f64::NAN,
+        }
+    };
+    // Each half scaled by its own spread (±2.5 σ to black and white; no data black).
+    let scale = |v: &[f64]| {
+        let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        let sd = (f.iter().map(|x| x * x).sum::<f64>() / f.len().max(1) as f64).sqrt().max(1e-9);
+        move |x: f64| if x.is_finite() { (127.5 + 127.5 * (x / (2.5 * sd)).clamp(-1.0, 1.0)).round() as u8 } else { 0 }
+    };
+    let orb: Vec<f64> = (0..t.rows * t.cols).map(|k| at(k % t.cols, k / t.cols)).collect();
+    let (st, so) = (scale(&hp), scale(&orb));
+    let gap = 4;
+    let w = (2 * t.cols) * ZOOM + gap;
+    let h = t.rows * ZOOM;
+    let mut px = vec![255u8; w * h];
+    for y in 0..h {
+        for x in 0..t.cols * ZOOM {
+            let k = (y / ZOOM) * t.cols + x / ZOOM;
+            px[y * w + x] = st(hp[k]);
+            px[y * w + t.cols * ZOOM + gap + x] = so(orb[k]);
+        }
+    }
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    mapping::writers::write_png8(path, w, h, 1, &px)?;
+    Ok(())
+}
+
+/// A fix's error against truth: the true rover position in the stated map frame is its true
+/// position east and north of the true lander (the map's origin in the simulator) plus the
+/// georeference's true error.
+fn score_fix(fix: &OrbitalFix, t_s_rover_true: Option<Vector3<f64>>, truth: &Truth) -> Option<f64> {
+    let s = truth.summary.as_ref()?;
+    let p = t_s_rover_true?;
+    let tie = s.orbital_georeference_error_en_m;
+    let (e, n) = (p.y + tie[0], p.x + tie[1]);
+    Some((fix.map_en_m[0] - e).hypot(fix.map_en_m[1] - n))
+}
+
+/// Registers every site's panorama against the finest orbital image, on the poses of `prior`;
+/// with `out_dir`, writes a quick-look per site, `orbital/site_NNNN.png`: the high-passed template
+/// (left) beside the high-passed orbital image where the fix puts it (right; at the prediction
+/// when there is no fix), 4 × enlarged.
+///
+/// # Errors
+/// When the dataset has no orbital image or no panorama, or the orbital image cannot be read.
+pub fn run(
+    ds: &Dataset,
+    prior: &OnboardSolution,
+    truth: Option<&Truth>,
+    out_dir: Option<&Path>,
+) -> Result<OrbitalReport> {
+    let t0 = Instant::now();
+    let Some(orbital) = finest_orbital(ds) else { bail!("the dataset has no orbital image") };
+    let g = &orbital.georeference;
+    let t_s_map = crate::stages::ba::georeferenced_map_frame(ds, &orbital.id)?;
+    let img =
+        mapping::raster::read_gray(&ds.path(&orbital.file)).with_context(|| format!("orbital image {}", orbital.id))?;
+    let (w, h) = (img.width(), img.height());
+    let values: Vec<f64> = (0..w * h).map(|k| img.get(k % w, k / w).map_or(f64::NAN, f64::from)).collect();
+    let config = RegistrationConfig::default();
+    let prepared = PreparedOrbital::new(w, h, &values, &config)?;
+    let mut sites: BTreeMap<u32, Vec<&ImageRecord>> = BTreeMap::new();
+    for i in ds.manifest.images.iter().filter(|i| i.purpose == ImagePurpose::Panorama && i.stereo_partner.is_some()) {
+        let left = i.camera.contains("left")
+            || !i.camera.contains("right") && i.stereo_partner.as_deref().is_some_and(|p| p > i.id.as_str());
+        if left {
+            sites.entry(i.site).or_default().push(i);
+        }
+    }
+    if sites.is_empty() {
+        bail!("the dataset has no panorama stereo pair");
+    }
+    let true_pose = |image: &str| {
+        truth?.image_poses.iter().find(|p| p.image == image).map(|p| p.t_s_rover.to_isometry().translation.vector)
+    };
+    let mut report = OrbitalReport {
+        orbital_image: orbital.id.clone(),
+        gsd_m: g.gsd_m,
+        sites_tried: sites.len(),
+        ..Default::default()
+    };
+    // The latest fix: its correction (map east, north) and the prior's position σ² there.
+    let mut last: Option<([f64; 2], f64, Vector3<f64>)> = None;
+    for (site, lefts) in &sites {
+        let mut drawn: Option<(OrbitalTemplate, [i64; 2])> = None;
+        let mut attempt = || -> Result<OrbitalFix> {
+            let (pairs, image, pose) = site_pairs(ds, prior, lefts)?;
+            let rover = pose.translation.vector;
+            let cov =
+                prior.image_poses.get(&image).map_or(0.0, |p| p.position_cov_s_m2.fixed_view::<2, 2>(0, 0).trace());
+            let (centre_m, search_m) = match &last {
+                None => (
+                    [0.0, 0.0],
+                    3.0 * (g.sigma_m.powi(2) + ds.manifest.landing_site.lander_sigma_m.powi(2) + cov).sqrt(),
+                ),
+                Some((corr, cov0, p0)) => {
+                    let growth = (cov - cov0).max(0.0).sqrt().max(0.1 * (rover - p0).xy().norm());
+                    (*corr, 3.0 * growth + SEARCH_FLOOR_M)
+                }
+            };
+            let t = template(&pairs, &rover, orbital, &t_s_map)?;
+            // The search window, cut to the shifts that keep the template on the image whole
+            // (a georeference off by hundreds of metres can put the prediction off the image).
+            let half = (search_m / g.gsd_m).ceil() as i64;
+            let want = [(centre_m[0] / g.gsd_m).round() as i64, (-centre_m[1] / g.gsd_m).round() as i64];
+            let on_image =
+                [(-t.sample0, w as i64 - t.cols as i64 - t.sample0), (-t.line0, h as i64 - t.rows as i64 - t.line0)];
+            let mut centre_px = [0i64; 2];
+            let mut search_px = 0i64;
+            for a in 0..2 {
+                let (lo, hi) = ((want[a] - half).max(on_image[a].0), (want[a] + half).min(on_image[a].1));
+                if lo > hi {
+                    bail!(
+                        "the search (±{search_m:.0} m about the prediction) lies off the orbital image {}",
+                        orbital.id
+                    );
+                }
+                centre_px[a] = (lo + hi).div_euclid(2);
+                search_px = search_px.max(hi - centre_px[a] + 1).max(centre_px[a] - lo + 1);
+            }
+            let search_px = search_px as usize;
+            drawn = Some((t.clone(), centre_px));
+            let m = register(&t, &prepared, centre_px, search_px)?;
+            drawn = Some((t.clone(), [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
+            let correction_m = [m.shift_px[0] * g.gsd_m, -m.shift_px[1] * g.gsd_m];
+            let pm = t_s_map.inverse() * Point3::from(rover);
+            Ok(OrbitalFix {
+                site: *site,
+                image,
+                orbital_image: orbital.id.clone(),
+                map_en_m: [pm.x + correction_m[0], pm.y + correction_m[1]],
+                sigma_m: FIX_SIGMA_PX * g.gsd_m,
+                correction_m,
+                search_m,
+                ncc: m.ncc,
+                second_ncc: m.second_ncc,
+                z: m.z,
+                z_chance: m.z_chance,
+                support: m.support,
+                error_m: None,
+            })
+        };
+        let result = attempt();
+        if let (Some(dir), Some((t, shift))) = (out_dir, &drawn)
+            && let Err(e) = quicklook(&dir.join(format!("orbital/site_{site:04}.png")), t, &prepared, *shift)
+        {
+            report.failures.push(format!("site {site}: quick-look not written: {e:#}"));
+        }
+        match result {
+            Ok(mut fix) => {
+                let cov = prior
+                    .image_poses
+                    .get(&fix.image)
+                    .map_or(0.0, |p| p.position_cov_s_m2.fixed_view::<2, 2>(0, 0).trace());
+                let p = prior
+                    .image_poses
+                    .get(&fix.image)
+                    .map_or_else(Vector3::zeros, |p| p.t_s_rover.iso.translation.vector);
+                last = Some((fix.correction_m, cov, p));
+                if let Some(t) = truth {
+                    fix.error_m = score_fix(&fix, true_pose(&fix.image), t);
+                }
+                report.fixes.push(fix);
+            }
+            Err(e) => report.failures.push(format!("site {site}: {e:#}")),
+        }
+    }
+    let errors: Vec<(f64, f64)> = report.fixes.iter().filter_map(|f| f.error_m.map(|e| (e, f.sigma_m))).collect();
+    if !errors.is_empty() {
+        let n = errors.len() as f64;
+        report.error_m_rms = Some((errors.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
+        // A 2-D Gaussian of σ per axis: 95 % inside 2.448 σ.
+        report.inside_95pct = Some(errors.iter().filter(|e| e.0 <= 2.448 * e.1).count() as f64 / n);
+    }
+    report.seconds = t0.elapsed().as_secs_f64();
+    Ok(report)
+}
