@@ -5,11 +5,12 @@
 //! Per site with a panorama:
 //! 1. **Heights.** Every panorama pair matched densely (`mapping::stereo::triangulate_pair`, SGM
 //!    without least-squares refinement) through the prior solution's pose of the site, out to
-//!    1.5 × [`TEMPLATE_HALF_M`]; a one-level DTM of [`DTM_CELL_M`] cells.
-//! 2. **Orthophoto on the orbital grid.** The orbital pixels within [`TEMPLATE_HALF_M`] of the
-//!    rover's predicted map position, each split into cells of about [`ORTHO_CELL_M`]; every
-//!    cell projected on the DTM into the panorama's left images (`mapping::ortho::orthophoto`),
-//!    and the cells of an orbital pixel averaged (the orbital image is an area average too).
+//!    1.5 × the largest of [`TEMPLATE_HALF_M`]; a one-level DTM of [`DTM_CELL_M`] cells.
+//! 2. **Orthophoto on the orbital grid.** The orbital pixels within [`TEMPLATE_HALF_M`] (20 m,
+//!    and 30 m where 20 m gives no fix) of the rover's predicted map position, each split into
+//!    cells of about [`ORTHO_CELL_M`]; every cell projected on the DTM into the panorama's left
+//!    images (`mapping::ortho::orthophoto`), and the cells of an orbital pixel averaged (the
+//!    orbital image is an area average too).
 //! 3. **Registration.** The first site is searched over three σ of the map's tie and the
 //!    lander's a-priori position together (the georeference of an orbital product is off by
 //!    tens to hundreds of metres); each later site about the previous fix's correction, over
@@ -29,6 +30,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use camera::GrayImage;
 use dataset::manifest::{ImagePurpose, ImageRecord, OrbitalImage};
 use dataset::{Dataset, Truth};
 use mapping::dtm::{DtmConfig, LevelSpec, build_dtm};
@@ -41,14 +43,19 @@ use onboard_sapp::OnboardSolution;
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// Half-size of the orthophoto registered, metres.
-pub const TEMPLATE_HALF_M: f64 = 20.0;
+/// Half-sizes of the orthophoto registered, metres: the first, and the larger one tried when the
+/// first gives no fix (more of the far field, smeared along range, but more craters and rocks).
+pub const TEMPLATE_HALF_M: [f64; 2] = [20.0, 30.0];
 /// Cell of the DTM the orthophoto is projected on, metres.
 pub const DTM_CELL_M: f64 = 0.25;
 /// Target cell of the orthophoto before it is averaged into orbital pixels, metres.
 pub const ORTHO_CELL_M: f64 = 0.1;
 /// 1-σ of a fix per axis, orbital pixels.
 pub const FIX_SIGMA_PX: f64 = 0.5;
+/// Images wider than this are averaged 2 × 2 (repeatedly) before matching: heights on
+/// [`DTM_CELL_M`] cells and orthophoto cells of [`ORTHO_CELL_M`] need no finer pixels, and the
+/// dense matching is the stage's cost.
+pub const MATCH_MAX_WIDTH_PX: usize = 512;
 /// Added to every later site's search half-width, metres.
 pub const SEARCH_FLOOR_M: f64 = 5.0;
 
@@ -80,6 +87,8 @@ pub struct OrbitalFix {
     pub z_chance: f64,
     /// Orbital pixels of the template with data.
     pub support: usize,
+    /// Half-size of the template that gave the fix, metres.
+    pub template_half_m: f64,
     /// Horizontal distance from the true position in the stated map frame, metres (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error_m: Option<f64>,
@@ -114,6 +123,22 @@ fn finest_orbital(ds: &Dataset) -> Option<&OrbitalImage> {
     ds.manifest.orbital_images.iter().min_by(|a, b| a.georeference.gsd_m.total_cmp(&b.georeference.gsd_m))
 }
 
+/// The image averaged over 2 × 2 blocks (its model is `rescaled(0.5, 0.5)` in the JPL convention).
+fn halve(g: &GrayImage) -> Result<GrayImage> {
+    let (w, h) = (g.width() / 2, g.height() / 2);
+    let mut v = Vec::with_capacity(w * h);
+    for j in 0..h {
+        for i in 0..w {
+            let s: f32 = [(0, 0), (1, 0), (0, 1), (1, 1)]
+                .iter()
+                .map(|&(di, dj)| g.get(2 * i + di, 2 * j + dj).unwrap_or(f32::NAN))
+                .sum();
+            v.push(0.25 * s);
+        }
+    }
+    Ok(GrayImage::from_vec(w, h, v)?)
+}
+
 /// A site's panorama pairs with their models in S through the prior's poses, and the rover pose.
 fn site_pairs(
     ds: &Dataset,
@@ -126,16 +151,24 @@ fn site_pairs(
     for l in lefts {
         let Some(r) = l.stereo_partner.as_deref().and_then(|p| by_id.get(p)) else { continue };
         let (Some(pl), Some(pr)) = (prior.image_poses.get(&l.id), prior.image_poses.get(&r.id)) else { continue };
-        let read = |img: &ImageRecord| {
-            mapping::raster::read_gray(&ds.path(&img.file)).with_context(|| format!("image {}", img.id))
+        // The image and its model, halved until it is at most MATCH_MAX_WIDTH_PX wide.
+        let read = |img: &ImageRecord| -> Result<(GrayImage, camera::CameraModel)> {
+            let mut g = mapping::raster::read_gray(&ds.path(&img.file)).with_context(|| format!("image {}", img.id))?;
+            let mut m = img.model_rover.clone();
+            while g.width() > MATCH_MAX_WIDTH_PX && g.width() >= 2 && g.height() >= 2 {
+                g = halve(&g)?;
+                m = m.rescaled(0.5, 0.5);
+            }
+            Ok((g, m))
         };
         rover.get_or_insert((l.id.clone(), pl.t_s_rover.iso));
+        let ((li, lm), (ri, rm)) = (read(l)?, read(r)?);
         pairs.push(StereoPair {
             name: l.id.clone(),
-            left: Some(read(l)?),
-            right: Some(read(r)?),
-            left_model: l.model_rover.transformed(&pl.t_s_rover.iso),
-            right_model: r.model_rover.transformed(&pr.t_s_rover.iso),
+            left: Some(li),
+            right: Some(ri),
+            left_model: lm.transformed(&pl.t_s_rover.iso),
+            right_model: rm.transformed(&pr.t_s_rover.iso),
             rectified: false,
         });
     }
@@ -143,16 +176,11 @@ fn site_pairs(
     Ok((pairs, image, pose))
 }
 
-/// The site's orthophoto on the orbital grid about the rover's predicted map position.
-fn template(
-    pairs: &[StereoPair],
-    rover_s: &Vector3<f64>,
-    orbital: &OrbitalImage,
-    t_s_map: &Isometry3<f64>,
-) -> Result<OrbitalTemplate> {
-    let g = &orbital.georeference;
+/// The site's DTM for its templates: every pair matched out to 1.5 × the largest half-size.
+fn site_dtm(pairs: &[StereoPair], rover_s: &Vector3<f64>) -> Result<mapping::dtm::Dtm> {
+    let half = TEMPLATE_HALF_M.iter().copied().fold(0.0, f64::max);
     let tc = TriangulateConfig {
-        max_range_m: 1.5 * TEMPLATE_HALF_M,
+        max_range_m: 1.5 * half,
         dense: mapping::disparity::DenseConfig { lsm: None, ..Default::default() },
         ..TriangulateConfig::default()
     };
@@ -162,13 +190,25 @@ fn template(
         .collect::<Result<_, _>>()?;
     let points: Vec<Vector3<f64>> = clouds.into_iter().flatten().collect();
     let dc = DtmConfig {
-        levels: vec![LevelSpec { cell_m: DTM_CELL_M, outer_range_m: TEMPLATE_HALF_M * std::f64::consts::SQRT_2 + 1.0 }],
+        levels: vec![LevelSpec { cell_m: DTM_CELL_M, outer_range_m: half * std::f64::consts::SQRT_2 + 1.0 }],
         max_edge_cells: 6.0,
         min_points_per_bin: 1,
     };
-    let dtm = build_dtm(&points, (rover_s.x, rover_s.y), "S frame", &dc)?;
+    Ok(build_dtm(&points, (rover_s.x, rover_s.y), "S frame", &dc)?)
+}
+
+/// The site's orthophoto on the orbital grid, `half_m` about the rover's predicted map position.
+fn template(
+    dtm: &mapping::dtm::Dtm,
+    pairs: &[StereoPair],
+    rover_s: &Vector3<f64>,
+    orbital: &OrbitalImage,
+    t_s_map: &Isometry3<f64>,
+    half_m: f64,
+) -> Result<OrbitalTemplate> {
+    let g = &orbital.georeference;
     let pm = t_s_map.inverse() * Point3::from(*rover_s);
-    let n = (2.0 * TEMPLATE_HALF_M / g.gsd_m).round().max(1.0) as usize;
+    let n = (2.0 * half_m / g.gsd_m).round().max(1.0) as usize;
     let sample0 = ((pm.x - g.easting_of_first_pixel_m) / g.gsd_m - 0.5 * n as f64).round() as i64;
     let line0 = ((g.northing_of_first_pixel_m - pm.y) / g.gsd_m - 0.5 * n as f64).round() as i64;
     let sub = (g.gsd_m / ORTHO_CELL_M).round().max(1.0) as usize;
@@ -317,47 +357,61 @@ pub fn run(
                     (*corr, 3.0 * growth + SEARCH_FLOOR_M)
                 }
             };
-            let t = template(&pairs, &rover, orbital, &t_s_map)?;
-            // The search window, cut to the shifts that keep the template on the image whole
-            // (a georeference off by hundreds of metres can put the prediction off the image).
-            let half = (search_m / g.gsd_m).ceil() as i64;
-            let want = [(centre_m[0] / g.gsd_m).round() as i64, (-centre_m[1] / g.gsd_m).round() as i64];
-            let on_image =
-                [(-t.sample0, w as i64 - t.cols as i64 - t.sample0), (-t.line0, h as i64 - t.rows as i64 - t.line0)];
-            let mut centre_px = [0i64; 2];
-            let mut search_px = 0i64;
-            for a in 0..2 {
-                let (lo, hi) = ((want[a] - half).max(on_image[a].0), (want[a] + half).min(on_image[a].1));
-                if lo > hi {
-                    bail!(
-                        "the search (±{search_m:.0} m about the prediction) lies off the orbital image {}",
-                        orbital.id
-                    );
+            let dtm = site_dtm(&pairs, &rover)?;
+            let mut tried = Vec::new();
+            for half_m in TEMPLATE_HALF_M {
+                let t = template(&dtm, &pairs, &rover, orbital, &t_s_map, half_m)?;
+                // The search window, cut to the shifts that keep the template on the image whole
+                // (a georeference off by hundreds of metres can put the prediction off the image).
+                let half = (search_m / g.gsd_m).ceil() as i64;
+                let want = [(centre_m[0] / g.gsd_m).round() as i64, (-centre_m[1] / g.gsd_m).round() as i64];
+                let on_image = [
+                    (-t.sample0, w as i64 - t.cols as i64 - t.sample0),
+                    (-t.line0, h as i64 - t.rows as i64 - t.line0),
+                ];
+                let mut centre_px = [0i64; 2];
+                let mut search_px = 0i64;
+                for a in 0..2 {
+                    let (lo, hi) = ((want[a] - half).max(on_image[a].0), (want[a] + half).min(on_image[a].1));
+                    if lo > hi {
+                        bail!(
+                            "the search (±{search_m:.0} m about the prediction) lies off the orbital image {}",
+                            orbital.id
+                        );
+                    }
+                    centre_px[a] = (lo + hi).div_euclid(2);
+                    search_px = search_px.max(hi - centre_px[a] + 1).max(centre_px[a] - lo + 1);
                 }
-                centre_px[a] = (lo + hi).div_euclid(2);
-                search_px = search_px.max(hi - centre_px[a] + 1).max(centre_px[a] - lo + 1);
+                let search_px = search_px as usize;
+                drawn = Some((t.clone(), centre_px));
+                let m = match register(&t, &prepared, centre_px, search_px) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        tried.push(format!("±{half_m:.0} m: {e}"));
+                        continue;
+                    }
+                };
+                drawn = Some((t.clone(), [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
+                let correction_m = [m.shift_px[0] * g.gsd_m, -m.shift_px[1] * g.gsd_m];
+                let pm = t_s_map.inverse() * Point3::from(rover);
+                return Ok(OrbitalFix {
+                    site: *site,
+                    image,
+                    orbital_image: orbital.id.clone(),
+                    map_en_m: [pm.x + correction_m[0], pm.y + correction_m[1]],
+                    sigma_m: FIX_SIGMA_PX * g.gsd_m,
+                    correction_m,
+                    search_m,
+                    ncc: m.ncc,
+                    second_ncc: m.second_ncc,
+                    z: m.z,
+                    z_chance: m.z_chance,
+                    support: m.support,
+                    template_half_m: half_m,
+                    error_m: None,
+                });
             }
-            let search_px = search_px as usize;
-            drawn = Some((t.clone(), centre_px));
-            let m = register(&t, &prepared, centre_px, search_px)?;
-            drawn = Some((t.clone(), [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
-            let correction_m = [m.shift_px[0] * g.gsd_m, -m.shift_px[1] * g.gsd_m];
-            let pm = t_s_map.inverse() * Point3::from(rover);
-            Ok(OrbitalFix {
-                site: *site,
-                image,
-                orbital_image: orbital.id.clone(),
-                map_en_m: [pm.x + correction_m[0], pm.y + correction_m[1]],
-                sigma_m: FIX_SIGMA_PX * g.gsd_m,
-                correction_m,
-                search_m,
-                ncc: m.ncc,
-                second_ncc: m.second_ncc,
-                z: m.z,
-                z_chance: m.z_chance,
-                support: m.support,
-                error_m: None,
-            })
+            bail!("{}", tried.join("; "))
         };
         let result = attempt();
         if let (Some(dir), Some((t, shift))) = (out_dir, &drawn)
