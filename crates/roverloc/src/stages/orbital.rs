@@ -56,6 +56,9 @@ pub const FIX_SIGMA_PX: f64 = 0.5;
 /// [`DTM_CELL_M`] cells and orthophoto cells of [`ORTHO_CELL_M`] need no finer pixels, and the
 /// dense matching is the stage's cost.
 pub const MATCH_MAX_WIDTH_PX: usize = 512;
+/// Half-width of the rover's own tracks masked out of a template, metres (the wheels run 0.58 m
+/// either side of the path; the orbital image predates the tracks).
+pub const TRACK_MASK_M: f64 = 1.2;
 /// Added to every later site's search half-width, metres.
 pub const SEARCH_FLOOR_M: f64 = 5.0;
 
@@ -139,6 +142,21 @@ fn halve(g: &GrayImage) -> Result<GrayImage> {
     Ok(GrayImage::from_vec(w, h, v)?)
 }
 
+/// The image divided by its median (each image of a panorama has its own exposure: without this
+/// the orthophoto steps in brightness at every seam, and the high-pass makes each step a line).
+fn normalised(g: &GrayImage) -> Result<GrayImage> {
+    let (w, h) = (g.width(), g.height());
+    let mut v: Vec<f32> =
+        (0..w * h).filter_map(|k| g.get(k % w, k / w)).filter(|x| x.is_finite() && *x > 0.0).collect();
+    if v.is_empty() {
+        return Ok(g.clone());
+    }
+    let mid = v.len() / 2;
+    let med = *v.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let data = (0..w * h).map(|k| g.get(k % w, k / w).unwrap_or(f32::NAN) / med).collect();
+    Ok(GrayImage::from_vec(w, h, data)?)
+}
+
 /// A site's panorama pairs with their models in S through the prior's poses, and the rover pose.
 fn site_pairs(
     ds: &Dataset,
@@ -159,7 +177,7 @@ fn site_pairs(
                 g = halve(&g)?;
                 m = m.rescaled(0.5, 0.5);
             }
-            Ok((g, m))
+            Ok((normalised(&g)?, m))
         };
         rover.get_or_insert((l.id.clone(), pl.t_s_rover.iso));
         let ((li, lm), (ri, rm)) = (read(l)?, read(r)?);
@@ -205,6 +223,7 @@ fn template(
     orbital: &OrbitalImage,
     t_s_map: &Isometry3<f64>,
     half_m: f64,
+    path: &[Vector3<f64>],
 ) -> Result<OrbitalTemplate> {
     let g = &orbital.georeference;
     let pm = t_s_map.inverse() * Point3::from(*rover_s);
@@ -236,7 +255,25 @@ fn template(
         .collect();
     let views: Vec<View<'_>> =
         pairs.iter().filter_map(|p| p.left.as_ref().map(|image| View { image, model: &p.left_model })).collect();
-    let ortho = orthophoto(&Raster { grid: grid.clone(), data: heights }, &views, &OrthoConfig::default())?;
+    let mut ortho = orthophoto(&Raster { grid: grid.clone(), data: heights }, &views, &OrthoConfig::default())?;
+    // The rover's tracks (its path so far, every cell within TRACK_MASK_M of it) are no data.
+    let r = (TRACK_MASK_M / grid.cell_m).ceil() as i64;
+    for p in path {
+        let col = ((p.y - grid.east_min_m) / grid.cell_m).floor() as i64;
+        let row = ((grid.north_max_m - p.x) / grid.cell_m).floor() as i64;
+        for dr in -r..=r {
+            for dc in -r..=r {
+                let (c, rr) = (col + dc, row + dr);
+                if c < 0 || rr < 0 || c >= grid.cols as i64 || rr >= grid.rows as i64 {
+                    continue;
+                }
+                let (nn, ee) = grid.cell_centre(c as usize, rr as usize);
+                if (nn - p.x).hypot(ee - p.y) <= TRACK_MASK_M {
+                    ortho.data[rr as usize * grid.cols + c as usize] = f32::NAN;
+                }
+            }
+        }
+    }
     let fine = mapping::orbital::Plane {
         cols: grid.cols,
         rows: grid.rows,
@@ -359,8 +396,20 @@ pub fn run(
             };
             let dtm = site_dtm(&pairs, &rover)?;
             let mut tried = Vec::new();
+            // The prior's path before the panorama, near the rover, every 0.25 m.
+            let t_image = lefts.iter().find(|l| l.id == image).map_or(f64::INFINITY, |l| l.tdb_s);
+            let reach = TEMPLATE_HALF_M.iter().copied().fold(0.0, f64::max) * std::f64::consts::SQRT_2 + TRACK_MASK_M;
+            let mut path: Vec<Vector3<f64>> = Vec::new();
+            for smp in prior.samples.iter().filter(|x| x.tdb_s <= t_image) {
+                let p = smp.pose.t_s_rover.iso.translation.vector;
+                if (p - rover).xy().norm() <= reach
+                    && path.last().is_none_or(|q: &Vector3<f64>| (p - q).xy().norm() >= 0.25)
+                {
+                    path.push(p);
+                }
+            }
             for half_m in TEMPLATE_HALF_M {
-                let t = template(&dtm, &pairs, &rover, orbital, &t_s_map, half_m)?;
+                let t = template(&dtm, &pairs, &rover, orbital, &t_s_map, half_m, &path)?;
                 // The search window, cut to the shifts that keep the template on the image whole
                 // (a georeference off by hundreds of metres can put the prediction off the image).
                 let half = (search_m / g.gsd_m).ceil() as i64;
