@@ -172,7 +172,7 @@ fn site_pairs(
         // The image and its model, halved until it is at most MATCH_MAX_WIDTH_PX wide.
         let read = |img: &ImageRecord| -> Result<(GrayImage, camera::CameraModel)> {
             let mut g = mapping::raster::read_gray(&ds.path(&img.file)).with_context(|| format!("image {}", img.id))?;
-            let mut m = img.model_rover.clone();
+            let mut m = img.model_rover;
             while g.width() > MATCH_MAX_WIDTH_PX && g.width() >= 2 && g.height() >= 2 {
                 g = halve(&g)?;
                 m = m.rescaled(0.5, 0.5);
