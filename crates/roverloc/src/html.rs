@@ -77,7 +77,8 @@ pub fn render(report: &Value, images: &[(String, Vec<u8>)]) -> Rendered {
                     " Under it: the orbital image {} resampled into S, placed by {}.",
                     esc(b.get("orbital_image").and_then(Value::as_str).unwrap_or("?")),
                     match b.get("placed_by").and_then(Value::as_str) {
-                        Some("bundle_adjusted") => "the map frame the bundle adjustment estimated from the landmarks",
+                        Some("bundle_adjusted") =>
+                            "the map frame the bundle adjustment estimated from the landmarks and the orbital fixes",
                         _ => "its georeference as given (its tie to Mars is only as good as its σ)",
                     }
                 )
