@@ -468,4 +468,14 @@ mod tests {
         worse["vo"]["chain_error_pct_of_distance"] = json!(0.97);
         assert_eq!(find(&evaluate(&worse), "vo: chain drift").status, Status::Missed);
     }
+
+    #[test]
+    fn the_orbital_fixes_are_a_row_when_the_report_has_them() {
+        let r = json!({"orbital": {"sites_tried": 13, "fixes": [{}, {}], "error_m_rms": 0.152, "inside_95pct": 1.0}});
+        let rows = evaluate(&r);
+        let o = find(&rows, "orbital: sites fixed");
+        assert_eq!((o.status, o.value.as_str()), (Status::Info, "2 of 13"));
+        assert!(o.note.contains("0.15 m") && o.note.contains("100 %"), "{}", o.note);
+        assert!(!evaluate(&json!({})).iter().any(|row| row.name.starts_with("orbital")));
+    }
 }

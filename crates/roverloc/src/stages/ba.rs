@@ -23,6 +23,11 @@
 //!   the landmarks give the heading and not a position. Orbital images on one map origin with one
 //!   σ share one map frame. The translation starts at radio-nav's resection; vertical control is
 //!   left to the rays.
+//! - **Orbital fixes** (`stages::orbital`): a place whose panorama was registered on the orbital
+//!   image has its rover's east and north observed in that image's map frame (a relative prior
+//!   from the map frame to the block on the two horizontal components of their relative
+//!   translation, σ of the fix; rotation and height unobserved). The map frame is the landmarks'
+//!   when they share it, else a new one whose translation starts where the first fix puts it.
 //! - **Priors** (from the prior solution — VO's where VO ran (the pipeline's choice), else onboard):
 //!   the first block carries its absolute pose prior (the datum: the lander, with the first
 //!   drive's sun heading); each later block is tied to the one before by a relative prior on the
