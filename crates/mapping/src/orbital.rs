@@ -294,7 +294,11 @@ pub fn register(
             needed: need.max(16),
         });
     }
-    let s = search_px as i64;
+    // Shifts that would put the template wholly off the image are not searched (and a huge
+    // request does not allocate a huge score grid).
+    let reach = centre_px[0].abs().max(centre_px[1].abs()) as usize + orbital.fine.cols.max(orbital.fine.rows);
+    let s = search_px.min(reach) as i64;
+    let search_px = s as usize;
     let origin = |dx: i64, dy: i64| (template.sample0 + centre_px[0] + dx, template.line0 + centre_px[1] + dy);
     let fine_at = |dx: i64, dy: i64| {
         let (x0, y0) = origin(dx, dy);

@@ -348,6 +348,11 @@ pub fn run(
     let t0 = Instant::now();
     let Some(orbital) = finest_orbital(ds) else { bail!("the dataset has no orbital image") };
     let g = &orbital.georeference;
+    // A template is 2·half / gsd pixels across: finer than 2 cm an orbital pixel is not what this
+    // stage is for (and the template would not fit in memory).
+    if !(g.gsd_m.is_finite() && g.gsd_m >= 0.02) {
+        bail!("orbital image {}: ground sample distance {} m (at least 0.02 m needed)", orbital.id, g.gsd_m);
+    }
     let t_s_map = crate::stages::ba::georeferenced_map_frame(ds, &orbital.id)?;
     let img =
         mapping::raster::read_gray(&ds.path(&orbital.file)).with_context(|| format!("orbital image {}", orbital.id))?;
