@@ -39,6 +39,7 @@ pub mod attitude;
 pub mod error;
 pub mod estimate;
 pub mod odometry;
+pub mod relevel;
 
 pub use error::{Result, SappError};
 pub use estimate::{

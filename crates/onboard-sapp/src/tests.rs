@@ -422,3 +422,74 @@ fn a_second_drive_without_sun_keeps_the_gyro_heading_and_says_so() {
     // Heading uncertainty grew along the drives and was not reset without the sun.
     assert!(sol.attitude_fixes[1].heading_sigma_rad > sol.attitude_fixes[0].heading_sigma_rad);
 }
+
+#[test]
+fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
+    // Two drives on level ground; the first one's pitch gyro carries a bias of 1e-4 rad/s
+    // (0.43° by its end), which tilts its steps and puts its end off the ground. The second
+    // drive's levelling at rest measures the drift; `relevel` ramps it back through the first.
+    let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let t0 = sunny_time();
+    let mut a = make_stream(t0, r0, &segments()[..2], 1e-6);
+    const BIAS: f64 = 1e-4;
+    for s in &mut a.imu {
+        s.delta_angle_rad[1] += BIAS * s.dt_s;
+    }
+    let t1 = a.end_tdb_s + 3600.0;
+    let (_, _, r_end) = *a.truth.last().unwrap();
+    let b = make_stream(t1, r_end, &segments()[2..], 1e-6);
+    let mut imu = a.imu.clone();
+    imu.extend(b.imu.iter().copied());
+    let mut encoders = a.encoders.clone();
+    let last = *a.encoders.last().unwrap();
+    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
+        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
+        ..*e
+    }));
+    let sites = vec![
+        SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
+        SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
+        SiteRecord { id: 2, sol: 2, parent: Some(1), telemetry_pose: None },
+    ];
+    let drives = vec![
+        DriveRecord { id: 1, site: 0, sol: 2, start_tdb_s: t0, end_tdb_s: a.end_tdb_s, commanded_length_m: 3.7 },
+        DriveRecord { id: 1, site: 1, sol: 2, start_tdb_s: t1, end_tdb_s: b.end_tdb_s, commanded_length_m: 1.0 },
+    ];
+    let images = vec![
+        ImageEpoch { id: "pano1".into(), tdb_s: a.end_tdb_s + 10.0, site: 1 },
+        ImageEpoch { id: "pano2".into(), tdb_s: b.end_tdb_s + 10.0, site: 2 },
+    ];
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &sites,
+        drives: &drives,
+        images: &images,
+        imu: &imu,
+        encoders: &encoders,
+        sun: &a.sun,
+    };
+    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    let times = images.iter().map(|i| (i.id.clone(), i.tdb_s)).collect();
+    let fixed = crate::relevel::relevel(&sol, &times);
+    // Heights against the level ground (z = 0) at the first drive's end and at both panoramas.
+    let end1 = |s: &crate::OnboardSolution| {
+        s.samples.iter().rfind(|x| x.drive_index == 0).unwrap().pose.t_s_rover.translation().z
+    };
+    let (raw, rel) = (end1(&sol), end1(&fixed));
+    assert!(raw.abs() > 5e-3, "the bias must show: {raw} m");
+    assert!(rel.abs() < 1e-3 && rel.abs() < raw.abs() / 5.0, "height at the drive's end: {raw} → {rel} m");
+    for id in ["pano1", "pano2"] {
+        let (r, f) = (sol.image_poses[id].t_s_rover.translation(), fixed.image_poses[id].t_s_rover.translation());
+        assert!(f.z.abs() < 1e-3 && f.z.abs() < r.z.abs() / 5.0, "{id}: height {} → {} m", r.z, f.z);
+        // Horizontally the drive hardly moves (the tilt turns its steps by cos 0.43°).
+        assert!((f.xy() - r.xy()).norm() < 1e-3, "{id}: {r} → {f}");
+    }
+    // The site frames follow the rover, and the parent-relative frames with them.
+    let s1 = fixed.sites[&1].t_s_site.translation();
+    assert!(s1.z.abs() < 1e-3, "site 1 height {}", s1.z);
+    assert!(
+        (fixed.sites[&2].t_parent_site.translation() - (fixed.sites[&2].t_s_site.translation() - s1)).norm() < 1e-9
+    );
+}

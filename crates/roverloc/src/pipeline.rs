@@ -109,12 +109,17 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
     });
     let (attitude, onboard_station_errors, onboard_warnings) = match onboard {
         Ok(onboard) => {
-            mapping_poses = crate::stages::mapping::MappingPoses::from_onboard(&onboard.solution);
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
             let warnings = onboard.solution.warnings.clone();
-            onboard_solution = Some(onboard.solution);
+            // The ground's version for every later stage: each drive's tilt drift taken out with
+            // the next levelling (`onboard_sapp::relevel`); `localization.onboard` stays the
+            // rover's own estimate.
+            let times = ds.manifest.images.iter().map(|i| (i.id.clone(), i.tdb_s)).collect();
+            let ground = onboard_sapp::relevel::relevel(&onboard.solution, &times);
+            mapping_poses = crate::stages::mapping::MappingPoses::from_onboard(&ground);
+            onboard_solution = Some(ground);
             (onboard.attitude, onboard.station_errors, warnings)
         }
         Err(e) => (None, Vec::new(), vec![format!("no onboard solution: {e}")]),
