@@ -810,11 +810,28 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
         let tilt2 = a.pose_cov.tilt_sigma_rad.powi(2) + b.pose_cov.tilt_sigma_rad.powi(2) + PRIOR_FLOOR_RAD.powi(2);
         let mut c = Matrix6::zeros();
-        c[(0, 0)] = tilt2 + drift2;
-        c[(1, 1)] = tilt2 + drift2;
+        // The tilt of every place is its own accelerometer levelling (an absolute prior below):
+        // the motion's tilt is left free here, or it would count those levellings twice.
+        let _ = tilt2;
+        c[(0, 0)] = LOOSE_RAD.powi(2);
+        c[(1, 1)] = LOOSE_RAD.powi(2);
         c[(2, 2)] = drift2 + PRIOR_FLOOR_RAD.powi(2);
         c.fixed_view_mut::<3, 3>(3, 3).copy_from(&((ct_a + ct_a.transpose()) * 0.5));
         chain.relative.push((k - 1, k, mean, c));
+    }
+    // Each later place's tilt, levelled by the accelerometers at rest there: an absolute prior on
+    // roll and pitch (in S), nothing else.
+    for (k, b) in blocks.iter().enumerate().skip(1) {
+        let st = b.pose_cov.tilt_sigma_rad.max(PRIOR_FLOOR_RAD);
+        let c = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+            st * st,
+            st * st,
+            LOOSE_RAD.powi(2),
+            LOOSE_M.powi(2),
+            LOOSE_M.powi(2),
+            LOOSE_M.powi(2),
+        ]));
+        chain.heading.push((k, pose_vector(&pose_of(&b.onboard)), c));
     }
     // Sun headings of the drives after the first, on the block parked at the drive's start.
     for d in &drives {
