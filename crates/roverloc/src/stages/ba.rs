@@ -36,7 +36,9 @@
 //!   jumps are undone (a turn about the drive start) so the motion is the gyro's and odometry's
 //!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
 //!   path metre, the heading drift's σ growth over the drives between, tilt σ × path and the
-//!   gyro's tilt drift in height), not the absolute covariance. Each later drive's sun heading enters on its own as
+//!   gyro's tilt drift in height; the motion's own tilt left free), not the absolute covariance.
+//!   Each later place's roll and pitch enter as an absolute prior (its accelerometer levelling at
+//!   rest, the prior's tilt σ). Each later drive's sun heading enters on its own as
 //!   an absolute heading observation (σ recovered from the fusion's) on the block parked at the
 //!   drive's start. Floors [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`].
 //! - **Integrated mode.** All blocks, all tracks and landmarks, the chain.
