@@ -24,14 +24,12 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::attitude::{attitude, heading_of};
 use crate::estimate::{OnboardSolution, PoseWithCov};
 
-/// A drive's correction: its time span, the tilt turn at its end (scaled axis, S frame), and the
-/// position offset everything after it carries (including earlier drives').
+/// A drive's correction: its time span and the tilt turn at its end (scaled axis, S frame).
 #[derive(Debug, Clone, Copy)]
 struct DriveCorrection {
     t0: f64,
     t1: f64,
     turn: Vector3<f64>,
-    offset_before: Vector3<f64>,
 }
 
 /// The drives' tilt drifts taken out (module docs). `image_times` gives each image's time, for the
@@ -61,7 +59,6 @@ pub fn relevel(solution: &OnboardSolution, image_times: &BTreeMap<String, f64>) 
             .filter(|w| w.iter().all(|v| v.is_finite()))
             .unwrap_or_else(Vector3::zeros);
         let share = |t: f64| if t1 > t0 { ((t - t0) / (t1 - t0)).clamp(0.0, 1.0) } else { 1.0 };
-        let offset_before = offset;
         // Rebuild the drive's positions from its steps, each turned by its share of the correction.
         let mut prev_old = solution.samples[first].pose.t_s_rover.translation();
         let mut prev_new = prev_old + offset;
@@ -74,7 +71,7 @@ pub fn relevel(solution: &OnboardSolution, image_times: &BTreeMap<String, f64>) 
             out.samples[k].pose = moved(&s.pose, p_new, r * s.pose.t_s_rover.rotation());
         }
         offset = prev_new - prev_old;
-        corrections.push(DriveCorrection { t0, t1, turn, offset_before });
+        corrections.push(DriveCorrection { t0, t1, turn });
     }
     // How far each sample moved.
     let disp: Vec<Vector3<f64>> = out
@@ -83,31 +80,20 @@ pub fn relevel(solution: &OnboardSolution, image_times: &BTreeMap<String, f64>) 
         .zip(&solution.samples)
         .map(|(n, o)| n.pose.t_s_rover.translation() - o.pose.t_s_rover.translation())
         .collect();
-    let moved_at = |t: f64, otherwise: Vector3<f64>| {
-        let k = solution.samples.partition_point(|s| s.tdb_s <= t);
-        k.checked_sub(1).map_or(otherwise, |k| disp[k])
-    };
-    // A pose at time t: inside a drive, as that drive's nearest earlier sample moved; between
-    // drives, shifted by the offset of every drive that ended before.
+    // A pose at time t moves as the latest sample at or before it (inside a drive, the drive's
+    // steps so far; between drives, the last drive's end; before any, not at all), and inside a
+    // drive it turns by the drive's share of the correction.
     let shift = |t: f64, pose: &PoseWithCov| -> PoseWithCov {
-        let p = pose.t_s_rover.translation();
-        match corrections.iter().rev().find(|c| c.t0 <= t) {
-            None => *pose,
-            Some(c) if t <= c.t1 => {
+        let k = solution.samples.partition_point(|s| s.tdb_s <= t);
+        let by = k.checked_sub(1).map_or_else(Vector3::zeros, |k| disp[k]);
+        let q = match corrections.iter().find(|c| c.t0 <= t && t <= c.t1) {
+            Some(c) => {
                 let f = if c.t1 > c.t0 { (t - c.t0) / (c.t1 - c.t0) } else { 1.0 };
-                let r = UnitQuaternion::from_scaled_axis(c.turn * f);
-                // The drive's own samples carry the displacement so far.
-                moved(pose, p + moved_at(t, c.offset_before), r * pose.t_s_rover.rotation())
+                UnitQuaternion::from_scaled_axis(c.turn * f) * pose.t_s_rover.rotation()
             }
-            Some(_) => {
-                let after = corrections
-                    .iter()
-                    .rev()
-                    .find(|c| c.t1 < t)
-                    .map_or(Vector3::zeros(), |c| moved_at(c.t1, c.offset_before));
-                moved(pose, p + after, pose.t_s_rover.rotation())
-            }
-        }
+            None => pose.t_s_rover.rotation(),
+        };
+        moved(pose, pose.t_s_rover.translation() + by, q)
     };
     for (id, pose) in &solution.image_poses {
         if let Some(&t) = image_times.get(id)

@@ -365,76 +365,18 @@ fn degenerate_inputs_give_named_errors_or_flagged_fallbacks() {
     assert!(matches!(e, SappError::NoHeading { .. }), "{e}");
 }
 
-#[test]
-fn a_second_drive_without_sun_keeps_the_gyro_heading_and_says_so() {
-    let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
-    let t0 = sunny_time();
-    let a = make_stream(t0, r0, &segments()[..2], 1e-6);
-    // The second drive starts an hour later where the first ended, with its attitude.
-    let t1 = a.end_tdb_s + 3600.0;
-    let (_, p_end, r_end) = *a.truth.last().unwrap();
-    let b = make_stream(t1, r_end, &segments()[2..], 1e-6);
-    let mut imu = a.imu.clone();
-    imu.extend(b.imu.iter().copied());
-    let mut encoders = a.encoders.clone();
-    let last = *a.encoders.last().unwrap();
-    // The second stream counts from zero: carry the first's totals.
-    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
-        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
-        ..*e
-    }));
-    let fx = Fixture {
-        sites: vec![
-            SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
-            SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
-            SiteRecord { id: 2, sol: 2, parent: Some(1), telemetry_pose: None },
-        ],
-        drives: vec![
-            DriveRecord { id: 1, site: 0, sol: 2, start_tdb_s: t0, end_tdb_s: a.end_tdb_s, commanded_length_m: 3.7 },
-            DriveRecord { id: 1, site: 1, sol: 2, start_tdb_s: t1, end_tdb_s: b.end_tdb_s, commanded_length_m: 1.0 },
-        ],
-        images: vec![
-            ImageEpoch { id: "pano1".into(), tdb_s: a.end_tdb_s + 10.0, site: 1 },
-            ImageEpoch { id: "pano2".into(), tdb_s: b.end_tdb_s + 10.0, site: 2 },
-        ],
-    };
-    let (ls, rv) = (landing(), rover());
-    let input = SappInput {
-        landing_site: &ls,
-        rover: Some(&rv),
-        sites: &fx.sites,
-        drives: &fx.drives,
-        images: &fx.images,
-        imu: &imu,
-        encoders: &encoders,
-        sun: &a.sun,
-    };
-    let sol = estimate(&input, &SappConfig::default()).unwrap();
-    assert_eq!(sol.attitude_fixes[1].source, HeadingSource::Gyro);
-    assert!(sol.warnings.iter().any(|w| w.contains("site 1") && w.contains("gyros")), "{:?}", sol.warnings);
-    let end = sol.samples.last().unwrap().pose.t_s_rover;
-    let (_, p_b, r_b) = *b.truth.last().unwrap();
-    assert!((end.translation() - (p_end + p_b)).norm() < 3e-4, "{}", end.translation());
-    assert!(end.rotation().angle_to(&r_b) < 1e-5);
-    // Site 2's frame in site 1's: the second drive's displacement.
-    let s2 = sol.sites[&2];
-    assert!((s2.t_parent_site.translation() - p_b).norm() < 3e-4);
-    // Heading uncertainty grew along the drives and was not reset without the sun.
-    assert!(sol.attitude_fixes[1].heading_sigma_rad > sol.attitude_fixes[0].heading_sigma_rad);
-}
-
-#[test]
-fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
-    // Two drives on level ground; the first one's pitch gyro carries a bias of 1e-4 rad/s
-    // (0.43° by its end), which tilts its steps and puts its end off the ground. The second
-    // drive's levelling at rest measures the drift; `relevel` ramps it back through the first.
+/// Two drives on level ground, the second an hour after the first and starting where it ended,
+/// with the sun sighted before the first only; the first drive's pitch gyro carries
+/// `pitch_bias_rad_s`. Returns the two streams, the images (one panorama after each drive) and
+/// the onboard solution.
+fn two_drives(pitch_bias_rad_s: f64) -> (Stream, Stream, Vec<ImageEpoch>, crate::OnboardSolution) {
     let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
     let t0 = sunny_time();
     let mut a = make_stream(t0, r0, &segments()[..2], 1e-6);
-    const BIAS: f64 = 1e-4;
     for s in &mut a.imu {
-        s.delta_angle_rad[1] += BIAS * s.dt_s;
+        s.delta_angle_rad[1] += pitch_bias_rad_s * s.dt_s;
     }
+    // The second drive starts an hour later where the first ended, with its attitude.
     let t1 = a.end_tdb_s + 3600.0;
     let (_, _, r_end) = *a.truth.last().unwrap();
     let b = make_stream(t1, r_end, &segments()[2..], 1e-6);
@@ -442,6 +384,7 @@ fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
     imu.extend(b.imu.iter().copied());
     let mut encoders = a.encoders.clone();
     let last = *a.encoders.last().unwrap();
+    // The second stream counts from zero: carry the first's totals.
     encoders.extend(b.encoders.iter().map(|e| EncoderSample {
         wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
         ..*e
@@ -471,6 +414,32 @@ fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
         sun: &a.sun,
     };
     let sol = estimate(&input, &SappConfig::default()).unwrap();
+    (a, b, images, sol)
+}
+
+#[test]
+fn a_second_drive_without_sun_keeps_the_gyro_heading_and_says_so() {
+    let (a, b, _, sol) = two_drives(0.0);
+    let (_, p_end, _) = *a.truth.last().unwrap();
+    assert_eq!(sol.attitude_fixes[1].source, HeadingSource::Gyro);
+    assert!(sol.warnings.iter().any(|w| w.contains("site 1") && w.contains("gyros")), "{:?}", sol.warnings);
+    let end = sol.samples.last().unwrap().pose.t_s_rover;
+    let (_, p_b, r_b) = *b.truth.last().unwrap();
+    assert!((end.translation() - (p_end + p_b)).norm() < 3e-4, "{}", end.translation());
+    assert!(end.rotation().angle_to(&r_b) < 1e-5);
+    // Site 2's frame in site 1's: the second drive's displacement.
+    let s2 = sol.sites[&2];
+    assert!((s2.t_parent_site.translation() - p_b).norm() < 3e-4);
+    // Heading uncertainty grew along the drives and was not reset without the sun.
+    assert!(sol.attitude_fixes[1].heading_sigma_rad > sol.attitude_fixes[0].heading_sigma_rad);
+}
+
+#[test]
+fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
+    // Two drives on level ground; the first one's pitch gyro carries a bias of 1e-4 rad/s
+    // (0.43° by its end), which tilts its steps and puts its end off the ground. The second
+    // drive's levelling at rest measures the drift; `relevel` ramps it back through the first.
+    let (_, _, images, sol) = two_drives(1e-4);
     let times = images.iter().map(|i| (i.id.clone(), i.tdb_s)).collect();
     let fixed = crate::relevel::relevel(&sol, &times);
     // Heights against the level ground (z = 0) at the first drive's end and at both panoramas.

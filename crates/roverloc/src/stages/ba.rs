@@ -596,6 +596,21 @@ fn map_block(
     Ok(MapBlock { image: orb.id.clone(), init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z), cov })
 }
 
+/// The map frame among `maps` that `orb` is on: orbital images on one map origin with one tie σ
+/// are one map (co-registered products).
+fn shared_map(
+    maps: &[MapBlock],
+    m: &dataset::manifest::Manifest,
+    orb: &dataset::manifest::OrbitalImage,
+) -> Option<usize> {
+    let g = &orb.georeference;
+    let same = |o: &dataset::manifest::OrbitalImage| {
+        o.georeference.map_origin_ocentric_deg_deg_m == g.map_origin_ocentric_deg_deg_m
+            && o.georeference.sigma_m == g.sigma_m
+    };
+    maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o)))
+}
+
 /// A place fixed on the orbital map: its block's east and north in a map frame, with σ per axis.
 #[derive(Debug, Clone, Copy)]
 struct PlaceFix {
@@ -626,12 +641,7 @@ fn orbital_fixes(
         let Some(orb) = m.orbital_images.iter().find(|o| o.id == f.orbital_image) else {
             bail!("orbital fix of site {}: no orbital image {} in the dataset", f.site, f.orbital_image);
         };
-        let g = &orb.georeference;
-        let same = |o: &dataset::manifest::OrbitalImage| {
-            o.georeference.map_origin_ocentric_deg_deg_m == g.map_origin_ocentric_deg_deg_m
-                && o.georeference.sigma_m == g.sigma_m
-        };
-        let map = match maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o))) {
+        let map = match shared_map(maps, m, orb) {
             Some(q) => q,
             None => {
                 let mut mb = map_block(&s_frame_of(ds)?, orb, m.landing_site.lander_sigma_m)?;
@@ -677,12 +687,7 @@ fn landmark_tracks(
         }
         let Some(orb) = m.orbital_images.iter().find(|o| o.id == l.orbital_image) else { continue };
         let g = &orb.georeference;
-        // Orbital images on one map origin with one tie σ are one map (co-registered products).
-        let same = |o: &dataset::manifest::OrbitalImage| {
-            o.georeference.map_origin_ocentric_deg_deg_m == g.map_origin_ocentric_deg_deg_m
-                && o.georeference.sigma_m == g.sigma_m
-        };
-        let map = match maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o))) {
+        let map = match shared_map(&maps, m, orb) {
             Some(k) => k,
             None => {
                 maps.push(map_block(&s_frame, orb, m.landing_site.lander_sigma_m)?);
@@ -810,11 +815,9 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         ct += Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
         let r_a = a.onboard.rotation.to_rotation_matrix();
         let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
-        let tilt2 = a.pose_cov.tilt_sigma_rad.powi(2) + b.pose_cov.tilt_sigma_rad.powi(2) + PRIOR_FLOOR_RAD.powi(2);
         let mut c = Matrix6::zeros();
         // The tilt of every place is its own accelerometer levelling (an absolute prior below):
         // the motion's tilt is left free here, or it would count those levellings twice.
-        let _ = tilt2;
         c[(0, 0)] = LOOSE_RAD.powi(2);
         c[(1, 1)] = LOOSE_RAD.powi(2);
         c[(2, 2)] = drift2 + PRIOR_FLOOR_RAD.powi(2);
@@ -1124,11 +1127,10 @@ impl Window<'_> {
             }
             relative.push(RelativePrior::from_covariance(i, k, *mean, cov)?);
         }
-        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma } in &net.fixes {
+        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma } in
+            net.fixes.iter().filter(|f| self.fixes.contains(&f.block))
+        {
             let (Some(&i), Some(&mc)) = (local.get(&b), map_cam.get(&map)) else { continue };
-            if !self.fixes.contains(&b) {
-                continue;
-            }
             // The block's position in the map frame, east and north (the relative motion's
             // translation from the map frame); its rotation and height are not observed.
             let mut sqrt_info = nalgebra::SMatrix::<f64, 6, 6>::zeros();

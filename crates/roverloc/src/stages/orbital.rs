@@ -380,15 +380,18 @@ pub fn run(
         sites_tried: sites.len(),
         ..Default::default()
     };
-    // The latest fix: its correction (map east, north) and the prior's position σ² there.
+    // The prior's horizontal position variance (trace) at an image.
+    let cov_at = |image: &str| {
+        prior.image_poses.get(image).map_or(0.0, |p| p.position_cov_s_m2.fixed_view::<2, 2>(0, 0).trace())
+    };
+    // The latest fix: its correction (map east, north), the prior's position σ² and position there.
     let mut last: Option<([f64; 2], f64, Vector3<f64>)> = None;
     for (site, lefts) in &sites {
         let mut drawn: Option<(OrbitalTemplate, [i64; 2])> = None;
-        let mut attempt = || -> Result<OrbitalFix> {
+        let mut attempt = || -> Result<(OrbitalFix, Vector3<f64>)> {
             let (pairs, image, pose) = site_pairs(ds, prior, lefts)?;
             let rover = pose.translation.vector;
-            let cov =
-                prior.image_poses.get(&image).map_or(0.0, |p| p.position_cov_s_m2.fixed_view::<2, 2>(0, 0).trace());
+            let cov = cov_at(&image);
             let (centre_m, search_m) = match &last {
                 None => (
                     [0.0, 0.0],
@@ -437,18 +440,18 @@ pub fn run(
                     search_px = search_px.max(hi - centre_px[a] + 1).max(centre_px[a] - lo + 1);
                 }
                 let search_px = search_px as usize;
-                drawn = Some((t.clone(), centre_px));
                 let m = match register(&t, &prepared, centre_px, search_px) {
                     Ok(m) => m,
                     Err(e) => {
                         tried.push(format!("±{half_m:.0} m: {e}"));
+                        drawn = Some((t, centre_px));
                         continue;
                     }
                 };
-                drawn = Some((t.clone(), [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
+                drawn = Some((t, [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
                 let correction_m = [m.shift_px[0] * g.gsd_m, -m.shift_px[1] * g.gsd_m];
                 let pm = t_s_map.inverse() * Point3::from(rover);
-                return Ok(OrbitalFix {
+                let fix = OrbitalFix {
                     site: *site,
                     image,
                     orbital_image: orbital.id.clone(),
@@ -463,7 +466,8 @@ pub fn run(
                     support: m.support,
                     template_half_m: half_m,
                     error_m: None,
-                });
+                };
+                return Ok((fix, rover));
             }
             bail!("{}", tried.join("; "))
         };
@@ -474,16 +478,8 @@ pub fn run(
             report.failures.push(format!("site {site}: quick-look not written: {e:#}"));
         }
         match result {
-            Ok(mut fix) => {
-                let cov = prior
-                    .image_poses
-                    .get(&fix.image)
-                    .map_or(0.0, |p| p.position_cov_s_m2.fixed_view::<2, 2>(0, 0).trace());
-                let p = prior
-                    .image_poses
-                    .get(&fix.image)
-                    .map_or_else(Vector3::zeros, |p| p.t_s_rover.iso.translation.vector);
-                last = Some((fix.correction_m, cov, p));
+            Ok((mut fix, rover)) => {
+                last = Some((fix.correction_m, cov_at(&fix.image), rover));
                 if let Some(t) = truth {
                     fix.error_m = score_fix(&fix, true_pose(&fix.image), t);
                 }
