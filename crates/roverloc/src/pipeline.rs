@@ -153,7 +153,7 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         localization.extend(crate::stages::vo::score_stations(&solution, truth.as_ref()).map(|s| ("vo".into(), s)));
         let spans = crate::stages::vo::converged_spans(&ds, steps);
         if !spans.is_empty() {
-            vo_prior = Some((solution, crate::stages::ba::MotionNoise::with_visual_odometry(spans)));
+            vo_prior = Some((solution, crate::stages::ba::MotionNoise::with_visual_odometry(spans).relevelled()));
         }
     }
     timings.insert("vo".to_string(), t_vo.elapsed().as_secs_f64());
@@ -210,13 +210,15 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         // stage says so (gusev-1km seed 101: the integrated covariance on VO's prior does not
         // factor, on the onboard prior it does; docs/notes/end-to-end.md).
         let mut fell_back = None;
+        // Both priors are built on the relevelled onboard solution (above).
+        let onboard_noise = crate::stages::ba::MotionNoise::default().relevelled();
         let result = match &vo_prior {
             Some((solution, noise)) => crate::stages::ba::run_with_fixes(&ds, solution, noise, truth.as_ref(), fixes)
                 .or_else(|e| {
                     fell_back = Some(format!("{e:#}"));
-                    crate::stages::ba::run_with_fixes(&ds, onboard, &Default::default(), truth.as_ref(), fixes)
+                    crate::stages::ba::run_with_fixes(&ds, onboard, &onboard_noise, truth.as_ref(), fixes)
                 }),
-            None => crate::stages::ba::run_with_fixes(&ds, onboard, &Default::default(), truth.as_ref(), fixes),
+            None => crate::stages::ba::run_with_fixes(&ds, onboard, &onboard_noise, truth.as_ref(), fixes),
         };
         pb.finish_and_clear();
         let dt = t3.elapsed().as_secs_f64();

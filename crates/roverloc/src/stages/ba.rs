@@ -35,10 +35,13 @@
 //!   with the gyro's, so its motion across a drive start jumps by the sun's correction; the
 //!   jumps are undone (a turn about the drive start) so the motion is the gyro's and odometry's
 //!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
-//!   path metre, the heading drift's σ growth over the drives between, tilt σ × path and the
-//!   gyro's tilt drift in height; the motion's own tilt left free), not the absolute covariance.
-//!   Each later place's roll and pitch enter as an absolute prior (its accelerometer levelling at
-//!   rest, the prior's tilt σ). Each later drive's sun heading enters on its own as
+//!   path metre, the heading drift's σ growth over the drives between; in height the gyros' tilt
+//!   drift through each drive — or, where the prior was relevelled, what the angle random walk
+//!   leaves about the ramp that took the drift out; the motion's own tilt left free), not the
+//!   absolute covariance. Each later place's roll and pitch enter as an absolute prior (its
+//!   accelerometer levelling at rest: the prior's tilt σ, or, where the prior was relevelled and
+//!   the place is parked at the next drive's start, that levelling's σ), which carries the
+//!   levelling's error into the height of the next motion. Each later drive's sun heading enters on its own as
 //!   an absolute heading observation (σ recovered from the fusion's) on the block parked at the
 //!   drive's start. Floors [`PRIOR_FLOOR_M`] / [`PRIOR_FLOOR_RAD`].
 //! - **Integrated mode.** All blocks, all tracks and landmarks, the chain.
@@ -51,7 +54,11 @@
 //! - **Stations.** A site's station is the onboard site origin moved by the correction of the
 //!   site's first block: `p = t_ba · t_onboard⁻¹ · p_onboard`, its covariance
 //!   `J Σ Jᵀ`, `J = [−[p]ₓ  I]`, scaled by the adjustment's a-posteriori variance factor when
-//!   that exceeds one.
+//!   that exceeds one. Its vertical variance adds `(σ_tilt · s)²`, `s` the path driven to the
+//!   place: the levelling error is the accelerometers' bias, one and the same in rover axes at
+//!   every levelling, so every drive's height is off by the same pitch times its path — an error
+//!   the network cannot see (nothing but the chain measures heights) and the independent priors
+//!   above do not correlate (a consider parameter, `docs/notes/bundle.md`).
 //!
 //! # Conventions
 //! Pixels in the JPL convention (sample, line), positions in the S frame in metres, rotations in
@@ -263,6 +270,12 @@ pub struct MotionNoise {
     pub random_walk_m2_per_m: f64,
     /// 1-σ of the tilt from the accelerometers at each drive start, radians.
     pub tilt_sigma_rad: f64,
+    /// The prior's drives were relevelled (`onboard_sapp::relevel`): a drive followed by another
+    /// drive's levelling has its tilt drift taken out, and its height error is what the gyros'
+    /// angle random walk leaves about that linear ramp, not the drift.
+    pub relevelled: bool,
+    /// The gyros' angle random walk, rad/√s (LN-200: 0.07°/√h).
+    pub gyro_arw_rad_sqrt_s: f64,
     /// Where the prior's motion is visual odometry's rather than the wheels': the time spans
     /// (TDB seconds) its converged steps cover, with VO's own scale σ and random walk. A motion
     /// between two places takes each model in proportion to the path of it driven in these spans.
@@ -341,10 +354,20 @@ impl MotionNoise {
             scale_sigma: c.odometry_scale_sigma,
             random_walk_m2_per_m: c.odometry_random_walk_m2_per_m,
             tilt_sigma_rad: c.tilt_sigma_rad,
+            relevelled: false,
+            gyro_arw_rad_sqrt_s: GYRO_ARW_RAD_SQRT_S,
             visual_odometry: None,
         }
     }
+
+    /// The same model for a prior whose drives were relevelled ([`MotionNoise::relevelled`]).
+    pub fn relevelled(self) -> Self {
+        Self { relevelled: true, ..self }
+    }
 }
+
+/// The LN-200's angle random walk, 0.07°/√h, in rad/√s.
+pub const GYRO_ARW_RAD_SQRT_S: f64 = 0.07 * std::f64::consts::PI / 180.0 / 60.0;
 
 impl Default for MotionNoise {
     fn default() -> Self {
@@ -761,6 +784,11 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         jump: f64,
         drift_sigma: f64,
         sun: Option<(f64, f64)>,
+        /// Duration (s) and path (m) of the drive.
+        duration_s: f64,
+        path_m: f64,
+        /// Another drive's levelling follows it (what relevelling needs).
+        levelled_after: bool,
     }
     let mut drives = Vec::new();
     for f in &prior.attitude_fixes {
@@ -784,7 +812,17 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
             };
             (w.is_finite() && w > 0.0).then(|| (ps, w.powi(-1).sqrt()))
         });
-        drives.push(DriveInfo { t0: f.tdb_s, p0, jump, drift_sigma, sun });
+        let levelled_after = prior.attitude_fixes.iter().any(|g| g.drive_index == f.drive_index + 1);
+        drives.push(DriveInfo {
+            t0: f.tdb_s,
+            p0,
+            jump,
+            drift_sigma,
+            sun,
+            duration_s: (s1.tdb_s - s0.tdb_s).max(0.0),
+            path_m: (s1.pose.distance_m - s0.pose.distance_m).max(0.0),
+            levelled_after,
+        });
     }
     for k in 1..blocks.len() {
         let (a, b) = (&blocks[k - 1], &blocks[k]);
@@ -807,11 +845,21 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         ct += Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * (random_walk * path);
         let perp = Vector3::new(-d_s.y, d_s.x, 0.0);
         ct += drift2 / 4.0 * perp * perp.transpose();
-        // Height: the tilt error integrated along the path (as SAPP's model): the accelerometers'
-        // σ_tilt at the drive's start, plus the gyro bias drifting the tilt through the drive as
-        // it drifts the heading — a pitch ramping to σ_drift over the leg moves its end up or
-        // down by half of σ_drift·|d|.
-        ct[(2, 2)] += (noise.tilt_sigma_rad * path + 0.5 * drift2.sqrt() * d_s.norm()).powi(2);
+        // Height: the tilt error through each drive. The levelling's at the start is a's tilt
+        // prior's (below), carried by the geometry. The gyro bias drifts the tilt through a
+        // drive as it drifts the heading — a pitch ramping to σ_drift over the leg moves its end
+        // up or down by half of σ_drift·|d|. Where relevelling took that ramp out, the angle
+        // random walk's wander about it remains: a Brownian bridge of σ_arw·√T, whose integral
+        // along a path L at even speed has the variance σ_arw²·T·L²/12.
+        let (mut ramp2, mut bridge2) = (0.0, 0.0);
+        for d in &between {
+            if noise.relevelled && d.levelled_after {
+                bridge2 += noise.gyro_arw_rad_sqrt_s.powi(2) * d.duration_s * d.path_m.powi(2) / 12.0;
+            } else {
+                ramp2 += d.drift_sigma.powi(2);
+            }
+        }
+        ct[(2, 2)] += 0.25 * ramp2 * d_s.norm_squared() + bridge2;
         ct += Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
         let r_a = a.onboard.rotation.to_rotation_matrix();
         let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
@@ -827,7 +875,13 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
     // Each later place's tilt, levelled by the accelerometers at rest there: an absolute prior on
     // roll and pitch (in S), nothing else.
     for (k, b) in blocks.iter().enumerate().skip(1) {
-        let st = b.pose_cov.tilt_sigma_rad.max(PRIOR_FLOOR_RAD);
+        // The prior's tilt σ at a place grows with the gyros' drift through the drive before it.
+        // Relevelled, a place parked where the next drive starts has that drive's levelling as
+        // its tilt, and the levelling's σ.
+        let next = drives.iter().filter(|d| d.t0 >= b.t_last).min_by(|x, y| x.t0.total_cmp(&y.t0));
+        let levelled_here =
+            noise.relevelled && next.is_some_and(|d| (b.onboard.translation.vector - d.p0).norm() <= PARKED_M);
+        let st = if levelled_here { noise.tilt_sigma_rad } else { b.pose_cov.tilt_sigma_rad }.max(PRIOR_FLOOR_RAD);
         let c = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
             st * st,
             st * st,
@@ -1012,13 +1066,16 @@ fn object_rms(net: &Net, tracks: &[usize], poses: &[Isometry3<f64>]) -> Option<f
     (n > 0).then(|| (s / n as f64).sqrt())
 }
 
-/// A station from a block's adjusted pose and covariance (see the module docs).
+/// A station from a block's adjusted pose and covariance (see the module docs); `tilt_sigma` is
+/// the levelling's σ, whose common part (the accelerometers' bias) adds `(tilt_sigma · s)²` to the
+/// vertical variance, `s` the path driven to the block.
 fn station(
     block: &Block,
     site_origin_onboard: &Vector3<f64>,
     adjusted: &SVector<f64, 6>,
     cov: &Matrix6<f64>,
     vf: f64,
+    tilt_sigma: f64,
 ) -> Station {
     let t_ba: Pose<S, Rover> = vector_pose(adjusted);
     let corr = iso_of(&t_ba) * block.onboard.inverse();
@@ -1026,7 +1083,8 @@ fn station(
     let mut j = nalgebra::Matrix3x6::<f64>::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-p.cross_matrix()));
     j.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
-    let c = j * cov * j.transpose() * vf.max(1.0);
+    let mut c = j * cov * j.transpose() * vf.max(1.0);
+    c[(2, 2)] += (tilt_sigma * block.pose_cov.distance_m).powi(2);
     Station { site: block.site, position_s_m: p, covariance_m2: (c + c.transpose()) * 0.5 }
 }
 
@@ -1407,7 +1465,14 @@ pub fn run_with_fixes(
     let integrated_stations: Vec<Station> = sites
         .iter()
         .filter_map(|(&site, &b)| {
-            Some(station(&net.blocks[b], &site_origin(site)?, &sol.cameras[b], &adj.covariance.cameras[b], vf))
+            Some(station(
+                &net.blocks[b],
+                &site_origin(site)?,
+                &sol.cameras[b],
+                &adj.covariance.cameras[b],
+                vf,
+                noise.tilt_sigma_rad,
+            ))
         })
         .collect();
 
@@ -1441,7 +1506,7 @@ pub fn run_with_fixes(
         .iter()
         .filter_map(|(&site, &b)| {
             let (v, c, f) = latest[b]?;
-            Some(station(&net.blocks[b], &site_origin(site)?, &v, &c, f))
+            Some(station(&net.blocks[b], &site_origin(site)?, &v, &c, f, noise.tilt_sigma_rad))
         })
         .collect();
 
@@ -1522,7 +1587,7 @@ mod tests {
         );
         let v = pose_vector(&pose_of(&adjusted));
         let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::new(0.0, 0.0, 1e-4, 0.01, 0.01, 0.01));
-        let s = station(&b, &origin, &v, &cov, 0.5);
+        let s = station(&b, &origin, &v, &cov, 0.5, 0.0);
         assert!((s.position_s_m - Vector3::new(10.0, 1.0, 0.0)).norm() < 1e-9, "{}", s.position_s_m);
         // Heading σ of 0.01 rad at 10.05 m from the S origin adds (0.01 · |p|)² across the lever
         // arm: p = (10, 1, 0), so δp = δθ_z × p = δθ_z (−1, 10, 0).
@@ -1532,8 +1597,13 @@ mod tests {
         assert!((s.covariance_m2[(1, 1)] - expect_yy).abs() < 1e-12);
         assert!((s.covariance_m2[(2, 2)] - 0.01).abs() < 1e-12);
         // A variance factor above one scales the covariance; below one it does not.
-        let s2 = station(&b, &origin, &v, &cov, 4.0);
+        let s2 = station(&b, &origin, &v, &cov, 4.0, 0.0);
         assert!((s2.covariance_m2[(2, 2)] - 0.04).abs() < 1e-12);
+        // The levelling's common error adds (σ_tilt · path)² to the vertical only, unscaled: 1 mrad
+        // over the block's 10 m of path is 0.01 m, 1e-4 m².
+        let s3 = station(&b, &origin, &v, &cov, 4.0, 1e-3);
+        assert!((s3.covariance_m2[(2, 2)] - 0.04 - 1e-4).abs() < 1e-12);
+        assert!((s3.covariance_m2[(0, 0)] - s2.covariance_m2[(0, 0)]).abs() < 1e-15);
     }
 
     #[test]
