@@ -23,15 +23,19 @@ fn main() -> Result<()> {
         let err = match (&s.vo, truth_step) {
             (Ok((m, c)), Some(t)) => {
                 let e = (m.translation.vector - t.translation.vector) * 100.0;
+                let ra = (m.rotation * t.rotation.inverse()).scaled_axis() * 1000.0;
                 format!(
-                    "err {:+.1} {:+.1} {:+.1} cm (σ {:.1} {:.1} {:.1}) {:.2}°",
+                    "err {:+.1} {:+.1} {:+.1} cm (σ {:.1} {:.1} {:.1}) {:.2}° rot {:+.2} {:+.2} {:+.2} mrad",
                     e.x,
                     e.y,
                     e.z,
                     c[(3, 3)].sqrt() * 100.0,
                     c[(4, 4)].sqrt() * 100.0,
                     c[(5, 5)].sqrt() * 100.0,
-                    (m.rotation * t.rotation.inverse()).angle().to_degrees()
+                    (m.rotation * t.rotation.inverse()).angle().to_degrees(),
+                    ra.x,
+                    ra.y,
+                    ra.z
                 )
             }
             (Err(e), _) => e.clone(),

@@ -295,6 +295,7 @@ mod tests {
                     next_d_disparity: sn,
                     prev_right_uv: up,
                     next_right_uv: un,
+                    pixels: None,
                 });
             }
             let est = crate::motion::estimate_motion(

@@ -27,12 +27,14 @@ pub mod calibration;
 pub mod features;
 pub mod motion;
 pub mod pyramid;
+pub mod refine;
 pub mod step;
 pub mod stereo;
 
 pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_offset};
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
+pub use refine::{PairPixels, StepModels, refine_in_pixels};
 pub use step::{
     MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, select_points, stereo_points, track, vo_step,
     vo_step_traced,
@@ -102,6 +104,10 @@ pub struct VoConfig {
     pub coarse_radius_px: usize,
     /// Largest Mahalanobis² (6 dof) between the VO motion and the odometry prior.
     pub max_prior_chi2: f64,
+    /// Refine Eq. 3's motion by the reprojection error of the points' pixels ([`refine`]), which
+    /// removes the bias that weights from the measured disparities put in it. Off by default: on
+    /// rendered traverses the tracking's own bias then shows more (`docs/notes/vo.md`).
+    pub refine_in_pixels: bool,
 }
 
 impl VoConfig {
@@ -141,6 +147,7 @@ impl VoConfig {
             pyramid_min_side_px: 128,
             coarse_radius_px: 6,
             max_prior_chi2: 40.0,
+            refine_in_pixels: false,
         }
     }
 }

@@ -12,6 +12,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::VoError;
+use crate::refine::PairPixels;
 
 /// A 3-D point seen in both pairs, each with its covariance (rover frames of the two pairs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,6 +35,9 @@ pub struct PointPair {
     pub prev_right_uv: [f64; 2],
     /// The same for `next`.
     pub next_right_uv: [f64; 2],
+    /// The four pixels the pair was measured at, with their covariances, for the refinement in
+    /// pixel space ([`crate::refine`]); `None` where only the 3-D points are known.
+    pub pixels: Option<PairPixels>,
 }
 
 /// Settings of the motion estimate.
@@ -101,7 +105,7 @@ fn residual(p: &PointPair, r: &Rotation3<f64>, t: &Vector3<f64>) -> (Vector3<f64
     (e, cov)
 }
 
-fn mahalanobis2(p: &PointPair, r: &Rotation3<f64>, t: &Vector3<f64>) -> f64 {
+pub(crate) fn mahalanobis2(p: &PointPair, r: &Rotation3<f64>, t: &Vector3<f64>) -> f64 {
     let (e, cov) = residual(p, r, t);
     cov.try_inverse().map_or(f64::INFINITY, |w| (e.transpose() * w * e)[0])
 }
@@ -144,6 +148,20 @@ fn gauss_newton(
         }
     }
     Some((r, t, h, chi2))
+}
+
+/// [`VoError::PoorGeometry`] when the largest rotation or translation σ of `covariance` exceeds
+/// the limits of `cfg` (or is not a number).
+pub(crate) fn check_sigmas(covariance: &Matrix6<f64>, cfg: &MotionConfig) -> Result<(), VoError> {
+    let rot_sigma = (0..3).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
+    let tr_sigma = (3..6).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
+    if rot_sigma.is_nan() || rot_sigma > cfg.max_rotation_sigma_rad {
+        return Err(VoError::PoorGeometry { reason: format!("rotation σ {:.3}° too large", rot_sigma.to_degrees()) });
+    }
+    if tr_sigma.is_nan() || tr_sigma > cfg.max_translation_sigma_m {
+        return Err(VoError::PoorGeometry { reason: format!("translation σ {:.1} cm too large", tr_sigma * 100.0) });
+    }
+    Ok(())
 }
 
 /// The robust maximum-likelihood motion from `pairs`.
@@ -208,14 +226,7 @@ pub fn estimate_motion(pairs: &[PointPair], cfg: &MotionConfig) -> Result<Motion
     };
     // The covariance is inflated when the residuals say the point covariances were optimistic.
     let covariance = cov * chi2_per_dof.max(1.0);
-    let rot_sigma = (0..3).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
-    let tr_sigma = (3..6).map(|k| covariance[(k, k)]).fold(0.0, f64::max).sqrt();
-    if rot_sigma.is_nan() || rot_sigma > cfg.max_rotation_sigma_rad {
-        return Err(VoError::PoorGeometry { reason: format!("rotation σ {:.3}° too large", rot_sigma.to_degrees()) });
-    }
-    if tr_sigma.is_nan() || tr_sigma > cfg.max_translation_sigma_m {
-        return Err(VoError::PoorGeometry { reason: format!("translation σ {:.1} cm too large", tr_sigma * 100.0) });
-    }
+    check_sigmas(&covariance, cfg)?;
     let q = UnitQuaternion::from_rotation_matrix(&r);
     Ok(MotionEstimate {
         t_prev_next: Isometry3::from_parts(Translation3::from(t), q),
@@ -242,6 +253,7 @@ mod tests {
             next_d_disparity: Vector3::zeros(),
             prev_right_uv: [0.0; 2],
             next_right_uv: [0.0; 2],
+            pixels: None,
         }
     }
 

@@ -10,6 +10,7 @@ use tiepoints::{Template, least_squares_match};
 use crate::features::{FeatureConfig, detect};
 use crate::motion::{MotionEstimate, PointPair, estimate_motion};
 use crate::pyramid::{Pyramid, to_level};
+use crate::refine::{PairPixels, StepModels, refine_in_pixels};
 use crate::stereo::{StereoPoint, match_and_triangulate};
 use crate::{VoConfig, VoError};
 
@@ -323,6 +324,14 @@ pub fn track(
             next_d_disparity: q.d_position_d_disparity,
             prev_right_uv: half_widths(&p.right_px, prev.right),
             next_right_uv: half_widths(&q.right_px, next.right),
+            // The later left pixel is where the tracking put it: its own LSM error adds to the
+            // floor.
+            pixels: Some(PairPixels {
+                prev: [p.left_px, p.right_px],
+                prev_cov: p.pixel_covariance,
+                next: [q.left_px, q.right_px],
+                next_cov: [q.pixel_covariance[0] + m.covariance_px2, q.pixel_covariance[1]],
+            }),
         });
     }
     (pairs, st)
@@ -388,6 +397,16 @@ pub fn vo_step_traced(
     let motion = match estimate_motion(&pairs, &cfg.motion) {
         Ok(m) => m,
         Err(e) => return (Err(e), trace),
+    };
+    let motion = if cfg.refine_in_pixels {
+        let models =
+            StepModels { prev: [prev.left_model, prev.right_model], next: [next.left_model, next.right_model] };
+        match refine_in_pixels(&pairs, &models, &motion, &cfg.motion) {
+            Ok(m) => m,
+            Err(e) => return (Err(e), trace),
+        }
+    } else {
+        motion
     };
     // Agreement with the odometry: the difference in the prior's tangent space, Mahalanobis² with
     // the summed covariances.

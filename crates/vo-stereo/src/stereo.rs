@@ -50,6 +50,9 @@ pub struct StereoPoint {
     /// right pixel moves by +1 px along the image's x axis (metres per pixel), the linearisation of
     /// the triangulation that [`crate::calibration`] estimates the pair's offset with.
     pub d_position_d_disparity: Vector3<f64>,
+    /// Covariances of the left and right pixels, px² (the matching floor; LSM's estimate added on
+    /// the right).
+    pub pixel_covariance: [Matrix2<f64>; 2],
 }
 
 /// The best correlation of `template` along the epipolar curve of the left ray `(o, d)` in `right`,
@@ -132,6 +135,7 @@ pub fn match_and_triangulate(
             position,
             covariance,
             d_position_d_disparity,
+            pixel_covariance: [cov_l, cov_r],
         },
     )
 }

@@ -152,6 +152,9 @@ pub struct VoRun {
     pub steps: Vec<StepResult>,
     /// The disparity offset that would make the converged steps rigid.
     pub disparity_offset: std::result::Result<DisparityOffset, String>,
+    /// The point pairs each step's motion came from, in the order of `steps` (empty where the
+    /// step failed), for diagnostics.
+    pub step_pairs: Vec<Vec<PointPair>>,
 }
 
 /// Fewest converged steps the disparity offset is estimated from: with fewer, none is.
@@ -225,8 +228,9 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         done.iter().filter_map(|(_, s)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
     let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
     let disparity_offset = estimate_disparity_offset(&converged, &calibration).map_err(|e| e.to_string());
+    let step_pairs = done.iter().map(|(_, s)| s.as_ref().map_or_else(Vec::new, |s| s.pairs.clone())).collect();
     let steps = done.into_iter().map(|(r, _)| r).collect();
-    Ok(VoRun { steps, disparity_offset })
+    Ok(VoRun { steps, disparity_offset, step_pairs })
 }
 
 /// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
@@ -745,7 +749,7 @@ mod tests {
             site_dems: Default::default(),
             site_orthos: Default::default(),
         };
-        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()) };
+        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
         let r = score(&run, Some(&truth));
         assert_eq!(r.steps, 2);
         assert!((r.convergence_rate - 0.5).abs() < 1e-12);

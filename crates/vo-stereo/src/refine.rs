@@ -1,0 +1,373 @@
+//! The motion refined in pixel space: a two-pair bundle adjustment of the step.
+//!
+//! Eq. 3 weights each point pair by the inverse of its triangulated 3-D covariances, and those
+//! are evaluated at the measured disparity: a point measured nearer than it is gets a smaller
+//! covariance, hence more weight, than one measured farther (the depth σ goes as `1/d²`, the
+//! weight as `d⁴`). The weights are thereby correlated with the errors, and the estimate is biased
+//! at second order in the pixel noise: a Monte-Carlo of a 256² Hazcam pair at 0.15 px noise gives
+//! steps 0.33 % short and a disparity-offset-like misfit that grows with range
+//! (`tests/motion_bias.rs`, `docs/notes/vo.md`). The noise is homogeneous in the images, not in
+//! space, so the remedy is to estimate where it is homogeneous: the motion and every point
+//! together, by the reprojection error of the four pixels of each pair (earlier left and right,
+//! later left and right), each with its own 2×2 covariance.
+//!
+//! Unknowns: the motion `(R, t)` (`p_prev = R p_next + t`, perturbed as [`crate::motion`]:
+//! `R ← Exp(δθ) R`, `t ← t + δt`) and each point `X` in the earlier rover frame. The later pair
+//! sees `Y = Rᵀ (X − t)`: `∂Y/∂X = Rᵀ`, `∂Y/∂δθ = Rᵀ [X − t]ₓ`, `∂Y/∂δt = −Rᵀ`. The points are
+//! eliminated per point (a Schur complement on the six motion unknowns), so a step of `n` points
+//! costs `O(n)`. The motion's covariance is the inverse of the reduced normal matrix, scaled by the
+//! χ² per degree of freedom (`5n − 6`) where that exceeds 1.
+
+use camera::CameraModel;
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x6, Matrix6, Point2, Rotation3, SVector, Translation3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+
+use crate::VoError;
+use crate::motion::{MotionConfig, MotionEstimate, PointPair};
+
+/// Where a point pair was measured: its pixels in the four images of the step and their
+/// covariances (px²). Index 0 is the left image, 1 the right.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairPixels {
+    /// Pixels in the earlier pair.
+    pub prev: [Point2<f64>; 2],
+    /// Their covariances.
+    pub prev_cov: [Matrix2<f64>; 2],
+    /// Pixels in the later pair.
+    pub next: [Point2<f64>; 2],
+    /// Their covariances.
+    pub next_cov: [Matrix2<f64>; 2],
+}
+
+/// The camera models of a step's two pairs (rover frames), left then right.
+#[derive(Debug, Clone, Copy)]
+pub struct StepModels<'a> {
+    /// The earlier pair.
+    pub prev: [&'a CameraModel; 2],
+    /// The later pair.
+    pub next: [&'a CameraModel; 2],
+}
+
+/// χ² of a point's eight pixel residuals with its three coordinates fitted (5 degrees of freedom)
+/// at 99.9 %.
+pub const POINT_CHI2_5DOF: f64 = 20.52;
+
+struct PointFit {
+    x: Vector3<f64>,
+    pix: PairPixels,
+    w: [[Matrix2<f64>; 2]; 2],
+}
+
+/// One observation: the residual (measured − predicted) and the Jacobians on the point and the
+/// motion, or `None` when the point does not project.
+type Obs = (Vector2<f64>, Matrix2x3<f64>, nalgebra::Matrix2x6<f64>);
+
+fn observations(p: &PointFit, models: &StepModels<'_>, r: &Rotation3<f64>, t: &Vector3<f64>) -> Option<[Obs; 4]> {
+    let rt = r.matrix().transpose();
+    let y = rt * (p.x - t);
+    let mut out = [(Vector2::zeros(), Matrix2x3::zeros(), nalgebra::Matrix2x6::zeros()); 4];
+    for eye in 0..2 {
+        let a = models.prev[eye].project_with_jacobians(&p.x).ok()?;
+        out[eye] = (p.pix.prev[eye] - a.pixel, a.d_pixel_d_point, nalgebra::Matrix2x6::zeros());
+        let b = models.next[eye].project_with_jacobians(&y).ok()?;
+        let d = b.d_pixel_d_point * rt;
+        let mut jm = nalgebra::Matrix2x6::zeros();
+        jm.fixed_view_mut::<2, 3>(0, 0).copy_from(&(d * (p.x - t).cross_matrix()));
+        jm.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-d));
+        out[2 + eye] = (p.pix.next[eye] - b.pixel, d, jm);
+    }
+    out.iter().all(|(e, _, _)| e.iter().all(|v| v.is_finite())).then_some(out)
+}
+
+fn weight(p: &PointFit, k: usize) -> &Matrix2<f64> {
+    &p.w[k / 2][k % 2]
+}
+
+fn point_chi2(p: &PointFit, obs: &[Obs; 4]) -> f64 {
+    (0..4).map(|k| (obs[k].0.transpose() * weight(p, k) * obs[k].0)[0]).sum()
+}
+
+/// A solution: the motion, the reduced normal matrix (the points eliminated) and the χ².
+type Solution = (Rotation3<f64>, Vector3<f64>, Matrix6<f64>, f64);
+
+/// Gauss–Newton over the motion and the points; `None` when the normal matrix is singular or a
+/// point stops projecting.
+fn solve(
+    points: &mut [PointFit],
+    models: &StepModels<'_>,
+    mut r: Rotation3<f64>,
+    mut t: Vector3<f64>,
+) -> Option<Solution> {
+    let mut s = Matrix6::zeros();
+    let mut chi2 = 0.0;
+    for it in 0..15 {
+        s = Matrix6::zeros();
+        let mut g = SVector::<f64, 6>::zeros();
+        chi2 = 0.0;
+        let mut per_point = Vec::with_capacity(points.len());
+        for p in points.iter() {
+            let obs = observations(p, models, &r, &t)?;
+            let (mut hpp, mut hpm, mut bp) = (Matrix3::zeros(), Matrix3x6::zeros(), Vector3::zeros());
+            for (k, (e, jx, jm)) in obs.iter().enumerate() {
+                let w = weight(p, k);
+                hpp += jx.transpose() * w * jx;
+                hpm += jx.transpose() * w * jm;
+                bp += jx.transpose() * w * e;
+                s += jm.transpose() * w * jm;
+                g += jm.transpose() * w * e;
+                chi2 += (e.transpose() * w * e)[0];
+            }
+            let hpp_inv = hpp.try_inverse()?;
+            s -= hpm.transpose() * hpp_inv * hpm;
+            g -= hpm.transpose() * hpp_inv * bp;
+            per_point.push((hpp_inv, hpm, bp));
+        }
+        let dm = s.try_inverse()? * g;
+        if !dm.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        for (p, (hpp_inv, hpm, bp)) in points.iter_mut().zip(&per_point) {
+            p.x += hpp_inv * (bp - hpm * dm);
+        }
+        r = Rotation3::new(Vector3::new(dm[0], dm[1], dm[2])) * r;
+        t += Vector3::new(dm[3], dm[4], dm[5]);
+        if it > 0 && dm.norm() < 1e-10 {
+            break;
+        }
+    }
+    Some((r, t, s, chi2))
+}
+
+/// The step's motion refined from `start` (Eq. 3's estimate) by the reprojection error of every
+/// inlier's four pixels, the points estimated with it. The inliers are first those of `start` (its
+/// Mahalanobis test, `cfg.inlier_chi2`), then those whose eight residuals stay under
+/// [`POINT_CHI2_5DOF`]; pairs without [`PointPair::pixels`] are left out.
+///
+/// # Errors
+/// [`VoError::TooFewInliers`] below `cfg.min_inliers`; [`VoError::PoorGeometry`] when the normal
+/// matrix is singular or the motion's σ exceeds the limits of `cfg`.
+pub fn refine_in_pixels(
+    pairs: &[PointPair],
+    models: &StepModels<'_>,
+    start: &MotionEstimate,
+    cfg: &MotionConfig,
+) -> Result<MotionEstimate, VoError> {
+    let needed = cfg.min_inliers.max(3);
+    let mut r = start.t_prev_next.rotation.to_rotation_matrix();
+    let mut t = start.t_prev_next.translation.vector;
+    let inverse = |c: &Matrix2<f64>| c.try_inverse().filter(|w| w.iter().all(|v| v.is_finite()));
+    let mut points: Vec<PointFit> = pairs
+        .iter()
+        .filter(|p| crate::motion::mahalanobis2(p, &r, &t) < cfg.inlier_chi2)
+        .filter_map(|p| {
+            let pix = p.pixels?;
+            let w = [
+                [inverse(&pix.prev_cov[0])?, inverse(&pix.prev_cov[1])?],
+                [inverse(&pix.next_cov[0])?, inverse(&pix.next_cov[1])?],
+            ];
+            // Start from the pair's two triangulations fused with their 3-D covariances.
+            let (wa, wb) =
+                (p.prev_cov.try_inverse()?, (r.matrix() * p.next_cov * r.matrix().transpose()).try_inverse()?);
+            let x = (wa + wb).try_inverse()? * (wa * p.prev + wb * (r * p.next + t));
+            Some(PointFit { x, pix, w })
+        })
+        .collect();
+    let mut result = None;
+    for _ in 0..3 {
+        if points.len() < needed {
+            return Err(VoError::TooFewInliers { found: points.len(), needed });
+        }
+        let Some((r1, t1, s, chi2)) = solve(&mut points, models, r, t) else {
+            return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
+        };
+        (r, t) = (r1, t1);
+        result = Some((points.len(), s, chi2));
+        let before = points.len();
+        points.retain(|p| observations(p, models, &r, &t).is_some_and(|o| point_chi2(p, &o) < POINT_CHI2_5DOF));
+        if points.len() == before {
+            break;
+        }
+        result = None;
+    }
+    let (inliers, s, chi2) = match result {
+        Some(v) => v,
+        None => {
+            if points.len() < needed {
+                return Err(VoError::TooFewInliers { found: points.len(), needed });
+            }
+            let Some((r1, t1, s, chi2)) = solve(&mut points, models, r, t) else {
+                return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
+            };
+            (r, t) = (r1, t1);
+            (points.len(), s, chi2)
+        }
+    };
+    let dof = (5 * inliers).saturating_sub(6).max(1) as f64;
+    let chi2_per_dof = chi2 / dof;
+    let Some(cov) = s.try_inverse() else {
+        return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
+    };
+    let covariance = cov * chi2_per_dof.max(1.0);
+    crate::motion::check_sigmas(&covariance, cfg)?;
+    Ok(MotionEstimate {
+        t_prev_next: nalgebra::Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r)),
+        covariance,
+        inliers,
+        chi2_per_dof,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::motion::estimate_motion;
+    use crate::stereo::triangulate;
+    use camera::Cahv;
+    use nalgebra::Isometry3;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A front-Hazcam-like pair at 256²: 10 cm baseline along +Y, 45° down, f = 119 px, pinhole.
+    fn hazcams() -> (CameraModel, CameraModel) {
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        // Columns: the optical x (right), y (down the image) and z (the axis) in the rover frame.
+        let r = Matrix3::new(0.0, -h, h, 1.0, 0.0, 0.0, 0.0, h, h);
+        let pp = Point2::new(127.5, 127.5);
+        let l = Cahv::from_optical_frame(Vector3::new(0.0, -0.05, 0.0), &r, 119.0, 119.0, pp).unwrap();
+        let rt = Cahv::from_optical_frame(Vector3::new(0.0, 0.05, 0.0), &r, 119.0, 119.0, pp).unwrap();
+        (CameraModel::Cahv(l), CameraModel::Cahv(rt))
+    }
+
+    fn cfg() -> MotionConfig {
+        MotionConfig {
+            ransac_iterations: 200,
+            inlier_chi2: 16.27,
+            min_inliers: 8,
+            max_rotation_sigma_rad: 0.05,
+            max_translation_sigma_m: 0.1,
+            seed: 7,
+        }
+    }
+
+    /// A step of `motion` over ground points 1.6–4.6 m ahead and ±2 m across, 0.5 m below the
+    /// cameras, seen in all four images with `sigma` px of noise on every pixel; the pairs as VO
+    /// builds them (triangulated with the floor `sigma`, pixels kept).
+    fn step(
+        models: &(CameraModel, CameraModel),
+        motion: &Isometry3<f64>,
+        sigma: f64,
+        rng: &mut ChaCha8Rng,
+        n: usize,
+    ) -> Vec<PointPair> {
+        let (l, r) = models;
+        let c = Matrix2::identity() * sigma.max(0.01).powi(2);
+        let mut g = || -> f64 { StandardNormal.sample(rng) };
+        let mut pairs = Vec::new();
+        let mut tries = 0;
+        while pairs.len() < n && tries < 100 * n {
+            tries += 1;
+            let prev = Vector3::new(1.6 + 3.0 * (0.5 * g()).tanh().abs(), 2.0 * (0.5 * g()).tanh(), 0.5);
+            let next = motion.inverse_transform_point(&prev.into()).coords;
+            let mut pix = Vec::new();
+            for (m, x) in [(l, prev), (r, prev), (l, next), (r, next)] {
+                match m.project(&x) {
+                    Ok(p) if p.x > 5.0 && p.x < 250.0 && p.y > 5.0 && p.y < 250.0 => {
+                        pix.push(Point2::new(p.x + sigma * g(), p.y + sigma * g()));
+                    }
+                    _ => break,
+                }
+            }
+            if pix.len() < 4 {
+                continue;
+            }
+            let (Some(a), Some(b)) = (
+                triangulate(l, r, &pix[0], &pix[1], &c, &c, [0.3, 30.0]),
+                triangulate(l, r, &pix[2], &pix[3], &c, &c, [0.3, 30.0]),
+            ) else {
+                continue;
+            };
+            pairs.push(PointPair {
+                prev: a.0,
+                prev_cov: a.1,
+                next: b.0,
+                next_cov: b.1,
+                prev_d_disparity: a.2,
+                next_d_disparity: b.2,
+                prev_right_uv: [0.0; 2],
+                next_right_uv: [0.0; 2],
+                pixels: Some(PairPixels {
+                    prev: [pix[0], pix[1]],
+                    prev_cov: [c, c],
+                    next: [pix[2], pix[3]],
+                    next_cov: [c, c],
+                }),
+            });
+        }
+        pairs
+    }
+
+    /// Noise-free pixels: the refinement lands on the motion to 1e-6 from Eq. 3's estimate.
+    #[test]
+    fn exact_pixels_give_the_exact_motion() {
+        let models = hazcams();
+        let truth = Isometry3::new(Vector3::new(0.7, 0.03, -0.01), Vector3::new(0.004, -0.006, 0.05));
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(2);
+        let pairs = step(&models, &truth, 0.0, &mut rng, 40);
+        assert!(pairs.len() >= 30, "{}", pairs.len());
+        let start = estimate_motion(&pairs, &cfg()).unwrap();
+        let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
+        let m = refine_in_pixels(&pairs, &sm, &start, &cfg()).unwrap();
+        assert!((m.t_prev_next.translation.vector - truth.translation.vector).norm() < 1e-6);
+        assert!((m.t_prev_next.rotation * truth.rotation.inverse()).angle() < 1e-6);
+        assert_eq!(m.inliers, pairs.len());
+    }
+
+    /// The bias this module removes, on 120 steps of 0.75 m at 0.3 px of pixel noise: Eq. 3's
+    /// steps come out short by more than 6 standard errors of their mean (weights from the
+    /// measured disparities), the refined ones within 3 standard errors of the truth; the
+    /// refinement's scatter is no larger than Eq. 3's (+10 %).
+    #[test]
+    fn the_refinement_removes_the_bias_of_weights_from_measured_disparities() {
+        let models = hazcams();
+        let truth = Isometry3::translation(0.75, 0.0, 0.0);
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+        let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
+        let (mut eq3, mut pix) = (Vec::new(), Vec::new());
+        for _ in 0..120 {
+            let pairs = step(&models, &truth, 0.3, &mut rng, 60);
+            let Ok(start) = estimate_motion(&pairs, &cfg()) else { continue };
+            let Ok(m) = refine_in_pixels(&pairs, &sm, &start, &cfg()) else { continue };
+            eq3.push(start.t_prev_next.translation.x - 0.75);
+            pix.push(m.t_prev_next.translation.x - 0.75);
+        }
+        assert!(eq3.len() >= 110, "{} steps", eq3.len());
+        let stats = |v: &[f64]| {
+            let n = v.len() as f64;
+            let mean = v.iter().sum::<f64>() / n;
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            (mean, sd, sd / n.sqrt())
+        };
+        let (m3, sd3, se3) = stats(&eq3);
+        let (mp, sdp, sep) = stats(&pix);
+        assert!(m3 < -6.0 * se3, "Eq. 3 bias {m3} m (standard error {se3})");
+        assert!(mp.abs() < 3.0 * sep, "refined bias {mp} m (standard error {sep})");
+        assert!(sdp < 1.1 * sd3, "scatter {sdp} vs {sd3}");
+    }
+
+    /// Without pixels there is nothing to refine: too few inliers, by name.
+    #[test]
+    fn pairs_without_pixels_fail_by_name() {
+        let models = hazcams();
+        let truth = Isometry3::translation(0.75, 0.0, 0.0);
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+        let mut pairs = step(&models, &truth, 0.1, &mut rng, 30);
+        let start = estimate_motion(&pairs, &cfg()).unwrap();
+        pairs.iter_mut().for_each(|p| p.pixels = None);
+        let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
+        assert!(matches!(
+            refine_in_pixels(&pairs, &sm, &start, &cfg()),
+            Err(VoError::TooFewInliers { found: 0, needed: 8 })
+        ));
+    }
+}
