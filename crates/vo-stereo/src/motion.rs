@@ -219,17 +219,32 @@ pub fn estimate_motion(pairs: &[PointPair], cfg: &MotionConfig) -> Result<Motion
     let Some((inliers, h, chi2)) = result else {
         return Err(VoError::TooFewInliers { found: 0, needed });
     };
-    let dof = (3 * inliers).saturating_sub(6).max(1) as f64;
-    let chi2_per_dof = chi2 / dof;
+    finish(&r, &t, &h, chi2, inliers, (3 * inliers).saturating_sub(6), cfg, "singular normal matrix")
+}
+
+/// The estimate at a solution `(r, t)`: its covariance the inverse of the normal matrix `h`,
+/// inflated by the χ² per degree of freedom (`dof`) where the residuals say the measurement
+/// covariances were optimistic, and checked against the σ limits of `cfg`; `singular` names the
+/// failure when `h` has no inverse.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    r: &Rotation3<f64>,
+    t: &Vector3<f64>,
+    h: &Matrix6<f64>,
+    chi2: f64,
+    inliers: usize,
+    dof: usize,
+    cfg: &MotionConfig,
+    singular: &str,
+) -> Result<MotionEstimate, VoError> {
+    let chi2_per_dof = chi2 / dof.max(1) as f64;
     let Some(cov) = h.try_inverse() else {
-        return Err(VoError::PoorGeometry { reason: "singular normal matrix".into() });
+        return Err(VoError::PoorGeometry { reason: singular.into() });
     };
-    // The covariance is inflated when the residuals say the point covariances were optimistic.
     let covariance = cov * chi2_per_dof.max(1.0);
     check_sigmas(&covariance, cfg)?;
-    let q = UnitQuaternion::from_rotation_matrix(&r);
     Ok(MotionEstimate {
-        t_prev_next: Isometry3::from_parts(Translation3::from(t), q),
+        t_prev_next: Isometry3::from_parts(Translation3::from(*t), UnitQuaternion::from_rotation_matrix(r)),
         covariance,
         inliers,
         chi2_per_dof,

@@ -19,8 +19,7 @@
 //! χ² per degree of freedom (`5n − 6`) where that exceeds 1.
 
 use camera::CameraModel;
-use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x6, Matrix6, Point2, Rotation3, SVector, Translation3};
-use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x6, Matrix6, Point2, Rotation3, SVector, Vector2, Vector3};
 
 use crate::VoError;
 use crate::motion::{MotionConfig, MotionEstimate, PointPair};
@@ -172,49 +171,32 @@ pub fn refine_in_pixels(
             Some(PointFit { x, pix, w })
         })
         .collect();
-    let mut result = None;
-    for _ in 0..3 {
+    const SINGULAR: &str = "singular normal matrix in the pixel refinement";
+    let mut solved = None;
+    // Solve, drop the points whose residuals fail their test at the solution, and solve again
+    // while that changes the set (at most three re-selections).
+    for round in 0..4 {
         if points.len() < needed {
             return Err(VoError::TooFewInliers { found: points.len(), needed });
         }
         let Some((r1, t1, s, chi2)) = solve(&mut points, models, r, t) else {
-            return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
+            return Err(VoError::PoorGeometry { reason: SINGULAR.into() });
         };
         (r, t) = (r1, t1);
-        result = Some((points.len(), s, chi2));
+        solved = Some((s, chi2));
         let before = points.len();
-        points.retain(|p| observations(p, models, &r, &t).is_some_and(|o| point_chi2(p, &o) < POINT_CHI2_5DOF));
+        if round < 3 {
+            points.retain(|p| observations(p, models, &r, &t).is_some_and(|o| point_chi2(p, &o) < POINT_CHI2_5DOF));
+        }
         if points.len() == before {
             break;
         }
-        result = None;
     }
-    let (inliers, s, chi2) = match result {
-        Some(v) => v,
-        None => {
-            if points.len() < needed {
-                return Err(VoError::TooFewInliers { found: points.len(), needed });
-            }
-            let Some((r1, t1, s, chi2)) = solve(&mut points, models, r, t) else {
-                return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
-            };
-            (r, t) = (r1, t1);
-            (points.len(), s, chi2)
-        }
+    let Some((s, chi2)) = solved else {
+        return Err(VoError::PoorGeometry { reason: SINGULAR.into() });
     };
-    let dof = (5 * inliers).saturating_sub(6).max(1) as f64;
-    let chi2_per_dof = chi2 / dof;
-    let Some(cov) = s.try_inverse() else {
-        return Err(VoError::PoorGeometry { reason: "singular normal matrix in the pixel refinement".into() });
-    };
-    let covariance = cov * chi2_per_dof.max(1.0);
-    crate::motion::check_sigmas(&covariance, cfg)?;
-    Ok(MotionEstimate {
-        t_prev_next: nalgebra::Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r)),
-        covariance,
-        inliers,
-        chi2_per_dof,
-    })
+    let inliers = points.len();
+    crate::motion::finish(&r, &t, &s, chi2, inliers, (5 * inliers).saturating_sub(6), cfg, SINGULAR)
 }
 
 #[cfg(test)]

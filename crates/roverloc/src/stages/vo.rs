@@ -228,8 +228,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         done.iter().filter_map(|(_, s)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
     let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
     let disparity_offset = estimate_disparity_offset(&converged, &calibration).map_err(|e| e.to_string());
-    let step_pairs = done.iter().map(|(_, s)| s.as_ref().map_or_else(Vec::new, |s| s.pairs.clone())).collect();
-    let steps = done.into_iter().map(|(r, _)| r).collect();
+    let (steps, step_pairs) = done.into_iter().map(|(r, s)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
     Ok(VoRun { steps, disparity_offset, step_pairs })
 }
 
