@@ -49,6 +49,72 @@ pub struct TriangulateConfig {
     pub max_range_m: f64,
     /// Largest number of disparities searched.
     pub max_disparities: usize,
+    /// Least normalised cross-correlation of a match's 7 × 7 windows (left at the pixel, right
+    /// at the pixel less its disparity), `None` for no check; the correlation must also exceed
+    /// the one [`NCC_PEAK_OFFSET_PX`] either side along the row by [`NCC_PEAK_MARGIN`]. SGM's
+    /// smoothness carries a disparity from an edge into surroundings with nothing to match
+    /// along the row: noise (flat shadow), where the windows do not correlate, and the sky's
+    /// vertical gradient, where they correlate at every disparity alike.
+    pub min_ncc: Option<f64>,
+}
+
+/// Half side of the windows of [`TriangulateConfig::min_ncc`], pixels.
+const NCC_HALF_PX: isize = 3;
+/// How far along the row the correlation of [`TriangulateConfig::min_ncc`] is compared, pixels.
+pub const NCC_PEAK_OFFSET_PX: f64 = 2.0;
+/// How much a match's correlation must exceed the correlation [`NCC_PEAK_OFFSET_PX`] away.
+pub const NCC_PEAK_MARGIN: f64 = 0.05;
+
+/// Whether the match of `(i, j)` at disparity `d` passes [`TriangulateConfig::min_ncc`]'s test.
+fn correlates(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64, min: f64) -> bool {
+    let Some(c) = window_ncc(left, right, i, j, d) else { return false };
+    if c < min {
+        return false;
+    }
+    let side = |o: f64| window_ncc(left, right, i, j, d + o).unwrap_or(-1.0);
+    c - side(-NCC_PEAK_OFFSET_PX).max(side(NCC_PEAK_OFFSET_PX)) >= NCC_PEAK_MARGIN
+}
+
+/// The normalised cross-correlation of the `(2h + 1)²` windows of `left` at `(i, j)` and of
+/// `right` at `(i − d, j)` (linear along the row), `None` where a window leaves an image or is
+/// flat.
+fn window_ncc(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64) -> Option<f64> {
+    let (w, h) = (left.width() as isize, left.height() as isize);
+    let (ii, jj) = (i as isize, j as isize);
+    let x = i as f64 - d;
+    let x0 = x.floor();
+    let f = x - x0;
+    let x0 = x0 as isize;
+    if ii - NCC_HALF_PX < 0
+        || ii + NCC_HALF_PX >= w
+        || jj - NCC_HALF_PX < 0
+        || jj + NCC_HALF_PX >= h
+        || x0 - NCC_HALF_PX < 0
+        || x0 + NCC_HALF_PX + 1 >= w
+    {
+        return None;
+    }
+    let (ld, rd) = (left.data(), right.data());
+    let wu = w as usize;
+    let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for v in -NCC_HALF_PX..=NCC_HALF_PX {
+        let row = (jj + v) as usize * wu;
+        for u in -NCC_HALF_PX..=NCC_HALF_PX {
+            let a = f64::from(ld[row + (ii + u) as usize]);
+            let k = row + (x0 + u) as usize;
+            let b = f64::from(rd[k]) * (1.0 - f) + f64::from(rd[k + 1]) * f;
+            sa += a;
+            sb += b;
+            saa += a * a;
+            sbb += b * b;
+            sab += a * b;
+            n += 1.0;
+        }
+    }
+    let va = saa - sa * sa / n;
+    let vb = sbb - sb * sb / n;
+    let c = (sab - sa * sb / n) / (va * vb).sqrt();
+    (va > 0.0 && vb > 0.0 && c.is_finite()).then_some(c)
 }
 
 impl Default for TriangulateConfig {
@@ -56,7 +122,7 @@ impl Default for TriangulateConfig {
         // Least-squares refinement on: it removes the parabola's pixel locking, which shows as
         // range ripples in the DTM (on quick, 0–5 m RMSE 2.32 → 2.17 cm, 5–15 m 11.4 → 10.0 cm).
         let dense = DenseConfig { lsm: Some(crate::lsm::LsmConfig::default()), ..DenseConfig::default() };
-        Self { dense, min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256 }
+        Self { dense, min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256, min_ncc: Some(0.5) }
     }
 }
 
@@ -186,12 +252,17 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     let points: Vec<GroundPoint> = (0..size.height)
         .into_par_iter()
         .flat_map_iter(|j| {
-            let (disparity, lmask, rmask) = (&disparity, &lmask, &rmask);
+            let (disparity, lmask, rmask, li, ri) = (&disparity, &lmask, &rmask, &li, &ri);
             (0..w).filter_map(move |i| {
                 let d = f64::from(disparity.get(i, j)?);
                 let xr = i as f64 - d;
                 let k = xr.round();
                 if !lmask[j * w + i] || d <= 0.0 || k < 0.0 || !rmask[j * w + k as usize] {
+                    return None;
+                }
+                if let Some(min) = config.min_ncc
+                    && !correlates(li, ri, i, j, d, min)
+                {
                     return None;
                 }
                 let a = lm.unproject(&Point2::new(i as f64, j as f64)).ok()?;
@@ -206,4 +277,53 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
         return Err(MappingError::NoOverlap { pair: pair.name.clone(), reason: "no reliable match" });
     }
     Ok(TriangulatedPair { points, left_rectified: li, disparity, num_disparities: nd })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A deterministic pseudo-random value in [0, 1) per pixel and seed.
+    fn hash(i: usize, j: usize, seed: u64) -> f32 {
+        let mut x =
+            (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ seed;
+        x ^= x >> 33;
+        x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+        x ^= x >> 33;
+        (x >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    #[test]
+    fn a_match_needs_a_correlation_peak_along_the_row() {
+        // A band-limited texture (wavelengths 6–20 px) seen by both eyes 4.25 px apart, with
+        // 1 DN of independent noise; and a flat field (the sky) with the same noise only.
+        let (w, h, d) = (64, 32, 4.25);
+        let tex = |x: f64, j: usize| -> f32 {
+            let y = j as f64;
+            (1000.0
+                + 200.0 * (0.7 * x + 0.3 * y).sin()
+                + 150.0 * (0.31 * x - 0.5 * y + 1.0).sin()
+                + 100.0 * (1.05 * x + 0.9 * y + 2.0).sin()) as f32
+        };
+        let left = GrayImage::from_fn(w, h, |i, j| tex(i as f64 + 8.0, j) + hash(i, j, 2) - 0.5);
+        let right = GrayImage::from_fn(w, h, |i, j| tex(i as f64 + 8.0 + d, j) + hash(i, j, 3) - 0.5);
+        let c = window_ncc(&left, &right, 30, 16, d).unwrap();
+        assert!(c > 0.95, "textured windows at the true disparity: ncc {c}");
+        let sky_l = GrayImage::from_fn(w, h, |i, j| 2000.0 + 3.0 * hash(i, j, 4));
+        let sky_r = GrayImage::from_fn(w, h, |i, j| 2000.0 + 3.0 * hash(i, j, 5));
+        let worst = (8..56).map(|i| window_ncc(&sky_l, &sky_r, i, 16, d).unwrap()).fold(f64::MIN, f64::max);
+        assert!(worst < 0.5, "noise windows: largest ncc {worst}");
+        assert!(correlates(&left, &right, 30, 16, d, 0.5), "a textured match is a peak along the row");
+        // A vertical gradient (the sky) correlates at every disparity: no peak, no match.
+        let grad_l = GrayImage::from_fn(w, h, |i, j| 2000.0 + 20.0 * j as f32 + hash(i, j, 6) - 0.5);
+        let grad_r = GrayImage::from_fn(w, h, |i, j| 2000.0 + 20.0 * j as f32 + hash(i, j, 7) - 0.5);
+        assert!(window_ncc(&grad_l, &grad_r, 30, 16, d).unwrap() > 0.9);
+        assert!(!correlates(&grad_l, &grad_r, 30, 16, d, 0.5));
+        assert!(!correlates(&sky_l, &sky_r, 30, 16, d, 0.5));
+        // Windows that leave an image or are flat give nothing.
+        assert!(window_ncc(&left, &right, 2, 16, d).is_none());
+        let flat = GrayImage::from_fn(w, h, |_, _| 5.0);
+        assert!(window_ncc(&flat, &flat, 30, 16, 1.0).is_none());
+    }
 }

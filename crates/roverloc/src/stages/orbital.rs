@@ -197,9 +197,13 @@ fn site_pairs(
 /// The site's DTM for its templates: every pair matched out to 1.5 × the largest half-size.
 fn site_dtm(pairs: &[StereoPair], rover_s: &Vector3<f64>) -> Result<mapping::dtm::Dtm> {
     let half = TEMPLATE_HALF_M.iter().copied().fold(0.0, f64::max);
+    // Every match is kept (no correlation check): on quick 20040104 / 7 / 11 a first version of
+    // the check (the floor alone) moved the fixes' RMS from 0.163 / 0.172 / 0.146 to
+    // 0.185 / 0.163 / 0.158 m (docs/notes/mapping.md §12).
     let tc = TriangulateConfig {
         max_range_m: 1.5 * half,
         dense: mapping::disparity::DenseConfig { lsm: None, ..Default::default() },
+        min_ncc: None,
         ..TriangulateConfig::default()
     };
     let clouds: Vec<Vec<Vector3<f64>>> = pairs
