@@ -76,9 +76,15 @@ fn correlates(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64, m
 }
 
 /// The normalised cross-correlation of the `(2h + 1)²` windows of `left` at `(i, j)` and of
-/// `right` at `(i − d, j)` (linear along the row), `None` where a window leaves an image or is
-/// flat.
-fn window_ncc(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64) -> Option<f64> {
+/// `right` at `(i − d, j)` (linear along the row), each window less its least-squares plane;
+/// `None` where a window leaves an image or is flat.
+///
+/// The planes go because a linear ramp tells nothing of a disparity under a correlation that
+/// ignores gain and offset, and it would otherwise correlate at every disparity: the sky's
+/// gradient under noise correlates at 0.3–0.6 wherever it is compared, and such a value clears
+/// any floor here and there by chance. Less its plane, a window of the sky is noise (about
+/// ±0.15 at 49 samples), while ground texture keeps almost all of its variance.
+pub fn window_ncc(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64) -> Option<f64> {
     let (w, h) = (left.width() as isize, left.height() as isize);
     let (ii, jj) = (i as isize, j as isize);
     let x = i as f64 - d;
@@ -97,9 +103,14 @@ fn window_ncc(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64) -
     let (ld, rd) = (left.data(), right.data());
     let wu = w as usize;
     let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    // Moments along the window's axes, for the planes (the offsets are symmetric about 0, so
+    // the plane's mean and its two slopes are fitted independently).
+    let (mut sua, mut sva, mut sub, mut svb, mut suu) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for v in -NCC_HALF_PX..=NCC_HALF_PX {
         let row = (jj + v) as usize * wu;
+        let vf = v as f64;
         for u in -NCC_HALF_PX..=NCC_HALF_PX {
+            let uf = u as f64;
             let a = f64::from(ld[row + (ii + u) as usize]);
             let k = row + (x0 + u) as usize;
             let b = f64::from(rd[k]) * (1.0 - f) + f64::from(rd[k + 1]) * f;
@@ -108,12 +119,18 @@ fn window_ncc(left: &GrayImage, right: &GrayImage, i: usize, j: usize, d: f64) -
             saa += a * a;
             sbb += b * b;
             sab += a * b;
+            sua += uf * a;
+            sva += vf * a;
+            sub += uf * b;
+            svb += vf * b;
+            suu += uf * uf;
             n += 1.0;
         }
     }
-    let va = saa - sa * sa / n;
-    let vb = sbb - sb * sb / n;
-    let c = (sab - sa * sb / n) / (va * vb).sqrt();
+    // Σu² = Σv² over the square window.
+    let va = saa - sa * sa / n - (sua * sua + sva * sva) / suu;
+    let vb = sbb - sb * sb / n - (sub * sub + svb * svb) / suu;
+    let c = (sab - sa * sb / n - (sua * sub + sva * svb) / suu) / (va * vb).sqrt();
     (va > 0.0 && vb > 0.0 && c.is_finite()).then_some(c)
 }
 
@@ -315,11 +332,28 @@ mod tests {
         let worst = (8..56).map(|i| window_ncc(&sky_l, &sky_r, i, 16, d).unwrap()).fold(f64::MIN, f64::max);
         assert!(worst < 0.5, "noise windows: largest ncc {worst}");
         assert!(correlates(&left, &right, 30, 16, d, 0.5), "a textured match is a peak along the row");
-        // A vertical gradient (the sky) correlates at every disparity: no peak, no match.
-        let grad_l = GrayImage::from_fn(w, h, |i, j| 2000.0 + 20.0 * j as f32 + hash(i, j, 6) - 0.5);
-        let grad_r = GrayImage::from_fn(w, h, |i, j| 2000.0 + 20.0 * j as f32 + hash(i, j, 7) - 0.5);
-        assert!(window_ncc(&grad_l, &grad_r, 30, 16, d).unwrap() > 0.9);
-        assert!(!correlates(&grad_l, &grad_r, 30, 16, d, 0.5));
+        // A gradient (the sky) under noise: raw, its windows would correlate about alike at every
+        // disparity; less their planes they are noise, and at most 1 in 1000 of its pixels and
+        // disparities passes.
+        for (slope, seeds) in [(20.0, (6, 7)), (0.4, (8, 9)), (0.15, (10, 11))] {
+            let grad = |i: usize, j: usize, seed: u64| {
+                2000.0 + slope * j as f32 + 0.3 * slope * i as f32 + 3.0 * (hash(i, j, seed) - 0.5)
+            };
+            let grad_l = GrayImage::from_fn(w, h, |i, j| grad(i, j, seeds.0));
+            let grad_r = GrayImage::from_fn(w, h, |i, j| grad(i, j, seeds.1));
+            let c = window_ncc(&grad_l, &grad_r, 30, 16, d).unwrap();
+            assert!(c.abs() < 0.5, "slope {slope}: a gradient's windows less their planes correlate by {c}");
+            let mut passed = 0;
+            for i in 8..56 {
+                for j in 4..28 {
+                    for k in 1..8 {
+                        passed += usize::from(correlates(&grad_l, &grad_r, i, j, k as f64 + 0.25, 0.5));
+                    }
+                }
+            }
+            // Raw windows let 754 of these through at slope 0.4 (the sky of quick seed 7).
+            assert!(passed * 1000 <= 48 * 24 * 7, "slope {slope}: {passed} of {} noise matches passed", 48 * 24 * 7);
+        }
         assert!(!correlates(&sky_l, &sky_r, 30, 16, d, 0.5));
         // Windows that leave an image or are flat give nothing.
         assert!(window_ncc(&left, &right, 2, 16, d).is_none());

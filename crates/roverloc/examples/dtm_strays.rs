@@ -3,7 +3,10 @@
 //! and, per pair, the points more than `MIN_UP` metres above the true site origin within
 //! `MAX_R` metres of it, with the left pixels they came from. A diagnostic, not a test.
 //!
-//! `cargo run --release -p roverloc --example dtm_strays -- DATASET SITE`
+//! With a third argument, a left image id, it also prints that pair's rectified disparities and
+//! the correlation along the row (`window_ncc`) at the strays' pixels.
+//!
+//! `cargo run --release -p roverloc --example dtm_strays -- DATASET SITE [LEFT_IMAGE]`
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::collections::BTreeMap;
@@ -68,6 +71,9 @@ fn main() -> anyhow::Result<()> {
                 (i0, i1, j0, j1) = (i0.min(q.x), i1.max(q.x), j0.min(q.y), j1.max(q.y));
             }
             println!("  left pixels: samples {i0:.0}–{i1:.0}, lines {j0:.0}–{j1:.0}");
+            if args.get(3).is_some_and(|id| id == &l.id) {
+                probe(&pair, &tri, (i0, i1, j0, j1))?;
+            }
             println!(
                 "{}: {} of {} points above {MIN_UP} m within {MAX_R} m; mean north {:+.2} east {:+.2} up {:+.2} m, range {:.2} m",
                 l.id,
@@ -78,6 +84,36 @@ fn main() -> anyhow::Result<()> {
                 up / k,
                 rng / k
             );
+        }
+    }
+    Ok(())
+}
+
+/// The rectified disparities over the strays' box and, at every fourth pixel of it, the
+/// correlation of the 7 × 7 windows at disparities 0 to the search's end.
+fn probe(pair: &StereoPair, tri: &mapping::stereo::TriangulatedPair, bbox: (f64, f64, f64, f64)) -> anyhow::Result<()> {
+    use camera::stereo::{RectifyConfig, StereoRig};
+    use camera::Interpolation;
+    let left = pair.left.as_ref().expect("left");
+    let right = pair.right.as_ref().expect("right");
+    let rig = StereoRig::new(pair.left_model, pair.right_model, left.width(), left.height())?;
+    let rect = rig.rectify(&RectifyConfig::default())?;
+    let li = rect.left_map.resample(left, Interpolation::Bicubic, 0.0);
+    let ri = rect.right_map.resample(right, Interpolation::Bicubic, 0.0);
+    let (i0, i1, j0, j1) = (bbox.0 as usize, bbox.1 as usize, bbox.2 as usize, bbox.3 as usize);
+    for j in (j0..=j1).step_by(2) {
+        let row: Vec<String> = (i0..=i1)
+            .map(|i| tri.disparity.get(i, j).map_or("  . ".into(), |d| format!("{d:4.1}")))
+            .collect();
+        println!("  d row {j:3}: {}", row.join(" "));
+    }
+    for j in (j0..=j1).step_by(4) {
+        for i in (i0..=i1).step_by(4) {
+            let d = tri.disparity.get(i, j);
+            let prof: Vec<String> = (0..tri.num_disparities)
+                .map(|k| mapping::stereo::window_ncc(&li, &ri, i, j, k as f64).map_or(" -- ".into(), |c| format!("{c:+.2}")))
+                .collect();
+            println!("  ({i},{j}) d {d:?} L {:.0} R {:.0}: {}", li.get(i, j).unwrap_or(0.0), ri.get(i, j).unwrap_or(0.0), prof.join(" "));
         }
     }
     Ok(())
