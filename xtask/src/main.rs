@@ -9,6 +9,8 @@
 //!   from `report.json` as JSON: a stage that has not written its section is `pending`, not a
 //!   failure. `--seed N` simulates another site of the same kind (into `NAME-seedN/`). A dataset
 //!   whose `dataset.stamp` (scenario bytes, seed, version, simulator sources) matches is reused.
+//! - `cargo xtask targets REPORT.json` prints the same table for a report `roverloc run` wrote on
+//!   any dataset, and exits non-zero on a miss.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod targets;
@@ -21,10 +23,12 @@ use mars_frames::reference::{ReferenceCheck, reference_checks};
 use mars_frames::shape::{Ellipsoid, Planetographic};
 use serde::Serialize;
 
-const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... [--seed N] | cargo xtask images [--compare]\n\n\
+const USAGE: &str = "usage: cargo xtask validate [--scenario NAME|PATH]... [--seed N] | cargo xtask targets REPORT.json | cargo xtask images [--compare]\n\n\
 validate   check every target that exists and exit non-zero on a miss: the Mars reference systems,\n\
            then each scenario (default: quick) simulated into target/validate/NAME/dataset and run\n\
            into target/validate/NAME/run (report.json)\n\
+targets    the table of targets of a report.json that `roverloc run` wrote (any dataset, simulated or\n\
+           imported), exiting non-zero on a miss\n\
 images     render a Navcam, a front Hazcam and the orbital image of gusev-1km into docs/images/ and time them\n\
            (--compare: also render every pixel supersampled and report the adaptive anti-aliasing error)";
 
@@ -32,6 +36,13 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("validate") => validate(&args[1..]),
+        Some("targets") => match args.get(1) {
+            Some(path) => report_targets(Path::new(path)),
+            None => {
+                eprintln!("{USAGE}");
+                return ExitCode::from(2);
+            }
+        },
         Some("images") => images(args.iter().any(|a| a == "--compare")).map(|()| true),
         Some("-h" | "--help" | "help") => {
             println!("{USAGE}");
@@ -267,14 +278,7 @@ fn validate_scenario(name: &str, seed: Option<u64>) -> Result<bool> {
             )
         );
     }
-    println!("{:<78} {:>22}  result", "target", "measured");
-    let rows = targets::evaluate(&report);
-    let mut ok = true;
-    for r in &rows {
-        ok &= r.status != targets::Status::Missed;
-        let note = if r.note.is_empty() { String::new() } else { format!(" ({})", r.note) };
-        println!("{:<78} {:>22}  {}{note}", r.name, r.value, r.status.word());
-    }
+    let ok = print_targets(&report);
     println!("{:<78} {:>22}", "stage", "wall time");
     for s in report.get("stages").and_then(serde_json::Value::as_array).into_iter().flatten() {
         let status = s["status"].as_str().unwrap_or("?");
@@ -291,6 +295,27 @@ fn validate_scenario(name: &str, seed: Option<u64>) -> Result<bool> {
     println!("{:<78} {:>22}", "  simulation (or reuse) + pipeline", format!("{sim_s:.1} s + {run_s:.1} s"));
     println!("report: {} (and report.html)", report_path.display());
     Ok(ok)
+}
+
+/// Prints the table of targets of a report; whether none was missed.
+fn print_targets(report: &serde_json::Value) -> bool {
+    println!("{:<78} {:>22}  result", "target", "measured");
+    let mut ok = true;
+    for r in &targets::evaluate(report) {
+        ok &= r.status != targets::Status::Missed;
+        let note = if r.note.is_empty() { String::new() } else { format!(" ({})", r.note) };
+        println!("{:<78} {:>22}  {}{note}", r.name, r.value, r.status.word());
+    }
+    ok
+}
+
+/// `cargo xtask targets REPORT.json`: the table of targets of a report already written.
+fn report_targets(path: &Path) -> Result<bool> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let report: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a JSON report", path.display()))?;
+    println!("report: {}", path.display());
+    Ok(print_targets(&report))
 }
 
 /// Stretches an image to 8 bits between its 0.5 % and 99.5 % quantiles and writes it.

@@ -262,6 +262,22 @@ fn orbital(r: &Value, rows: &mut Vec<Row>) {
         Status::Info,
         format!("{err}{inside}"),
     ));
+    // Their heights on an orbital DTM, where the dataset has one.
+    if let Some(dtm) = o.get("dtm").and_then(Value::as_str) {
+        let heights = o
+            .get("fixes")
+            .and_then(Value::as_array)
+            .map_or(0, |f| f.iter().filter(|x| x.get("height_m").is_some_and(Value::is_number)).count());
+        let err = num(o, "height_error_m_rms").map_or("unscored".to_string(), |e| format!("error RMS {:.2} m", e));
+        let inside =
+            num(o, "height_inside_95pct").map_or(String::new(), |x| format!(", {:.0} % inside ±1.96 σ", 100.0 * x));
+        rows.push(row(
+            format!("orbital: sites' heights on the orbital DTM {dtm}"),
+            format!("{heights} of {fixes}"),
+            Status::Info,
+            format!("{err}{inside}"),
+        ));
+    }
 }
 
 /// Issue 11: VO convergence (MER 95–97 %, aim 99 %) and error (ORB-SLAM2 ≈ 0.7 % on KITTI).

@@ -11,6 +11,7 @@
 //!   telemetry/imu.csv      IMU increments        telemetry/encoders.csv   wheel counts, steering
 //!   telemetry/sun.csv      sun observations
 //!   orbital/*.png          orthorectified orbital images (georeference in the manifest)
+//!   orbital/*.exr          orbital DTMs, float32 heights (georeference in the manifest)
 //!   truth/                 synthetic data only: rover_poses.csv, image_poses.csv, summary.ron,
 //!                          dem.f32 + dem.hdr (ENVI), camera_models.ron, range/*.exr
 //! ```
@@ -42,6 +43,7 @@ pub mod error;
 pub mod import;
 pub mod load;
 pub mod manifest;
+pub mod orbital_dtm;
 pub mod png;
 pub mod radio;
 pub mod range;

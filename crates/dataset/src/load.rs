@@ -617,6 +617,31 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
             });
         }
     }
+    cx.unique("orbital DTM", m.orbital_dtms.iter().map(|o| o.id.clone()))?;
+    for o in &m.orbital_dtms {
+        let record = format!("orbital DTM {:?}", o.id);
+        let g = &o.georeference;
+        for (k, v) in g.map_origin_ocentric_deg_deg_m.iter().enumerate() {
+            cx.finite(&record, &format!("map_origin_ocentric_deg_deg_m[{k}]"), *v)?;
+        }
+        cx.finite(&record, "easting_of_first_pixel_m", g.easting_of_first_pixel_m)?;
+        cx.finite(&record, "northing_of_first_pixel_m", g.northing_of_first_pixel_m)?;
+        cx.positive(&record, "gsd_m", g.gsd_m)?;
+        cx.finite(&record, "sigma_m", g.sigma_m)?;
+        cx.positive(&record, "vertical_sigma_m", o.vertical_sigma_m)?;
+        cx.positive(&record, "datum_sigma_m", o.datum_sigma_m)?;
+        if let Some(ortho) = &o.orthoimage
+            && !orbital_ids.contains(ortho)
+        {
+            return Err(DatasetError::UnknownId {
+                file: MANIFEST_FILE.into(),
+                record,
+                kind: "orbital image",
+                id: ortho.clone(),
+            });
+        }
+        cx.exists(&record, &o.file)?;
+    }
     cx.unique("landmark", m.landmarks.iter().map(|l| l.id.clone()))?;
     for l in &m.landmarks {
         let record = format!("landmark {:?}", l.id);

@@ -246,6 +246,33 @@ pub struct OrbitalImage {
     pub georeference: Georeference,
 }
 
+/// An orbital stereo DTM of the site (HiRISE-like), as its producer delivers it: a grid of heights
+/// on the map plane of its georeference (the centre of post `(0, 0)` at the georeference's first
+/// pixel, `gsd_m` between posts), each height along the map's up axis above the product's own
+/// vertical datum, whose offset from the map plane is unknown by `datum_sigma_m`. The file is a
+/// single-channel float32 OpenEXR (channel `Z`, metres; NaN where the product has no height).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrbitalDtm {
+    /// Unique id.
+    pub id: String,
+    /// EXR file, relative to the dataset.
+    pub file: String,
+    /// Posts per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Its georeference (`gsd_m` is the post spacing).
+    pub georeference: Georeference,
+    /// The orthoimage it was made with and is co-registered to (the same tie to MOLA), if any.
+    #[serde(default)]
+    pub orthoimage: Option<String>,
+    /// Stated 1-σ of a height relative to the others (the product's expected vertical precision,
+    /// its noise and the ripples that spacecraft jitter leaves), metres.
+    pub vertical_sigma_m: f64,
+    /// Stated 1-σ of the vertical datum (the tie to MOLA in height), metres.
+    pub datum_sigma_m: f64,
+}
+
 /// A landmark as a person would identify it: in an orbital image and in surface images.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Landmark {
@@ -333,6 +360,9 @@ pub struct Manifest {
     pub telemetry: TelemetryFiles,
     /// Orbital images.
     pub orbital_images: Vec<OrbitalImage>,
+    /// Orbital DTMs.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub orbital_dtms: Vec<OrbitalDtm>,
     /// Landmarks.
     pub landmarks: Vec<Landmark>,
     /// Truth, for synthetic data.

@@ -1,5 +1,6 @@
 //! The truth of a synthetic dataset: what the estimators are scored against and never read.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -95,6 +96,10 @@ pub struct TruthSummary {
     /// The halted drives, in order.
     #[serde(default)]
     pub halts: Vec<HaltTruth>,
+    /// True offset of each orbital DTM's vertical datum: its height of a point minus the point's
+    /// up in the S frame, before the product's own errors (DTM id → metres).
+    #[serde(default)]
+    pub orbital_dtm_datum_offset_m: BTreeMap<String, f64>,
 }
 
 /// A raster of f32 heights on a north/east grid of the S frame.

@@ -328,6 +328,7 @@ mod tests {
                     sigma_m: 100.0,
                 },
             }],
+            orbital_dtms: vec![],
             landmarks: lms,
             truth: None,
             radio: None,

@@ -92,8 +92,8 @@ fn main() -> anyhow::Result<()> {
 /// The rectified disparities over the strays' box and, at every fourth pixel of it, the
 /// correlation of the 7 × 7 windows at disparities 0 to the search's end.
 fn probe(pair: &StereoPair, tri: &mapping::stereo::TriangulatedPair, bbox: (f64, f64, f64, f64)) -> anyhow::Result<()> {
-    use camera::stereo::{RectifyConfig, StereoRig};
     use camera::Interpolation;
+    use camera::stereo::{RectifyConfig, StereoRig};
     let left = pair.left.as_ref().expect("left");
     let right = pair.right.as_ref().expect("right");
     let rig = StereoRig::new(pair.left_model, pair.right_model, left.width(), left.height())?;
@@ -102,18 +102,24 @@ fn probe(pair: &StereoPair, tri: &mapping::stereo::TriangulatedPair, bbox: (f64,
     let ri = rect.right_map.resample(right, Interpolation::Bicubic, 0.0);
     let (i0, i1, j0, j1) = (bbox.0 as usize, bbox.1 as usize, bbox.2 as usize, bbox.3 as usize);
     for j in (j0..=j1).step_by(2) {
-        let row: Vec<String> = (i0..=i1)
-            .map(|i| tri.disparity.get(i, j).map_or("  . ".into(), |d| format!("{d:4.1}")))
-            .collect();
+        let row: Vec<String> =
+            (i0..=i1).map(|i| tri.disparity.get(i, j).map_or("  . ".into(), |d| format!("{d:4.1}"))).collect();
         println!("  d row {j:3}: {}", row.join(" "));
     }
     for j in (j0..=j1).step_by(4) {
         for i in (i0..=i1).step_by(4) {
             let d = tri.disparity.get(i, j);
             let prof: Vec<String> = (0..tri.num_disparities)
-                .map(|k| mapping::stereo::window_ncc(&li, &ri, i, j, k as f64).map_or(" -- ".into(), |c| format!("{c:+.2}")))
+                .map(|k| {
+                    mapping::stereo::window_ncc(&li, &ri, i, j, k as f64).map_or(" -- ".into(), |c| format!("{c:+.2}"))
+                })
                 .collect();
-            println!("  ({i},{j}) d {d:?} L {:.0} R {:.0}: {}", li.get(i, j).unwrap_or(0.0), ri.get(i, j).unwrap_or(0.0), prof.join(" "));
+            println!(
+                "  ({i},{j}) d {d:?} L {:.0} R {:.0}: {}",
+                li.get(i, j).unwrap_or(0.0),
+                ri.get(i, j).unwrap_or(0.0),
+                prof.join(" ")
+            );
         }
     }
     Ok(())

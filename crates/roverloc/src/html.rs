@@ -812,18 +812,22 @@ fn orbital(r: &Value, body: &mut String) {
         "The sites on the orbital map",
         "Each site's panorama orthophoto registered on the orbital image by correlation (quick-looks in \
          orbital/: template left, orbital image at the fix right). The correction is the fix minus the \
-         prior's predicted map position; the error is against truth.",
+         prior's predicted map position; the error is against truth. Where the dataset has an orbital DTM \
+         co-registered with the image, the rover's height on it (in the DTM's datum) comes from the site's \
+         own DTM compared with the orbital heights 3–15 m about the fix.",
     );
     body.push_str(
         "<table><tr><th class=l>Site</th><th>Correction E / N (m)</th><th>Search ± (m)</th><th>NCC</th>\
-         <th>Next peak</th><th>z / chance (σ)</th><th>σ (m)</th><th>Error (m)</th></tr>",
+         <th>Next peak</th><th>z / chance (σ)</th><th>σ (m)</th><th>Error (m)</th>\
+         <th>Height on the DTM (m)</th><th>Height σ (m)</th><th>Height error (m)</th></tr>",
     );
     for f in o.get("fixes").and_then(Value::as_array).into_iter().flatten() {
         let c = f.get("correction_m").and_then(Value::as_array);
         let corr = c.map_or("—".to_string(), |c| format!("{} / {}", num(c.first(), 2), num(c.get(1), 2)));
         let _ = write!(
             body,
-            "<tr><td class=l>{}</td><td>{corr}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td class=l>{}</td><td>{corr}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}</td><td>{}</td>\
+             <td>{}</td><td>{}</td><td>{}</td></tr>",
             num(f.get("site"), 0),
             num(f.get("search_m"), 0),
             num(f.get("ncc"), 3),
@@ -831,7 +835,10 @@ fn orbital(r: &Value, body: &mut String) {
             num(f.get("z"), 1),
             num(f.get("z_chance"), 1),
             num(f.get("sigma_m"), 2),
-            num(f.get("error_m"), 2)
+            num(f.get("error_m"), 2),
+            num(f.get("height_m"), 2),
+            num(f.get("height_sigma_m"), 2),
+            num(f.get("height_error_m"), 2)
         );
     }
     body.push_str("</table>");

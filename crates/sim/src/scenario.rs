@@ -206,6 +206,21 @@ pub struct OrbitalConfig {
     /// sample distance and side, metres.
     #[serde(default)]
     pub context_gsd_extent_m: Option<[f64; 2]>,
+    /// A stereo DTM made from the high-resolution images too (HiRISE-like), on the same extent
+    /// and tie (its errors: `noise.orbital.dtm`).
+    #[serde(default)]
+    pub dtm: Option<OrbitalDtmConfig>,
+}
+
+/// An orbital stereo DTM (`crate::orbital::orbital_dtm`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OrbitalDtmConfig {
+    /// Post spacing, metres (HiRISE DTMs: 1 m).
+    pub post_m: f64,
+    /// Side of the square the stereo matcher averages each height over, metres (its effective
+    /// resolution: 3–5 posts).
+    pub footprint_m: f64,
 }
 
 /// The scene: everything that exists, without noise.
@@ -270,6 +285,39 @@ pub struct OrbitalNoiseConfig {
     pub landmark_pick_sigma_px: f64,
     /// 1-σ of a landmark measurement in a surface image, pixels.
     pub surface_pick_sigma_px: f64,
+    /// The orbital DTM's errors (used when `scene.orbital.dtm` asks for one).
+    #[serde(default)]
+    pub dtm: OrbitalDtmNoiseConfig,
+}
+
+/// The errors of an orbital stereo DTM, after Kirk et al. (2008) on HiRISE DTMs: matching noise
+/// correlated over the footprint, the along-track ripples of uncorrected spacecraft jitter, a
+/// residual tilt and a vertical offset from the tie to MOLA.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrbitalDtmNoiseConfig {
+    /// 1-σ of each height's matching error (correlated over the footprint), metres.
+    pub height_sigma_m: f64,
+    /// Amplitude of the jitter ripples, metres.
+    pub ripple_amplitude_m: f64,
+    /// Their wavelength along the orbit's track (within 10° of north), metres.
+    pub ripple_wavelength_m: f64,
+    /// 1-σ of the residual tilt per axis, mrad.
+    pub tilt_sigma_mrad: f64,
+    /// 1-σ of the vertical datum's offset, metres.
+    pub datum_sigma_m: f64,
+}
+
+impl Default for OrbitalDtmNoiseConfig {
+    fn default() -> Self {
+        Self {
+            height_sigma_m: 0.2,
+            ripple_amplitude_m: 0.25,
+            ripple_wavelength_m: 500.0,
+            tilt_sigma_mrad: 0.1,
+            datum_sigma_m: 10.0,
+        }
+    }
 }
 
 /// Everything noisy.
@@ -313,6 +361,8 @@ pub mod seeds {
     pub const ORBITAL: u64 = 4;
     /// Radio tracking.
     pub const RADIO: u64 = 5;
+    /// The orbital DTM's errors.
+    pub const ORBITAL_DTM: u64 = 6;
 }
 
 /// A seed for `purpose` derived from the scenario seed (SplitMix64 of both).
@@ -484,6 +534,35 @@ impl Scenario {
                 format!("[{gsd}, {extent}]"),
                 "needs gsd > 0 and 2..8192 pixels across",
             ));
+        }
+        if let Some(d) = self.scene.orbital.dtm {
+            for (field, v) in [
+                ("scene.orbital.dtm.post_m", d.post_m),
+                ("scene.orbital.dtm.footprint_m", d.footprint_m),
+                ("noise.orbital.dtm.ripple_wavelength_m", self.noise.orbital.dtm.ripple_wavelength_m),
+                ("noise.orbital.dtm.datum_sigma_m", self.noise.orbital.dtm.datum_sigma_m),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(field, v.to_string(), "must be positive"));
+                }
+            }
+            let n = self.noise.orbital.dtm;
+            for (field, v) in [
+                ("noise.orbital.dtm.height_sigma_m", n.height_sigma_m),
+                ("noise.orbital.dtm.ripple_amplitude_m", n.ripple_amplitude_m),
+                ("noise.orbital.dtm.tilt_sigma_mrad", n.tilt_sigma_mrad),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(field, v.to_string(), "must be zero or positive"));
+                }
+            }
+            if self.scene.orbital.extent_m / d.post_m > 8192.0 {
+                return Err(bad(
+                    "scene.orbital.dtm.post_m",
+                    d.post_m.to_string(),
+                    "gives more than 8192 posts across scene.orbital.extent_m",
+                ));
+            }
         }
         if self.scene.orbital.extent_m / self.scene.orbital.gsd_m > 8192.0 {
             return Err(bad(

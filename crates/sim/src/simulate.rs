@@ -1049,6 +1049,40 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             },
         });
     }
+    // The stereo DTM of the high-resolution images (HiRISE-like), co-registered with them: the
+    // same tie. Its errors come from their own seed, so asking for it changes no other draw.
+    let mut orbital_dtms = Vec::new();
+    let mut dtm_datum_offsets = BTreeMap::new();
+    if let Some(dcfg) = orbital_cfg.dtm {
+        let mut dtm_rng = ChaCha8Rng::seed_from_u64(derive_seed(scenario.seed, seeds::ORBITAL_DTM));
+        let d = crate::orbital::orbital_dtm(
+            &world,
+            orbital_cfg.extent_m,
+            dcfg.post_m,
+            dcfg.footprint_m,
+            &scenario.noise.orbital.dtm,
+            &mut dtm_rng,
+        );
+        let file = "orbital/dtm.exr".to_string();
+        dataset::orbital_dtm::OrbitalDtmGrid::write(&writer.prepare(&file)?, d.n, d.n, d.height_m.clone())?;
+        orbital_dtms.push(dataset::manifest::OrbitalDtm {
+            id: "dtm".into(),
+            file,
+            width: d.n,
+            height: d.n,
+            georeference: Georeference {
+                map_origin_ocentric_deg_deg_m: lander_ocentric(&lander),
+                easting_of_first_pixel_m: d.true_east_first_m + tie_error[0],
+                northing_of_first_pixel_m: d.true_north_first_m + tie_error[1],
+                gsd_m: d.post_m,
+                sigma_m: scenario.noise.orbital.georeference_sigma_m,
+            },
+            orthoimage: Some("ortho".into()),
+            vertical_sigma_m: d.stated_sigma_m,
+            datum_sigma_m: scenario.noise.orbital.dtm.datum_sigma_m,
+        });
+        dtm_datum_offsets.insert("dtm".to_string(), d.datum_offset_m);
+    }
     let mut landmarks = Vec::new();
     let mut landmark_truth = Vec::new();
     for lm in world.landmarks() {
@@ -1190,6 +1224,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             / truth_samples.len().max(1) as f64,
         halted_drives: halts.len(),
         halts: halts.clone(),
+        orbital_dtm_datum_offset_m: dtm_datum_offsets,
     };
     let contact = (summary.wheel_contact_max_gap_m, summary.wheel_contact_gap_over_1cm_fraction);
     let summary_text = ron::ser::to_string_pretty(&summary, ron::ser::PrettyConfig::new())
@@ -1276,6 +1311,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             sun: Some("telemetry/sun.csv".into()),
         },
         orbital_images,
+        orbital_dtms,
         landmarks,
         truth: Some(TruthFiles {
             rover_poses: Some("truth/rover_poses.csv".into()),

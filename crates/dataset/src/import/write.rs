@@ -255,6 +255,7 @@ pub fn import_products(files: &[PathBuf], out: &Path, config: &ImportConfig) -> 
         images,
         telemetry: TelemetryFiles::default(),
         orbital_images: Vec::new(),
+        orbital_dtms: Vec::new(),
         landmarks: Vec::new(),
         truth: None,
         radio: None,

@@ -94,6 +94,7 @@ fn manifest() -> Manifest {
         images: vec![image("a_l", "a_r", 5.0, "navcam_left"), image("a_r", "a_l", 5.0, "navcam_right")],
         telemetry: TelemetryFiles { imu: Some("telemetry/imu.csv".into()), encoders: None, sun: None },
         orbital_images: vec![],
+        orbital_dtms: vec![],
         landmarks: vec![],
         truth: Some(TruthFiles {
             rover_poses: None,
@@ -125,6 +126,7 @@ fn write_valid(dir: &Path) -> PathBuf {
         wheel_contact_gap_over_1cm_fraction: 0.0,
         halted_drives: 0,
         halts: vec![],
+        orbital_dtm_datum_offset_m: Default::default(),
     };
     w.write_file("truth/summary.ron", ron::to_string(&summary).unwrap().as_bytes()).unwrap();
     let dem = Dem {
@@ -206,6 +208,39 @@ fn every_inconsistency_is_named() {
     let (e, t) =
         broken("png", |root, _| std::fs::write(root.join("images/a_l.png"), b"not a png at all, really not").unwrap());
     assert!(matches!(e, DatasetError::BadPng { .. }) && t.contains("a_l.png"), "{t}");
+    // An orbital DTM: its file must exist, its σ be positive, its orthoimage be an orbital image.
+    let dtm = |orthoimage: Option<&str>, vertical_sigma_m: f64| OrbitalDtm {
+        id: "dtm".into(),
+        file: "orbital/dtm.exr".into(),
+        width: 2,
+        height: 2,
+        georeference: Georeference {
+            map_origin_ocentric_deg_deg_m: [-14.6, 175.5, 3_390_000.0],
+            easting_of_first_pixel_m: 0.0,
+            northing_of_first_pixel_m: 0.0,
+            gsd_m: 1.0,
+            sigma_m: 100.0,
+        },
+        orthoimage: orthoimage.map(Into::into),
+        vertical_sigma_m,
+        datum_sigma_m: 10.0,
+    };
+    let (e, t) = broken("dtm-file", |_, m| m.orbital_dtms.push(dtm(None, 0.3)));
+    assert!(matches!(e, DatasetError::MissingFile { .. }) && t.contains("orbital/dtm.exr"), "{t}");
+    let write_dtm = |root: &Path| {
+        std::fs::create_dir_all(root.join("orbital")).unwrap();
+        dataset::orbital_dtm::OrbitalDtmGrid::write(&root.join("orbital/dtm.exr"), 2, 2, vec![1.0; 4]).unwrap();
+    };
+    let (e, t) = broken("dtm-ortho", |root, m| {
+        write_dtm(root);
+        m.orbital_dtms.push(dtm(Some("hirise"), 0.3));
+    });
+    assert!(matches!(e, DatasetError::UnknownId { .. }) && t.contains("hirise") && t.contains("orbital DTM"), "{t}");
+    let (e, t) = broken("dtm-sigma", |root, m| {
+        write_dtm(root);
+        m.orbital_dtms.push(dtm(None, 0.0));
+    });
+    assert!(t.contains("vertical_sigma_m") && t.contains("orbital DTM \"dtm\""), "{e:?}: {t}");
 }
 
 #[test]

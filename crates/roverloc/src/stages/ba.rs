@@ -26,8 +26,12 @@
 //! - **Orbital fixes** (`stages::orbital`): a place whose panorama was registered on the orbital
 //!   image has its rover's east and north observed in that image's map frame (a relative prior
 //!   from the map frame to the block on the two horizontal components of their relative
-//!   translation, σ of the fix; rotation and height unobserved). The map frame is the landmarks'
-//!   when they share it, else a new one whose translation starts where the first fix puts it.
+//!   translation, σ of the fix; rotation unobserved). Where an orbital DTM co-registered with the
+//!   image gave the place's height, its up is observed too, with the height's σ; the map frame's
+//!   vertical translation (the DTM's datum) is then adjusted, with the datum's stated σ about
+//!   where the first height puts it, so the heights measure the climb between places and leave
+//!   the datum to the lander. The map frame is the landmarks' when they share it, else a new one
+//!   whose translation starts where the first fix puts it.
 //! - **Priors** (from the prior solution — VO's where VO ran (the pipeline's choice), else onboard):
 //!   the first block carries its absolute pose prior (the datum: the lander, with the first
 //!   drive's sun heading); each later block is tied to the one before by a relative prior on the
@@ -37,7 +41,8 @@
 //!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
 //!   path metre, the heading drift's σ growth over the drives between; in height the gyros' tilt
 //!   drift through each drive — or, where the prior was relevelled, what the angle random walk
-//!   leaves about the ramp that took the drift out; the motion's own tilt left free), not the
+//!   leaves about the ramp that took the drift out, and [`CLIMB_SIGMA_RAD`] × the path for the
+//!   elevation of the motion itself; the motion's own tilt left free), not the
 //!   absolute covariance. Each later place's roll and pitch enter as an absolute prior (its
 //!   accelerometer levelling at rest: the prior's tilt σ, or, where the prior was relevelled and
 //!   the place is parked at the next drive's start, that levelling's σ), which carries the
@@ -97,6 +102,12 @@ pub const POINTING_SIGMA_RAD: f64 = 0.5e-3;
 pub const PRIOR_FLOOR_M: f64 = 1e-3;
 /// Smallest prior σ of a rotation axis, radians.
 pub const PRIOR_FLOOR_RAD: f64 = 1e-5;
+/// 1-σ of the elevation angle of a motion between places that neither the wheels' model nor
+/// VO's covers, radians: the prior solutions climb too steeply on every leg, by 0.4–4 mrad in
+/// VO's solution on gusev-1km seed 202 (RMS 3.3 mrad over 12 legs of 75–118 m) and by about
+/// 2 mrad on quick (docs/notes/bundle.md, the last two sections): an error of VO's translation,
+/// and of the wheels' on slopes, that their σ lacks.
+pub const CLIMB_SIGMA_RAD: f64 = 3e-3;
 /// Tie points farther than this from the camera that triangulated them are dropped, metres.
 pub const MAX_POINT_RANGE_M: f64 = 60.0;
 /// Stated pixel precision of a human-picked surface sighting of a landmark, px (as radio-nav).
@@ -231,8 +242,12 @@ struct MapBlock {
     image: String,
     /// `t_s_map` at the a-priori lander position.
     init: SVector<f64, 6>,
-    /// Its prior covariance (tangent `[δθ; δt]`; the rotation and vertical are held fixed).
+    /// Its prior covariance (tangent `[δθ; δt]`; the rotation is held fixed, and the vertical
+    /// too unless `vertical`).
     cov: Matrix6<f64>,
+    /// Whether its vertical translation is adjusted: an orbital DTM's heights are observed on it,
+    /// and the translation's up is then the offset of the DTM's vertical datum.
+    vertical: bool,
 }
 
 /// An orbital landmark sighted in network images.
@@ -616,7 +631,12 @@ fn map_block(
         sigma * sigma,
         1.0,
     ]));
-    Ok(MapBlock { image: orb.id.clone(), init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z), cov })
+    Ok(MapBlock {
+        image: orb.id.clone(),
+        init: SVector::<f64, 6>::new(w.x, w.y, w.z, t.x, t.y, t.z),
+        cov,
+        vertical: false,
+    })
 }
 
 /// The map frame among `maps` that `orb` is on: orbital images on one map origin with one tie σ
@@ -634,13 +654,15 @@ fn shared_map(
     maps.iter().position(|b| m.orbital_images.iter().any(|o| o.id == b.image && same(o)))
 }
 
-/// A place fixed on the orbital map: its block's east and north in a map frame, with σ per axis.
+/// A place fixed on the orbital map: its block's east and north in a map frame, with σ per axis,
+/// and where an orbital DTM gave one, its up on the map (the DTM's datum) with its σ.
 #[derive(Debug, Clone, Copy)]
 struct PlaceFix {
     block: usize,
     map: usize,
     en_m: [f64; 2],
     sigma_m: f64,
+    up: Option<(f64, f64)>,
 }
 
 /// The orbital fixes of the network's places (`stages::orbital`), each on the map frame of its
@@ -664,13 +686,13 @@ fn orbital_fixes(
         let Some(orb) = m.orbital_images.iter().find(|o| o.id == f.orbital_image) else {
             bail!("orbital fix of site {}: no orbital image {} in the dataset", f.site, f.orbital_image);
         };
+        let p = blocks[image_block[k]].onboard.translation.vector;
         let map = match shared_map(maps, m, orb) {
             Some(q) => q,
             None => {
                 let mut mb = map_block(&s_frame_of(ds)?, orb, m.landing_site.lander_sigma_m)?;
                 // The translation where this fix holds at the block's prior position.
                 let r = vector_pose::<S, Rover>(&mb.init).rotation();
-                let p = blocks[image_block[k]].onboard.translation.vector;
                 let t = p - r * Vector3::new(f.map_en_m[0], f.map_en_m[1], 0.0);
                 mb.init[3] = t.x;
                 mb.init[4] = t.y;
@@ -678,7 +700,29 @@ fn orbital_fixes(
                 maps.len() - 1
             }
         };
-        out.push(PlaceFix { block: image_block[k], map, en_m: f.map_en_m, sigma_m: f.sigma_m });
+        let up = match (f.height_m, f.height_sigma_m, f.datum_sigma_m) {
+            (Some(h), Some(sh), Some(sd)) => {
+                if !(h.is_finite() && sh.is_finite() && sh > 0.0 && sd.is_finite() && sd > 0.0) {
+                    bail!(
+                        "orbital fix of site {} ({}): height, its σ or the datum's σ not finite and positive",
+                        f.site,
+                        f.image
+                    );
+                }
+                let mb = &mut maps[map];
+                if !mb.vertical {
+                    // The datum's offset where this height holds at the block's prior position.
+                    let r = vector_pose::<S, Rover>(&mb.init).rotation();
+                    let t = p - r * Vector3::new(f.map_en_m[0], f.map_en_m[1], h);
+                    mb.init[5] = t.z;
+                    mb.cov[(5, 5)] = sd * sd;
+                    mb.vertical = true;
+                }
+                Some((h, sh))
+            }
+            _ => None,
+        };
+        out.push(PlaceFix { block: image_block[k], map, en_m: f.map_en_m, sigma_m: f.sigma_m, up });
     }
     Ok(out)
 }
@@ -859,7 +903,7 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
                 ramp2 += d.drift_sigma.powi(2);
             }
         }
-        ct[(2, 2)] += 0.25 * ramp2 * d_s.norm_squared() + bridge2;
+        ct[(2, 2)] += 0.25 * ramp2 * d_s.norm_squared() + bridge2 + (CLIMB_SIGMA_RAD * path).powi(2);
         ct += Matrix3::identity() * PRIOR_FLOOR_M.powi(2);
         let r_a = a.onboard.rotation.to_rotation_matrix();
         let ct_a = r_a.matrix().transpose() * ct * r_a.matrix();
@@ -1185,23 +1229,33 @@ impl Window<'_> {
             }
             relative.push(RelativePrior::from_covariance(i, k, *mean, cov)?);
         }
-        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma } in
+        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma, up } in
             net.fixes.iter().filter(|f| self.fixes.contains(&f.block))
         {
             let (Some(&i), Some(&mc)) = (local.get(&b), map_cam.get(&map)) else { continue };
             // The block's position in the map frame, east and north (the relative motion's
-            // translation from the map frame); its rotation and height are not observed.
+            // translation from the map frame), and its up where an orbital DTM gave it; its
+            // rotation is not observed.
             let mut sqrt_info = nalgebra::SMatrix::<f64, 6, 6>::zeros();
             sqrt_info[(3, 3)] = 1.0 / sigma;
             sqrt_info[(4, 4)] = 1.0 / sigma;
-            let mean = SVector::<f64, 6>::new(0.0, 0.0, 0.0, en[0], en[1], 0.0);
+            let mut h = 0.0;
+            if let Some((u, su)) = up
+                && net.maps[map].vertical
+            {
+                sqrt_info[(5, 5)] = 1.0 / su;
+                h = u;
+            }
+            let mean = SVector::<f64, 6>::new(0.0, 0.0, 0.0, en[0], en[1], h);
             relative.push(RelativePrior { from: mc, to: i, mean, sqrt_info });
         }
         let mut masks = vec![[false; 6]; self.blocks.len()];
         for (i, m) in self.maps.iter().enumerate() {
             priors.push(CameraPrior::from_covariance(self.blocks.len() + i, m.1, &m.2)?);
-            // The map's axes are held (north-aligned), and its vertical is not observed.
-            masks.push([true, true, true, false, false, true]);
+            // The map's axes are held (north-aligned), and its vertical unless an orbital DTM's
+            // heights observe it.
+            let vertical = net.maps.get(m.0).is_some_and(|b| b.vertical);
+            masks.push([true, true, true, false, false, !vertical]);
         }
         problem.camera_priors = priors;
         problem.relative_priors = relative;
@@ -1380,7 +1434,9 @@ impl MapBlock {
     fn cov_masked(&self) -> Matrix6<f64> {
         let mut c = Matrix6::zeros();
         for a in [0, 1, 2, 5] {
-            c[(a, a)] = self.cov[(a, a)];
+            if a < 5 || !self.vertical {
+                c[(a, a)] = self.cov[(a, a)];
+            }
         }
         c
     }

@@ -22,8 +22,14 @@
 //! georeference), with σ [`FIX_SIGMA_PX`] orbital pixels per axis. The bundle adjustment takes
 //! each fix as an observation of its place's block in the map frame, whose translation is
 //! adjusted (the tie's error is common to all fixes), so the fixes measure the path between
-//! sites and leave the datum to the lander. Truth is read only by the scoring
-//! ([`score_fix`]). Figures: `docs/notes/mapping.md` §11.
+//! sites and leave the datum to the lander.
+//!
+//! Where the dataset has an orbital DTM co-registered with the orbital image (HiRISE DTMs are
+//! made with their orthoimages), each fix also gives the rover's height in the DTM's datum
+//! ([`height_fix`]), which the adjustment takes as an observation of the place's up on the map
+//! frame, whose vertical translation (the datum) it then adjusts too. Truth is read only by the
+//! scoring ([`score_fix`], [`score_height`]). Figures: `docs/notes/mapping.md` §11 and
+//! `docs/notes/bundle.md` (last section).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -95,6 +101,24 @@ pub struct OrbitalFix {
     /// Horizontal distance from the true position in the stated map frame, metres (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error_m: Option<f64>,
+    /// The orbital DTM the height is on, if one covers the site ([`height_fix`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dtm: Option<String>,
+    /// The rover's up in the DTM's vertical datum, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_m: Option<f64>,
+    /// Its 1-σ, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_sigma_m: Option<f64>,
+    /// The 1-σ the DTM states for its vertical datum, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub datum_sigma_m: Option<f64>,
+    /// DTM posts compared.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_posts: Option<usize>,
+    /// The height minus the truth (the true up plus the datum's true offset), metres (truth only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_error_m: Option<f64>,
 }
 
 /// The `orbital` section of `report.json`.
@@ -117,6 +141,15 @@ pub struct OrbitalReport {
     /// Share of the fixes whose error lies inside their 95 % circle (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub inside_95pct: Option<f64>,
+    /// The orbital DTM the heights are on, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dtm: Option<String>,
+    /// RMS of the heights' errors, metres (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub height_error_m_rms: Option<f64>,
+    /// Share of the heights whose error lies inside ±1.96 σ (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub height_inside_95pct: Option<f64>,
     /// Seconds.
     pub seconds: f64,
 }
@@ -325,6 +358,87 @@ fn quicklook(path: &Path, t: &OrbitalTemplate, orbital: &PreparedOrbital, shift:
     Ok(())
 }
 
+/// Nearest and farthest distance from the rover of the DTM posts a height is compared on, metres:
+/// beyond the rover's own footprint and shadow, within the range where the site's DTM is good to
+/// centimetres.
+pub const HEIGHT_RING_M: [f64; 2] = [3.0, 15.0];
+/// Fewest posts a height needs.
+pub const HEIGHT_MIN_POSTS: usize = 30;
+
+/// The rover's up in an orbital DTM's vertical datum, from the site's own DTM (`site`, heights in
+/// the prior's S frame) and the horizontal fix `map_en_m` of the rover at `rover_s`: for every
+/// post within [`HEIGHT_RING_M`] of the fix, the orbital height less the site DTM's mean height
+/// over the post's cell above the rover's (4 × 4 samples, 12 needed); the median of those.
+/// Its σ: the DTM's stated σ (its errors are correlated over far more than a site) and the
+/// median's own, from the spread and a post's footprint of 3 × 3 posts. `None` with fewer than
+/// [`HEIGHT_MIN_POSTS`] posts.
+///
+/// The map's axes are taken as the S frame's east and north (the map's rotation in S, ~10⁻⁵ rad
+/// over a landing site, moves a post by under a millimetre here).
+pub fn height_fix(
+    site: &mapping::dtm::Dtm,
+    rover_s: &Vector3<f64>,
+    map_en_m: [f64; 2],
+    grid: &dataset::orbital_dtm::OrbitalDtmGrid,
+    vertical_sigma_m: f64,
+) -> Option<(f64, f64, usize)> {
+    let g = &grid.georeference;
+    let post = g.gsd_m;
+    let reach = (HEIGHT_RING_M[1] / post).ceil() as i64 + 1;
+    let (x, y) =
+        ((map_en_m[0] - g.easting_of_first_pixel_m) / post, (g.northing_of_first_pixel_m - map_en_m[1]) / post);
+    let (x0, y0) = (x.round() as i64, y.round() as i64);
+    let rover_up = -rover_s.z;
+    let mut d = Vec::new();
+    for j in (y0 - reach)..=(y0 + reach) {
+        for i in (x0 - reach)..=(x0 + reach) {
+            if i < 0 || j < 0 || i as usize >= grid.width || j as usize >= grid.height {
+                continue;
+            }
+            let [e, n] = g.map_of_pixel(i as f64, j as f64);
+            let (de, dn) = (e - map_en_m[0], n - map_en_m[1]);
+            let r = de.hypot(dn);
+            if !(HEIGHT_RING_M[0]..=HEIGHT_RING_M[1]).contains(&r) {
+                continue;
+            }
+            let h_orb = f64::from(grid.height_m[j as usize * grid.width + i as usize]);
+            if !h_orb.is_finite() {
+                continue;
+            }
+            let (mut sum, mut k) = (0.0, 0);
+            for a in 0..4 {
+                for b in 0..4 {
+                    let (oe, on) = ((a as f64 - 1.5) * 0.25 * post, (b as f64 - 1.5) * 0.25 * post);
+                    if let Some(h) = site.height_at(rover_s.x + dn + on, rover_s.y + de + oe) {
+                        sum += h;
+                        k += 1;
+                    }
+                }
+            }
+            if k >= 12 {
+                d.push(h_orb - (sum / f64::from(k) - rover_up));
+            }
+        }
+    }
+    if d.len() < HEIGHT_MIN_POSTS {
+        return None;
+    }
+    let mid = d.len() / 2;
+    let med = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let mut dev: Vec<f64> = d.iter().map(|v| (v - med).abs()).collect();
+    let mad = *dev.select_nth_unstable_by(mid, f64::total_cmp).1;
+    // The median of n values of spread σ has σ·√(π/2n); neighbouring posts share a footprint.
+    let independent = (d.len() as f64 / 9.0).max(1.0);
+    let own = 1.4826 * mad * (std::f64::consts::FRAC_PI_2 / independent).sqrt();
+    Some((med, vertical_sigma_m.hypot(own), d.len()))
+}
+
+/// A height's error against truth: the true up of the rover plus the DTM datum's true offset.
+fn score_height(fix: &OrbitalFix, t_s_rover_true: Option<Vector3<f64>>, truth: &Truth) -> Option<f64> {
+    let offset = truth.summary.as_ref()?.orbital_dtm_datum_offset_m.get(fix.dtm.as_ref()?)?;
+    Some(fix.height_m? - (-t_s_rover_true?.z + offset))
+}
+
 /// A fix's error against truth: the true rover position in the stated map frame is its true
 /// position east and north of the true lander (the map's origin in the simulator) plus the
 /// georeference's true error.
@@ -364,6 +478,15 @@ pub fn run(
     let values: Vec<f64> = (0..w * h).map(|k| img.get(k % w, k / w).map_or(f64::NAN, f64::from)).collect();
     let config = RegistrationConfig::default();
     let prepared = PreparedOrbital::new(w, h, &values, &config)?;
+    // The orbital DTM co-registered with the image, for the heights.
+    let dtm_orb = match ds.manifest.orbital_dtms.iter().find(|d| d.orthoimage.as_deref() == Some(orbital.id.as_str())) {
+        Some(rec) => Some((
+            rec,
+            dataset::orbital_dtm::OrbitalDtmGrid::read(&ds.path(&rec.file), rec)
+                .with_context(|| format!("orbital DTM {}", rec.id))?,
+        )),
+        None => None,
+    };
     let mut sites: BTreeMap<u32, Vec<&ImageRecord>> = BTreeMap::new();
     for i in ds.manifest.images.iter().filter(|i| i.purpose == ImagePurpose::Panorama && i.stereo_partner.is_some()) {
         let left = i.camera.contains("left")
@@ -455,11 +578,15 @@ pub fn run(
                 drawn = Some((t, [m.shift_px[0].round() as i64, m.shift_px[1].round() as i64]));
                 let correction_m = [m.shift_px[0] * g.gsd_m, -m.shift_px[1] * g.gsd_m];
                 let pm = t_s_map.inverse() * Point3::from(rover);
+                let map_en_m = [pm.x + correction_m[0], pm.y + correction_m[1]];
+                let height = dtm_orb.as_ref().and_then(|(rec, grid)| {
+                    height_fix(&dtm, &rover, map_en_m, grid, rec.vertical_sigma_m).map(|hf| (*rec, hf))
+                });
                 let fix = OrbitalFix {
                     site: *site,
                     image,
                     orbital_image: orbital.id.clone(),
-                    map_en_m: [pm.x + correction_m[0], pm.y + correction_m[1]],
+                    map_en_m,
                     sigma_m: FIX_SIGMA_PX * g.gsd_m,
                     correction_m,
                     search_m,
@@ -470,6 +597,12 @@ pub fn run(
                     support: m.support,
                     template_half_m: half_m,
                     error_m: None,
+                    dtm: height.map(|(rec, _)| rec.id.clone()),
+                    height_m: height.map(|(_, hf)| hf.0),
+                    height_sigma_m: height.map(|(_, hf)| hf.1),
+                    datum_sigma_m: height.map(|(rec, _)| rec.datum_sigma_m),
+                    height_posts: height.map(|(_, hf)| hf.2),
+                    height_error_m: None,
                 };
                 return Ok((fix, rover));
             }
@@ -486,6 +619,7 @@ pub fn run(
                 last = Some((fix.correction_m, cov_at(&fix.image), rover));
                 if let Some(t) = truth {
                     fix.error_m = score_fix(&fix, true_pose(&fix.image), t);
+                    fix.height_error_m = score_height(&fix, true_pose(&fix.image), t);
                 }
                 report.fixes.push(fix);
             }
@@ -499,6 +633,79 @@ pub fn run(
         // A 2-D Gaussian of σ per axis: 95 % inside 2.448 σ.
         report.inside_95pct = Some(errors.iter().filter(|e| e.0 <= 2.448 * e.1).count() as f64 / n);
     }
+    report.dtm = dtm_orb.as_ref().map(|(rec, _)| rec.id.clone());
+    let heights: Vec<(f64, f64)> =
+        report.fixes.iter().filter_map(|f| Some((f.height_error_m?, f.height_sigma_m?))).collect();
+    if !heights.is_empty() {
+        let n = heights.len() as f64;
+        report.height_error_m_rms = Some((heights.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
+        report.height_inside_95pct = Some(heights.iter().filter(|e| e.0.abs() <= 1.96 * e.1).count() as f64 / n);
+    }
     report.seconds = t0.elapsed().as_secs_f64();
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use dataset::manifest::Georeference;
+    use dataset::orbital_dtm::OrbitalDtmGrid;
+
+    use super::*;
+
+    /// A rolling slope, metres up at S (north, east).
+    fn surface(n: f64, e: f64) -> f64 {
+        0.03 * n - 0.02 * e + 0.1 * (0.5 * n).sin() * (0.3 * e).cos()
+    }
+
+    /// The site's DTM of [`surface`] about `(n0, e0)` out to `reach` metres, as `site_dtm` builds
+    /// it (0.25 m cells) from points every 0.2 m.
+    fn site(n0: f64, e0: f64, reach: f64) -> mapping::dtm::Dtm {
+        let k = (reach / 0.2) as i64;
+        let points: Vec<Vector3<f64>> = (-k..=k)
+            .flat_map(|a| (-k..=k).map(move |b| (n0 + a as f64 * 0.2, e0 + b as f64 * 0.2)))
+            .filter(|(n, e)| (n - n0).hypot(e - e0) <= reach)
+            .map(|(n, e)| Vector3::new(n, e, -surface(n, e)))
+            .collect();
+        let dc = DtmConfig {
+            levels: vec![LevelSpec { cell_m: DTM_CELL_M, outer_range_m: reach + 1.0 }],
+            max_edge_cells: 6.0,
+            min_points_per_bin: 1,
+        };
+        build_dtm(&points, (n0, e0), "S frame", &dc).unwrap()
+    }
+
+    #[test]
+    fn a_height_fix_is_the_rover_s_up_in_the_dtm_datum() {
+        // The rover 0.4 m above the ground at S (10, −5); the map is the S frame shifted by
+        // (+0.3 east, −0.2 north), and the DTM's datum 7.5 m above the S frame's.
+        let (n0, e0) = (10.0, -5.0);
+        let rover = Vector3::new(n0, e0, -(surface(n0, e0) + 0.4));
+        let (de, dn, offset) = (0.3, -0.2, 7.5);
+        let georeference = Georeference {
+            map_origin_ocentric_deg_deg_m: [-14.6, 175.5, 3_390_000.0],
+            easting_of_first_pixel_m: -50.0,
+            northing_of_first_pixel_m: 50.0,
+            gsd_m: 1.0,
+            sigma_m: 100.0,
+        };
+        let height_m: Vec<f32> = (0..100 * 100)
+            .map(|k| {
+                let [e, n] = georeference.map_of_pixel((k % 100) as f64, (k / 100) as f64);
+                (surface(n - dn, e - de) + offset) as f32
+            })
+            .collect();
+        let grid = OrbitalDtmGrid { width: 100, height: 100, height_m, georeference };
+        let fix = [e0 + de, n0 + dn];
+        let (up, sigma, posts) = height_fix(&site(n0, e0, 18.0), &rover, fix, &grid, 0.3).unwrap();
+        let want = surface(n0, e0) + 0.4 + offset;
+        assert!((up - want).abs() < 0.01, "height {up} m against {want} m");
+        assert!((sigma - 0.3).abs() < 0.01, "σ {sigma} m: the DTM's stated 0.3 m and the median's own");
+        // The ring of 3–15 m holds about π (15² − 3²) posts.
+        assert!((600..760).contains(&posts), "{posts} posts");
+        // A site DTM that does not reach the ring gives no height.
+        assert!(height_fix(&site(n0, e0, 2.5), &rover, fix, &grid, 0.3).is_none());
+        // Off the orbital DTM, none either.
+        assert!(height_fix(&site(n0, e0, 18.0), &rover, [500.0, 500.0], &grid, 0.3).is_none());
+    }
 }

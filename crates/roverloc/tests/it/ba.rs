@@ -77,7 +77,13 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     for f in orb_fixes {
         let (e, s) = (f["error_m"].as_f64().unwrap(), f["sigma_m"].as_f64().unwrap());
         assert!(e < 3.72 * s, "orbital fix of site {}: {e} m off (σ {s} m)", f["site"]);
+        // quick's orbital DTM gives every fixed site its height: its error against the true up
+        // and the datum's true offset inside 3.9 σ (two-sided 10⁻⁴).
+        let (h, sh) = (f["height_error_m"].as_f64(), f["height_sigma_m"].as_f64());
+        let (Some(h), Some(sh)) = (h, sh) else { panic!("site {} has no height: {f}", f["site"]) };
+        assert!(h.abs() < 3.9 * sh, "height of site {}: {h} m off (σ {sh} m)", f["site"]);
     }
+    assert_eq!(orb["dtm"].as_str(), Some("dtm"), "the heights' DTM: {orb}");
     assert_eq!(b["orbital_fixes"].as_u64(), Some(orb_fixes.len() as u64));
     assert!(run.join("orbital/site_0000.png").is_file(), "the registration's quick-look");
     // The maps are built on the adjusted poses. Their DTM within 5 m of the rover against the
