@@ -74,6 +74,17 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// A georeference's numbers: finite, with a positive ground sample distance.
+    fn georeference(&self, record: &str, g: &crate::manifest::Georeference) -> Result<()> {
+        for (k, v) in g.map_origin_ocentric_deg_deg_m.iter().enumerate() {
+            self.finite(record, &format!("map_origin_ocentric_deg_deg_m[{k}]"), *v)?;
+        }
+        self.finite(record, "easting_of_first_pixel_m", g.easting_of_first_pixel_m)?;
+        self.finite(record, "northing_of_first_pixel_m", g.northing_of_first_pixel_m)?;
+        self.positive(record, "gsd_m", g.gsd_m)?;
+        self.finite(record, "sigma_m", g.sigma_m)
+    }
+
     fn finite(&self, record: &str, field: &str, value: f64) -> Result<()> {
         if value.is_finite() {
             Ok(())
@@ -597,14 +608,7 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
     let orbital_ids = cx.unique("orbital image", m.orbital_images.iter().map(|o| o.id.clone()))?;
     for o in &m.orbital_images {
         let record = format!("orbital image {:?}", o.id);
-        let g = &o.georeference;
-        for (k, v) in g.map_origin_ocentric_deg_deg_m.iter().enumerate() {
-            cx.finite(&record, &format!("map_origin_ocentric_deg_deg_m[{k}]"), *v)?;
-        }
-        cx.finite(&record, "easting_of_first_pixel_m", g.easting_of_first_pixel_m)?;
-        cx.finite(&record, "northing_of_first_pixel_m", g.northing_of_first_pixel_m)?;
-        cx.positive(&record, "gsd_m", g.gsd_m)?;
-        cx.finite(&record, "sigma_m", g.sigma_m)?;
+        cx.georeference(&record, &o.georeference)?;
         let path = cx.exists(&record, &o.file)?;
         let h = png_header(&path)?;
         if h.width != o.width || h.height != o.height {
@@ -620,14 +624,7 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
     cx.unique("orbital DTM", m.orbital_dtms.iter().map(|o| o.id.clone()))?;
     for o in &m.orbital_dtms {
         let record = format!("orbital DTM {:?}", o.id);
-        let g = &o.georeference;
-        for (k, v) in g.map_origin_ocentric_deg_deg_m.iter().enumerate() {
-            cx.finite(&record, &format!("map_origin_ocentric_deg_deg_m[{k}]"), *v)?;
-        }
-        cx.finite(&record, "easting_of_first_pixel_m", g.easting_of_first_pixel_m)?;
-        cx.finite(&record, "northing_of_first_pixel_m", g.northing_of_first_pixel_m)?;
-        cx.positive(&record, "gsd_m", g.gsd_m)?;
-        cx.finite(&record, "sigma_m", g.sigma_m)?;
+        cx.georeference(&record, &o.georeference)?;
         cx.positive(&record, "vertical_sigma_m", o.vertical_sigma_m)?;
         cx.positive(&record, "datum_sigma_m", o.datum_sigma_m)?;
         if let Some(ortho) = &o.orthoimage

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::error::{DatasetError, Result};
 use crate::manifest::{Georeference, OrbitalDtm};
-use crate::range::RangeImage;
+use crate::range::{RangeImage, bilinear as range_bilinear};
 
 /// An orbital DTM's heights on its georeference.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,18 +55,8 @@ impl OrbitalDtmGrid {
         let g = &self.georeference;
         let x = (easting_m - g.easting_of_first_pixel_m) / g.gsd_m;
         let y = (g.northing_of_first_pixel_m - northing_m) / g.gsd_m;
-        let (x0, y0) = (x.floor(), y.floor());
-        if !(x0 >= 0.0 && y0 >= 0.0 && (x0 as usize) + 1 < self.width && (y0 as usize) + 1 < self.height) {
-            return None;
-        }
-        let (i, j) = (x0 as usize, y0 as usize);
-        let h = |a: usize, b: usize| f64::from(self.height_m[b * self.width + a]);
-        let v = [h(i, j), h(i + 1, j), h(i, j + 1), h(i + 1, j + 1)];
-        if v.iter().any(|z| !z.is_finite()) {
-            return None;
-        }
-        let (fx, fy) = (x - x0, y - y0);
-        Some((v[0] * (1.0 - fx) + v[1] * fx) * (1.0 - fy) + (v[2] * (1.0 - fx) + v[3] * fx) * fy)
+        // `RangeImage::bilinear` on this grid, with no step too large (every post is a height).
+        range_bilinear(self.width, self.height, &self.height_m, x, y, f64::INFINITY)
     }
 }
 

@@ -14,6 +14,26 @@ use exr::prelude::{
 
 use crate::error::{DatasetError, Result};
 
+/// [`RangeImage::bilinear`] on any row-major float32 grid of `width` × `height`.
+pub(crate) fn bilinear(width: usize, height: usize, v: &[f32], sample: f64, line: f64, max_step: f64) -> Option<f64> {
+    let (i0, j0) = (sample.floor(), line.floor());
+    if !(i0 >= 0.0 && j0 >= 0.0 && (i0 as usize) + 1 < width && (j0 as usize) + 1 < height) {
+        return None;
+    }
+    let (i, j) = (i0 as usize, j0 as usize);
+    let g = |a: usize, b: usize| f64::from(v[b * width + a]);
+    let c = [g(i, j), g(i + 1, j), g(i, j + 1), g(i + 1, j + 1)];
+    if c.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let (lo, hi) = c.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+    if hi - lo > max_step {
+        return None;
+    }
+    let (fx, fy) = (sample - i0, line - j0);
+    Some((c[0] * (1.0 - fx) + c[1] * fx) * (1.0 - fy) + (c[2] * (1.0 - fx) + c[3] * fx) * fy)
+}
+
 /// A range image, row-major, metres (NaN where the pixel sees the sky).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RangeImage {
@@ -40,22 +60,7 @@ impl RangeImage {
     /// any of them is sky or off the image, or when they differ by more than `max_step_m` (an
     /// occlusion edge, where interpolation would make a point on neither surface).
     pub fn bilinear(&self, sample: f64, line: f64, max_step_m: f64) -> Option<f64> {
-        let (i0, j0) = (sample.floor(), line.floor());
-        if !(i0 >= 0.0 && j0 >= 0.0 && (i0 as usize) + 1 < self.width && (j0 as usize) + 1 < self.height) {
-            return None;
-        }
-        let (i, j) = (i0 as usize, j0 as usize);
-        let g = |a: usize, b: usize| f64::from(self.range_m[b * self.width + a]);
-        let v = [g(i, j), g(i + 1, j), g(i, j + 1), g(i + 1, j + 1)];
-        if v.iter().any(|x| !x.is_finite()) {
-            return None;
-        }
-        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
-        if hi - lo > max_step_m {
-            return None;
-        }
-        let (fx, fy) = (sample - i0, line - j0);
-        Some((v[0] * (1.0 - fx) + v[1] * fx) * (1.0 - fy) + (v[2] * (1.0 - fx) + v[3] * fx) * fy)
+        bilinear(self.width, self.height, &self.range_m, sample, line, max_step_m)
     }
 
     /// Writes the image as float32 EXR (channel `Z`, lossless ZIP), to a temporary name first.

@@ -1031,6 +1031,14 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     }
     let mut orbital_rng = ChaCha8Rng::seed_from_u64(derive_seed(scenario.seed, seeds::ORBITAL));
     let tie_error = gaussian2(&mut orbital_rng, scenario.noise.orbital.georeference_sigma_m);
+    // Every orbital product is on the lander's tangent plane and carries the same tie error.
+    let georeference = |true_east_first_m: f64, true_north_first_m: f64, gsd_m: f64| Georeference {
+        map_origin_ocentric_deg_deg_m: lander_ocentric(&lander),
+        easting_of_first_pixel_m: true_east_first_m + tie_error[0],
+        northing_of_first_pixel_m: true_north_first_m + tie_error[1],
+        gsd_m,
+        sigma_m: scenario.noise.orbital.georeference_sigma_m,
+    };
     let mut orbital_images = Vec::new();
     for (id, ortho) in &orthos {
         let file = format!("orbital/{id}.png");
@@ -1040,13 +1048,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             file,
             width: ortho.image.width(),
             height: ortho.image.height(),
-            georeference: Georeference {
-                map_origin_ocentric_deg_deg_m: lander_ocentric(&lander),
-                easting_of_first_pixel_m: ortho.true_east_first_m + tie_error[0],
-                northing_of_first_pixel_m: ortho.true_north_first_m + tie_error[1],
-                gsd_m: ortho.gsd_m,
-                sigma_m: scenario.noise.orbital.georeference_sigma_m,
-            },
+            georeference: georeference(ortho.true_east_first_m, ortho.true_north_first_m, ortho.gsd_m),
         });
     }
     // The stereo DTM of the high-resolution images (HiRISE-like), co-registered with them: the
@@ -1070,13 +1072,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             file,
             width: d.n,
             height: d.n,
-            georeference: Georeference {
-                map_origin_ocentric_deg_deg_m: lander_ocentric(&lander),
-                easting_of_first_pixel_m: d.true_east_first_m + tie_error[0],
-                northing_of_first_pixel_m: d.true_north_first_m + tie_error[1],
-                gsd_m: d.post_m,
-                sigma_m: scenario.noise.orbital.georeference_sigma_m,
-            },
+            georeference: georeference(d.true_east_first_m, d.true_north_first_m, d.post_m),
             orthoimage: Some("ortho".into()),
             vertical_sigma_m: d.stated_sigma_m,
             datum_sigma_m: scenario.noise.orbital.dtm.datum_sigma_m,
