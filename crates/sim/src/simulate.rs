@@ -1669,6 +1669,59 @@ mod tests {
         assert!(goal.0 < 50.0, "{goal:?}");
     }
 
+    /// A ridge 2 m high with 45° sides in a ring 24 m across round the origin, cut through to the
+    /// east by a flat gap 3 m wide: the geometry that stranded the rover of `gusev-1km`, seed 303,
+    /// on the floor of a small crater whose one gentle way out the slope map closes (the gap's
+    /// middle cells are gentle, but next to the steep ends of the ridge).
+    fn ringed_ground(n: f64, e: f64) -> f64 {
+        if n.abs() <= 1.5 && e > 0.0 {
+            return 0.0;
+        }
+        (2.0 - (n.hypot(e) - 12.0).abs()).max(0.0)
+    }
+
+    #[test]
+    fn a_rover_hemmed_in_by_steep_ground_is_taken_out_through_the_gentle_gap() {
+        let start = (0.0, 0.0);
+        let goal = (60.0, 60.0);
+        let commands = routed_commands(
+            &[DriveCommand::AutoNav { north_m: goal.0, east_m: goal.1 }],
+            start,
+            0.0,
+            &[],
+            &ringed_ground,
+        );
+        let goals: Vec<(f64, f64)> = commands
+            .iter()
+            .map(|c| match *c {
+                DriveCommand::AutoNav { north_m, east_m } => (north_m, east_m),
+                other => panic!("unexpected command {other:?}"),
+            })
+            .collect();
+        // The leg keeps its goal (the old planner moved it to the pocket's edge, (5, 5) m, and
+        // the rover never left) ...
+        assert_eq!(goals.last().copied(), Some(goal), "{goals:?}");
+        // ... and leaves through the gap: no straight piece over ground steeper than the limit.
+        let slope_deg = |p: (f64, f64)| {
+            let d = 1e-3;
+            let dn = (ringed_ground(p.0 + d, p.1) - ringed_ground(p.0 - d, p.1)) / (2.0 * d);
+            let de = (ringed_ground(p.0, p.1 + d) - ringed_ground(p.0, p.1 - d)) / (2.0 * d);
+            dn.hypot(de).atan().to_degrees()
+        };
+        let mut at = start;
+        for &g in &goals {
+            for s in 0..=1000 {
+                let f = f64::from(s) / 1000.0;
+                let p = (at.0 + f * (g.0 - at.0), at.1 + f * (g.1 - at.1));
+                assert!(slope_deg(p) <= slopes::SLOPE_LIMIT_DEG, "{p:?} via {goals:?}");
+            }
+            at = g;
+        }
+        // The detour through the gap: about 14 m east, then on (85 m straight).
+        let l = length(start, &goals);
+        assert!(l < 95.0, "{l} m via {goals:?}");
+    }
+
     #[test]
     fn gentle_ground_leaves_a_leg_as_planned() {
         // A plane of 12° and gentle waves: one goal, where it was.
@@ -1684,6 +1737,118 @@ mod tests {
             assert!(
                 matches!(commands[..], [DriveCommand::AutoNav { north_m, east_m }] if (north_m, east_m) == goal),
                 "{commands:?}"
+            );
+        }
+    }
+
+    /// Diagnostic (`cargo test -p sim --lib diagnose_gusev_303 -- --ignored --nocapture`): the
+    /// operators' routing of the legs of `gusev-1km`, seed 303, from site 7 on, each from where the
+    /// rover truly stood (the truth of a run of the old planner: sites 7, 8, 9 and the later ones at
+    /// site 9's place), with what the slope map shows.
+    #[test]
+    #[ignore = "diagnostic: generates the gusev-1km world"]
+    fn diagnose_gusev_303_routing() {
+        let scenario = Scenario::load("gusev-1km").unwrap().with_seed(303);
+        let world = World::generate(&scenario.scene.world, derive_seed(scenario.seed, seeds::WORLD)).unwrap();
+        let hazards: Vec<Hazard> = world
+            .rocks()
+            .iter()
+            .filter(|r| r.height_m > HAZARD_ROCK_HEIGHT_M)
+            .map(|r| Hazard { north_m: r.center.x, east_m: r.center.y, radius_m: 0.5 * r.diameter_m })
+            .collect();
+        let elevation = |n: f64, e: f64| world.terrain_elevation_m(n, e);
+        let site9 = ((268.822_644_757_485_25, 460.958_305_331_630_87), 6.78);
+        let legs: [((f64, f64), f64, Vec<DriveCommand>); 5] = [
+            (
+                (265.549_034_216_830_6, 464.522_806_012_231_5),
+                -61.28,
+                vec![
+                    DriveCommand::Arc { radius_m: 25.0, turn_deg: 25.0 },
+                    DriveCommand::AutoNav { north_m: 300.0, east_m: 550.0 },
+                ],
+            ),
+            (
+                (268.042_527_480_537_7, 460.874_843_969_279_14),
+                8.07,
+                vec![DriveCommand::AutoNav { north_m: 350.0, east_m: 610.0 }],
+            ),
+            (site9.0, site9.1, vec![DriveCommand::AutoNav { north_m: 380.0, east_m: 690.0 }]),
+            (site9.0, site9.1, vec![DriveCommand::AutoNav { north_m: 430.0, east_m: 750.0 }]),
+            (site9.0, site9.1, vec![DriveCommand::AutoNav { north_m: 470.0, east_m: 840.0 }]),
+        ];
+        for (from, heading_deg, commands) in legs {
+            println!("=== leg from ({:.2}, {:.2}), heading {heading_deg}°: {commands:?}", from.0, from.1);
+            let mut at = from;
+            let mut heading = heading_deg.to_radians();
+            for c in &commands {
+                match *c {
+                    DriveCommand::Arc { radius_m, turn_deg } => {
+                        let path = arc_points(at, heading, radius_m, turn_deg.to_radians());
+                        at = path.last().copied().unwrap_or(at);
+                        heading += turn_deg.to_radians();
+                        println!("arc ends at ({:.2}, {:.2}), heading {:.1}°", at.0, at.1, heading.to_degrees());
+                    }
+                    DriveCommand::AutoNav { north_m, east_m } => {
+                        for line in slopes::explain(at, (north_m, east_m), &elevation, 20) {
+                            println!("{line}");
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            let routed = routed_commands(&commands, from, heading_deg.to_radians(), &hazards, &elevation);
+            let mut p = from;
+            for c in &routed {
+                if let DriveCommand::AutoNav { north_m, east_m } | DriveCommand::GoTo { north_m, east_m } = *c {
+                    let (d, goal) = ((north_m - p.0).hypot(east_m - p.1), leg_target(&commands).unwrap());
+                    // The largest slope along the piece (Horn's gradient on 1 m posts), degrees.
+                    let horn = |n: f64, e: f64| {
+                        let z = |a: f64, b: f64| elevation(n + a, e + b);
+                        let dn = (z(1.0, -1.0) + 2.0 * z(1.0, 0.0) + z(1.0, 1.0))
+                            - (z(-1.0, -1.0) + 2.0 * z(-1.0, 0.0) + z(-1.0, 1.0));
+                        let de = (z(-1.0, 1.0) + 2.0 * z(0.0, 1.0) + z(1.0, 1.0))
+                            - (z(-1.0, -1.0) + 2.0 * z(0.0, -1.0) + z(1.0, -1.0));
+                        (dn / 8.0).hypot(de / 8.0).atan().to_degrees()
+                    };
+                    let steps = (d / 0.25).ceil().max(1.0) as usize;
+                    let worst = (0..=steps)
+                        .map(|k| {
+                            let f = k as f64 / steps as f64;
+                            horn(p.0 + f * (north_m - p.0), p.1 + f * (east_m - p.1))
+                        })
+                        .fold(0.0, f64::max);
+                    println!(
+                        "  {c:?}: {d:.1} m (slope to {worst:.1}°), then {:.1} m from the leg's goal",
+                        (north_m - goal.0).hypot(east_m - goal.1)
+                    );
+                    p = (north_m, east_m);
+                } else {
+                    println!("  {c:?}");
+                }
+            }
+        }
+        // The legs chained as a new run would drive them if each ended at its last goal.
+        let (mut at, mut heading) = ((265.549_034_216_830_6, 464.522_806_012_231_5), -61.28f64.to_radians());
+        println!("=== chained from site 7");
+        for leg in scenario.scene.traverse.iter().flat_map(|s| s.legs.iter()).skip(7) {
+            let routed = routed_commands(&leg.commands, at, heading, &hazards, &elevation);
+            let goal = leg_target(&leg.commands).unwrap();
+            let mut length = 0.0;
+            for c in &routed {
+                if let DriveCommand::AutoNav { north_m, east_m } | DriveCommand::GoTo { north_m, east_m } = *c {
+                    length += (north_m - at.0).hypot(east_m - at.1);
+                    heading = (east_m - at.1).atan2(north_m - at.0);
+                    at = (north_m, east_m);
+                }
+            }
+            let pieces = routed.iter().filter(|c| matches!(c, DriveCommand::AutoNav { .. })).count();
+            println!(
+                "  to ({:.0}, {:.0}): {pieces} pieces, {length:.1} m, ends ({:.1}, {:.1}), {:.1} m from the goal",
+                goal.0,
+                goal.1,
+                at.0,
+                at.1,
+                (at.0 - goal.0).hypot(at.1 - goal.1)
             );
         }
     }

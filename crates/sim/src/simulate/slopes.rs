@@ -8,11 +8,15 @@
 //! walls of craters too. The route: the goal, moved (when it lies on
 //! steep ground or where gentle ground does not lead) to the nearest cell that the rover can reach
 //! from where it stands over gentle ground; A* (8-connected) to it; the path pulled taut, a
-//! waypoint kept only where the straight line would cost more than the path it replaces.
+//! waypoint kept only where the straight line would cost more than the path it replaces. Where the
+//! rover is hemmed in — its gentle ground a pocket ringed by steep cells on the map, in which the
+//! place nearest the goal is not half-way there — it is first taken out of the pocket the cheapest
+//! way toward the goal (cells only next to steep ones cost [`NEAR_STEEP_COST`] a metre, steeper
+//! ones [`STEEP_COST`]), and the route planned on from there.
 
 use rayon::prelude::*;
 
-use super::{grid_astar, grid_neighbours};
+use super::{OrderedF64, grid_astar, grid_neighbours};
 
 /// Cell of the slope map (the DEM's posting), metres.
 const SLOPE_CELL_M: f64 = 1.0;
@@ -35,6 +39,11 @@ const TAUT_TOLERANCE: f64 = 0.1;
 const TAUT_SLACK_M: f64 = 0.5;
 /// Step at which a straight line's cost is sampled, metres.
 const LINE_STEP_M: f64 = 0.25;
+/// Cost per metre of a cell that is steep only for being next to a steep one, on the way out of a
+/// pocket of gentle ground the rover is hemmed in (see [`SlopeMap::escape`]).
+const NEAR_STEEP_COST: f64 = 100.0;
+/// Most pockets of gentle ground the rover is taken out of in turn on one leg.
+const MAX_ESCAPES: usize = 8;
 /// Largest map, cells (a 1 km leg); a larger leg is not planned.
 const MAX_CELLS: usize = 1_000_000;
 
@@ -63,6 +72,8 @@ struct SlopeMap {
     cols: usize,
     factor: Vec<f64>,
     steep: Vec<bool>,
+    /// Over the slope limit itself (the steep cells less those only next to one).
+    over: Vec<bool>,
 }
 
 impl SlopeMap {
@@ -124,7 +135,8 @@ impl SlopeMap {
             .zip(&steep)
             .map(|(&s, &st)| if st { STEEP_COST } else { 1.0 + SLOPE_COST_WEIGHT * (s / limit).powi(4) })
             .collect();
-        Some(Self { n0, e0, rows, cols, factor, steep })
+        let over = slope.iter().map(|&s| s > limit).collect();
+        Some(Self { n0, e0, rows, cols, factor, steep, over })
     }
 
     /// The cell holding `p`, if it is on the map.
@@ -184,20 +196,11 @@ impl SlopeMap {
         seen
     }
 
-    /// The 8 neighbours of cell `k` on the map.
-    fn neighbours(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
-        grid_neighbours(self.rows, self.cols, k)
-    }
-
-    /// The route from `from` to `to`: the waypoints after `from`, the last being the goal as the
-    /// operators place it (see the module docs). Without any gentle ground on the map, `[to]`.
-    fn route(&self, from: (f64, f64), to: (f64, f64)) -> Vec<(f64, f64)> {
-        // Where the rover gets onto gentle ground, and what that ground leads to.
-        let Some(start) = self.cell_of(from) else { return vec![to] };
-        let seed = if self.steep[start] { self.nearest(from, |k| !self.steep[k]) } else { Some(start) };
-        let Some(seed) = seed else { return vec![to] };
-        let reach = self.reachable(seed);
-        let goal_cell = match self.cell_of(to) {
+    /// Where the goal `to` goes on ground `reach`ed from the rover at `from`: its own cell when
+    /// reached, else the nearest reached cell (of those within a cell of as near, the one nearest
+    /// the rover).
+    fn place_goal(&self, from: (f64, f64), to: (f64, f64), reach: &[bool]) -> Option<usize> {
+        match self.cell_of(to) {
             Some(k) if reach[k] => Some(k),
             _ => self.nearest(to, |k| reach[k]).and_then(|k| {
                 // Of the places about as near the goal, the one nearest the rover.
@@ -208,8 +211,118 @@ impl SlopeMap {
                     reach[m] && (c.0 - to.0).hypot(c.1 - to.1) <= d
                 })
             }),
+        }
+    }
+
+    /// Whether the cells `reach`ed keep off the map's edge (steep ground rings them on the map).
+    fn enclosed(&self, reach: &[bool]) -> bool {
+        let (r, c) = (self.rows, self.cols);
+        !((0..c).any(|j| reach[j] || reach[(r - 1) * c + j]) || (0..r).any(|i| reach[i * c] || reach[i * c + c - 1]))
+    }
+
+    /// The way out of the pocket `inside` from the rover's cell `start`, toward `to`: the cells to
+    /// the gentle cell outside the pocket for which the way there plus the straight line on to `to`
+    /// is the cheapest (A* to the first such cell; ties: the first popped), a cell next to steep
+    /// ground costing [`NEAR_STEEP_COST`] a metre, one over the limit [`STEEP_COST`].
+    fn escape(&self, start: usize, inside: &[bool], to: (f64, f64)) -> Option<Vec<usize>> {
+        let per_m = |k: usize| match (self.over[k], self.steep[k]) {
+            (true, _) => STEEP_COST,
+            (false, true) => NEAR_STEEP_COST,
+            (false, false) => self.factor[k],
         };
+        // The straight line on: consistent (no cell costs less than 1 a metre), so the first
+        // cell outside that is popped is the cheapest way out and on.
+        let h = |k: usize| {
+            let c = self.centre(k);
+            (c.0 - to.0).hypot(c.1 - to.1)
+        };
+        let mut cost = vec![f64::INFINITY; inside.len()];
+        let mut parent = vec![usize::MAX; inside.len()];
+        let mut open = std::collections::BinaryHeap::new();
+        cost[start] = 0.0;
+        open.push(std::cmp::Reverse((OrderedF64(h(start)), start)));
+        while let Some(std::cmp::Reverse((OrderedF64(f), k))) = open.pop() {
+            let c = cost[k];
+            if f > c + h(k) {
+                continue;
+            }
+            if !inside[k] && !self.steep[k] {
+                let mut cells = vec![k];
+                while let Some(&m) = cells.last() {
+                    if m == start {
+                        break;
+                    }
+                    cells.push(parent[m]);
+                }
+                cells.reverse();
+                return Some(cells);
+            }
+            let a = self.centre(k);
+            for nk in self.neighbours(k) {
+                let b = self.centre(nk);
+                let nc = c + (b.0 - a.0).hypot(b.1 - a.1) * 0.5 * (per_m(k) + per_m(nk));
+                if nc < cost[nk] {
+                    cost[nk] = nc;
+                    parent[nk] = k;
+                    open.push(std::cmp::Reverse((OrderedF64(nc + h(nk)), nk)));
+                }
+            }
+        }
+        None
+    }
+
+    /// The 8 neighbours of cell `k` on the map.
+    fn neighbours(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
+        grid_neighbours(self.rows, self.cols, k)
+    }
+
+    /// The route from `from` to `to`: the waypoints after `from`, the last being the goal as the
+    /// operators place it (see the module docs). Without any gentle ground on the map, `[to]`.
+    fn route(&self, from: (f64, f64), to: (f64, f64)) -> Vec<(f64, f64)> {
+        self.route_escaping(from, to, MAX_ESCAPES, None)
+    }
+
+    /// [`Self::route`], taking the rover out of at most `escapes` pockets of gentle ground in turn,
+    /// never back into those it has `left` (cells).
+    fn route_escaping(
+        &self,
+        from: (f64, f64),
+        to: (f64, f64),
+        escapes: usize,
+        left: Option<&[bool]>,
+    ) -> Vec<(f64, f64)> {
+        // Where the rover gets onto gentle ground, and what that ground leads to.
+        let Some(start) = self.cell_of(from) else { return vec![to] };
+        let seed = if self.steep[start] { self.nearest(from, |k| !self.steep[k]) } else { Some(start) };
+        let Some(seed) = seed else { return vec![to] };
+        let reach = self.reachable(seed);
+        let goal_cell = self.place_goal(from, to, &reach);
         let Some(goal_cell) = goal_cell else { return vec![to] };
+        // Hemmed in: the rover's gentle ground is a pocket ringed by steep ground on the map (the
+        // floor of a small crater it drifted into), and the place nearest the goal in it is not
+        // half-way there. The operators take it out of the pocket the cheapest way, over ground
+        // that is only next to steep ground where there is any, and plan on from there.
+        let to_go = |p: (f64, f64)| (p.0 - to.0).hypot(p.1 - to.1);
+        let stranded = self.cell_of(to) != Some(goal_cell) && to_go(self.centre(goal_cell)) > 0.5 * to_go(from);
+        if escapes > 0 && stranded && self.enclosed(&reach) {
+            let mut inside = reach;
+            if let Some(left) = left {
+                inside.iter_mut().zip(left).for_each(|(a, &b)| *a |= b);
+            }
+            if let Some(cells) = self.escape(start, &inside, to) {
+                let mut path: Vec<(f64, f64)> = cells.iter().map(|&k| self.centre(k)).collect();
+                let exit = path[path.len() - 1];
+                path[0] = from;
+                let mut out = self.taut(&path);
+                out.extend(self.route_escaping(exit, to, escapes - 1, Some(&inside)));
+                return out;
+            }
+        }
+        self.route_to(from, to, start, goal_cell)
+    }
+
+    /// The route from `from` (in cell `start`) to `to` placed in `goal_cell`: A*, pulled taut.
+    fn route_to(&self, from: (f64, f64), to: (f64, f64), start: usize, goal_cell: usize) -> Vec<(f64, f64)> {
         let goal = if self.cell_of(to) == Some(goal_cell) { to } else { self.centre(goal_cell) };
         // A* from the rover's cell (the smallest cost per metre is 1: the heuristic is admissible).
         let h = |k: usize| {
@@ -229,13 +342,18 @@ impl SlopeMap {
         if path.len() < 2 {
             return vec![goal];
         }
+        self.taut(&path)
+    }
+
+    /// The waypoints after the first of `path` (at least two points), pulled taut: from each
+    /// waypoint, to the farthest point of the path that a straight line reaches for little more
+    /// than the path's cost.
+    fn taut(&self, path: &[(f64, f64)]) -> Vec<(f64, f64)> {
         // Cost along the path, by the same measure as a straight line's.
         let mut along = vec![0.0; path.len()];
         for k in 1..path.len() {
             along[k] = along[k - 1] + self.line_cost(path[k - 1], path[k]);
         }
-        // Pull taut: from each waypoint, to the farthest point of the path that a straight line
-        // reaches for little more than the path's cost.
         let mut out = Vec::new();
         let mut k = 0;
         while k + 1 < path.len() {
@@ -252,4 +370,81 @@ impl SlopeMap {
         }
         out
     }
+}
+
+/// What the planner sees on each map of a leg, for diagnostics: per margin, the map's size, whether
+/// the rover's cell is steep, the reachable area, where the goal went, and a picture of the ground
+/// `half_m` round the rover (`#` over the limit, `+` next to such a cell, `.` reachable, `-` gentle
+/// but unreachable, `R` the rover, `G` the goal's cell as the route places it).
+#[cfg(test)]
+pub(super) fn explain(
+    from: (f64, f64),
+    to: (f64, f64),
+    elevation: &(dyn Fn(f64, f64) -> f64 + Sync),
+    half_m: i64,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    for margin_m in SLOPE_MARGINS_M {
+        let Some(map) = SlopeMap::new(from, to, margin_m, elevation) else { break };
+        let Some(start) = map.cell_of(from) else { break };
+        let seed = if map.steep[start] { map.nearest(from, |k| !map.steep[k]) } else { Some(start) };
+        let reach = seed.map(|s| map.reachable(s));
+        let n_reach = reach.as_ref().map_or(0, |r| r.iter().filter(|&&b| b).count());
+        let n_steep = map.steep.iter().filter(|&&b| b).count();
+        let route = map.route(from, to);
+        let goal = route.last().copied().unwrap_or(to);
+        let d = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
+        out.push(format!(
+            "margin {margin_m} m: {}x{} cells, {n_steep} steep; rover cell steep {}; seed {:?}; reachable {n_reach} cells; goal {} \
+             reachable {}; the route's goal ({:.1}, {:.1}): {:.1} m from the goal, {:.1} m from the rover (the goal {:.1} m away); route {:?}",
+            map.rows,
+            map.cols,
+            map.steep[start],
+            seed.map(|s| map.centre(s)),
+            if map.cell_of(to).is_some() { "on the map," } else { "off the map," },
+            map.cell_of(to).zip(reach.as_ref()).is_some_and(|(k, r)| r[k]),
+            goal.0,
+            goal.1,
+            d(goal, to),
+            d(goal, from),
+            d(from, to),
+            route.iter().map(|p| ((p.0 * 10.0).round() / 10.0, (p.1 * 10.0).round() / 10.0)).collect::<Vec<_>>()
+        ));
+        if margin_m == SLOPE_MARGINS_M[0] {
+            let (ri, rj) =
+                (((from.0 - map.n0) / SLOPE_CELL_M).round() as i64, ((from.1 - map.e0) / SLOPE_CELL_M).round() as i64);
+            let goal_cell = map.cell_of(goal);
+            for di in (-half_m..=half_m).rev() {
+                let mut line = format!("{:7.1} ", map.n0 + (ri + di) as f64 * SLOPE_CELL_M);
+                for dj in -half_m..=half_m {
+                    let (i, j) = (ri + di, rj + dj);
+                    if i < 0 || j < 0 || i >= map.rows as i64 || j >= map.cols as i64 {
+                        line.push(' ');
+                        continue;
+                    }
+                    let k = i as usize * map.cols + j as usize;
+                    line.push(if k == start {
+                        'R'
+                    } else if Some(k) == goal_cell {
+                        'G'
+                    } else if map.over[k] {
+                        '#'
+                    } else if map.steep[k] {
+                        '+'
+                    } else if reach.as_ref().is_some_and(|r| r[k]) {
+                        '.'
+                    } else {
+                        '-'
+                    });
+                }
+                out.push(line);
+            }
+            out.push(format!(
+                "        east {:.1} .. {:.1}",
+                map.e0 + (rj - half_m) as f64,
+                map.e0 + (rj + half_m) as f64
+            ));
+        }
+    }
+    out
 }
