@@ -222,8 +222,10 @@ pub struct Covariance<const D: usize> {
     /// `2·cost / (observations·2 − unknowns)`: the a-posteriori variance factor (≈ 1 when the
     /// σ are right). The covariances are a-priori (not scaled by it).
     pub variance_factor: f64,
-    /// Ill-conditioned points left out because with them the reduced system would not factor
-    /// (see [`covariance`]); 0 normally. Where it is not 0 the covariances err on the large side.
+    /// Points seen by several camera blocks but left out: ill-conditioned ones, where with them the
+    /// reduced system would not factor (see [`covariance`]), and singular ones, whose rays coincide
+    /// (blocks at one place) so that nothing fixes their depth. 0 normally; where it is not, the
+    /// covariances err on the large side.
     pub points_left_out: usize,
 }
 
@@ -306,18 +308,14 @@ pub fn covariance<const D: usize, M: CameraBlock<D>>(
     }
     let mut engine = Engine::new(problem, config)?;
     engine.linearize(&solution.cameras, &solution.points, &solution.active);
-    if !engine.schur(0.0, true) {
-        return Err(BundleError::Singular { what: "point block", index: engine.bad_point });
-    }
+    engine.schur(0.0);
     // With every point, or — where rounding in the elimination of ill-conditioned points leaves
     // the reduced system indefinite — without those.
     let factored = match engine.assemble_dense_or_sparse() {
         Ok(f) => Ok(f),
         Err(_) => {
             engine.keep_ratio2 = COVARIANCE_POINT_RATIO2;
-            if !engine.schur(0.0, true) {
-                return Err(BundleError::Singular { what: "point block", index: engine.bad_point });
-            }
+            engine.schur(0.0);
             engine.assemble_dense_or_sparse()
         }
     };
@@ -507,7 +505,6 @@ struct Engine<'p, const D: usize, M> {
     // Per damping.
     vinv: Vec<Matrix3<f64>>,
     y: Vec<SMatrix<f64, D, 3>>,
-    bad_point: usize,
     /// Smallest squared pivot ratio of a point block kept in the elimination.
     keep_ratio2: f64,
     /// Points left out as ill-conditioned (not singular) by the last elimination.
@@ -603,7 +600,6 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             gp: vec![Vector3::zeros(); np],
             vinv: vec![Matrix3::zeros(); np],
             y: vec![SMatrix::zeros(); no],
-            bad_point: 0,
             keep_ratio2: SINGULAR_POINT_RATIO2,
             left_out: 0,
             sparse: None,
@@ -888,16 +884,19 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         }
     }
 
-    /// Damps by `lambda·clamp(diag)`, eliminates the points and builds the reduced system.
-    /// `false` if a point block is singular (`bad_point` names it).
-    fn schur(&mut self, lambda: f64, strict: bool) -> bool {
+    /// Damps by `lambda·clamp(diag)`, eliminates the points and builds the reduced system. A
+    /// point whose block is singular or ill-conditioned is left out of it (with its observations'
+    /// share of the cameras' blocks): one seen from one camera block carries no information on
+    /// the cameras; one seen by several whose rays coincide (blocks at one place: a drive of 0 m)
+    /// has a depth that nothing determines. Those seen by several are counted in `left_out` (the
+    /// covariance is then conservative: the directions they fix are given up).
+    fn schur(&mut self, lambda: f64) {
         let p = self.p;
         let (v, pt_ptr, pt_obs) = (&self.v, &self.pt_ptr, &self.pt_obs);
         let jp = &self.jp;
         let keep = self.keep_ratio2;
-        // Per point: whether it makes the system singular, and whether it was left out as
-        // ill-conditioned.
-        let (bad, left_out): (Option<usize>, usize) = self
+        // Per point: whether it was left out though seen by several camera blocks.
+        let left_out: usize = self
             .vinv
             .par_iter_mut()
             .enumerate()
@@ -905,7 +904,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             .map(|(j, vi)| {
                 *vi = Matrix3::zeros();
                 if p.point_fixed[j] {
-                    return (None, 0);
+                    return 0;
                 }
                 let mut m = v[j];
                 for a in 0..3 {
@@ -917,15 +916,14 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                     let (lo, hi) = (d.min(), d.max());
                     if lo * lo > keep * hi * hi {
                         *vi = c.inverse();
-                        return (None, 0);
+                        return 0;
                     }
                     if lo * lo > SINGULAR_POINT_RATIO2 * hi * hi {
                         // Ill-conditioned, not singular: left out (of the covariance only).
-                        return (None, 1);
+                        return 1;
                     }
                 }
-                // A point observed (actively) by at most one camera block carries no information
-                // on the cameras: it is left out of the reduced system.
+                // Singular: left out; counted when more than one camera block sees it.
                 let mut first = None;
                 let mut several = false;
                 for &o in &pt_obs[pt_ptr[j]..pt_ptr[j + 1]] {
@@ -939,13 +937,9 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                         _ => {}
                     }
                 }
-                (if several && strict { Some(j) } else { None }, 0)
+                usize::from(several)
             })
-            .reduce(|| (None, 0), |a, b| (a.0.or(b.0), a.1 + b.1));
-        if let Some(j) = bad {
-            self.bad_point = j;
-            return false;
-        }
+            .sum();
         self.left_out = left_out;
         let (w, vinv) = (&self.w, &self.vinv);
         self.y.par_iter_mut().enumerate().with_min_len(256).for_each(|(o, y)| {
@@ -955,72 +949,99 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         let (cam_ptr, cam_obs, rows, cam_red, masks, red_cams) =
             (&self.cam_ptr, &self.cam_obs, &self.rows, &self.cam_red, &self.masks, &self.red_cams);
         let (rel_slots, rel_lin) = (&self.rel_slots, &self.rel_lin);
-        self.row_vals.par_iter_mut().zip(self.rhs.par_iter_mut()).enumerate().for_each(|(i, (vals, rhs))| {
-            let ks = &rows[i];
-            for m in vals.iter_mut() {
-                *m = SMatrix::zeros();
-            }
-            let mut diag = u[i];
-            for a in 0..D {
-                diag[(a, a)] += lambda * u[i][(a, a)].clamp(MIN_DIAGONAL, MAX_DIAGONAL);
-            }
-            vals[0] = diag;
-            *rhs = -gc[i];
-            for &o in &cam_obs[cam_ptr[i]..cam_ptr[i + 1]] {
-                let j = p.observations[o].point;
-                if p.point_fixed[j] {
-                    continue;
+        let n_red = rows.len();
+        // Per worker: the slot of each reduced camera in the row being built (`u32::MAX`: none),
+        // set from the row's pattern and cleared after it, in place of a search per pair.
+        let scratch = || vec![u32::MAX; n_red];
+        self.row_vals.par_iter_mut().zip(self.rhs.par_iter_mut()).enumerate().for_each_init(
+            scratch,
+            |slot_of, (i, (vals, rhs))| {
+                let ks = &rows[i];
+                for (s, &k) in ks.iter().enumerate() {
+                    slot_of[k] = s as u32;
                 }
-                if vinv[j] == Matrix3::zeros() {
-                    // A point left out (no information on the cameras): its observations' share
-                    // of U and g goes too.
-                    vals[0] -= jc[o].transpose() * jc[o];
-                    *rhs += jc[o].transpose() * r[o];
-                    continue;
+                for m in vals.iter_mut() {
+                    *m = SMatrix::zeros();
                 }
-                let yo = &y[o];
-                *rhs += yo * gp[j];
-                for &o2 in &pt_obs[pt_ptr[j]..pt_ptr[j + 1]] {
-                    let Some(k) = cam_red[p.observations[o2].camera] else { continue };
-                    if k < i {
+                let mut diag = u[i];
+                for a in 0..D {
+                    diag[(a, a)] += lambda * u[i][(a, a)].clamp(MIN_DIAGONAL, MAX_DIAGONAL);
+                }
+                vals[0] = diag;
+                *rhs = -gc[i];
+                for &o in &cam_obs[cam_ptr[i]..cam_ptr[i + 1]] {
+                    let j = p.observations[o].point;
+                    if p.point_fixed[j] {
                         continue;
                     }
-                    let slot = if k == i { 0 } else { ks.binary_search(&k).unwrap_or(0) };
-                    vals[slot] -= yo * w[o2].transpose();
-                }
-            }
-            for &(slot, q) in &rel_slots[i] {
-                let pr = &p.relative_priors[q];
-                let (ja, jb) = &rel_lin[q];
-                // Block (i, k) of S: the lower camera's Jacobian on the left.
-                if cam_red[pr.from] == Some(i) {
-                    vals[slot] += ja.transpose() * jb;
-                } else {
-                    vals[slot] += jb.transpose() * ja;
-                }
-            }
-            let c = red_cams[i];
-            for a in 0..D {
-                if masks[c][a] {
-                    for m in vals.iter_mut() {
-                        m.row_mut(a).fill(0.0);
+                    if vinv[j] == Matrix3::zeros() {
+                        // A point left out (no information on the cameras): its observations' share
+                        // of U and g goes too.
+                        vals[0] -= jc[o].transpose() * jc[o];
+                        *rhs += jc[o].transpose() * r[o];
+                        continue;
                     }
-                    vals[0].column_mut(a).fill(0.0);
-                    vals[0][(a, a)] = 1.0;
-                    rhs[a] = 0.0;
-                }
-            }
-            // Masked parameters of the coupled cameras: zero their columns.
-            for (s, &k) in ks.iter().enumerate().skip(1) {
-                let ck = red_cams[k];
-                for b in 0..D {
-                    if masks[ck][b] {
-                        vals[s].column_mut(b).fill(0.0);
+                    let yo = &y[o];
+                    *rhs += yo * gp[j];
+                    for &o2 in &pt_obs[pt_ptr[j]..pt_ptr[j + 1]] {
+                        let Some(k) = cam_red[p.observations[o2].camera] else { continue };
+                        if k < i {
+                            continue;
+                        }
+                        let slot = match slot_of[k] {
+                            u32::MAX => 0,
+                            s => s as usize,
+                        };
+                        // vals[slot] −= Y_o W_o2ᵀ, accumulated in place (no temporaries), column by
+                        // column of the D × D block.
+                        let (dst, wo2) = (&mut vals[slot], &w[o2]);
+                        for b in 0..D {
+                            for c in 0..3 {
+                                let x = wo2[(b, c)];
+                                if x != 0.0 {
+                                    for a in 0..D {
+                                        dst[(a, b)] -= yo[(a, c)] * x;
+                                    }
+                                }
+                            }
+                        }
                     }
                 }
-            }
-        });
-        true
+                for &(slot, q) in &rel_slots[i] {
+                    let pr = &p.relative_priors[q];
+                    let (ja, jb) = &rel_lin[q];
+                    // Block (i, k) of S: the lower camera's Jacobian on the left.
+                    if cam_red[pr.from] == Some(i) {
+                        vals[slot] += ja.transpose() * jb;
+                    } else {
+                        vals[slot] += jb.transpose() * ja;
+                    }
+                }
+                let c = red_cams[i];
+                for a in 0..D {
+                    if masks[c][a] {
+                        for m in vals.iter_mut() {
+                            m.row_mut(a).fill(0.0);
+                        }
+                        vals[0].column_mut(a).fill(0.0);
+                        vals[0][(a, a)] = 1.0;
+                        rhs[a] = 0.0;
+                    }
+                }
+                // Masked parameters of the coupled cameras: zero their columns.
+                for (s, &k) in ks.iter().enumerate().skip(1) {
+                    let ck = red_cams[k];
+                    for b in 0..D {
+                        if masks[ck][b] {
+                            vals[s].column_mut(b).fill(0.0);
+                        }
+                    }
+                }
+                for &k in ks {
+                    slot_of[k] = u32::MAX;
+                }
+            },
+        );
     }
 
     fn dense_matrix(&self) -> Mat<f64> {
@@ -1162,7 +1183,8 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             }
             iterations += 1;
             let lambda = 1.0 / radius;
-            let step = if self.schur(lambda, false) { self.solve_reduced() } else { None };
+            self.schur(lambda);
+            let step = self.solve_reduced();
             let Some(dc) = step else {
                 radius /= decrease_factor;
                 decrease_factor *= 2.0;

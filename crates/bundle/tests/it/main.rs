@@ -577,3 +577,50 @@ fn orbital_landmarks_on_an_adjustable_map_translation_fix_the_heading() {
     let sh = cv.cameras[0][(2, 2)].sqrt();
     assert!((2e-4..4e-3).contains(&sh), "heading sigma {sh} rad");
 }
+
+/// A block parked where another stands (a drive of 0 m) and points seen only by the left camera
+/// of each: their two rays coincide and nothing fixes their depth. The covariance leaves them out
+/// (counted) and is then that of the network without them, instead of failing on a singular point
+/// block.
+#[test]
+fn points_on_coincident_rays_are_left_out_of_the_covariance() {
+    let mut net = network(11, &two_sites(), 4, 60);
+    let (twin, parked) = (1, net.truth_poses.len());
+    net.truth_poses.push(net.truth_poses[twin]);
+    net.site_of.push(net.site_of[twin]);
+    // The parked block sees what its twin sees.
+    let seen: Vec<Observation> = net.observations.iter().filter(|o| o.camera == twin).copied().collect();
+    net.observations.extend(seen.iter().map(|o| Observation { camera: parked, ..*o }));
+    let base = net.observations.len();
+    // Points 6 m ahead of the twin, seen by the left camera of it and of the parked block only.
+    let pose = net.truth_poses[twin];
+    for (k, (dy, dz)) in [(-1.0, 0.3), (0.0, 0.5), (1.2, 0.4)].into_iter().enumerate() {
+        let x = pose.transform_point(&Vector3::new(6.0, dy, dz).into()).coords;
+        let j = net.truth_points.len();
+        net.truth_points.push(x);
+        let px = net.sensors[0].project(&Vector3::new(6.0, dy, dz)).unwrap();
+        for (c, e) in [(twin, 0.3), (parked, -0.2)] {
+            let pixel = [px.x + e * SIGMA_PX, px.y - e * SIGMA_PX * (k as f64)];
+            net.observations.push(Observation { camera: c, point: j, sensor: 0, pixel, sigma_px: SIGMA_PX });
+        }
+    }
+    let mut p = perturbed(&net, 11);
+    p.camera_fixed[0] = true;
+    let mut sol = solve(&p, &tight()).unwrap();
+    // Exactly coincident, as two images taken from one place are.
+    sol.cameras[parked] = sol.cameras[twin];
+    let cv = covariance(&p, &sol, &[], &tight()).unwrap();
+    assert!(cv.points_left_out >= 3, "left out {}", cv.points_left_out);
+    // The same network without those points.
+    let mut q = p.clone();
+    q.observations.truncate(base);
+    let mut s2 = sol.clone();
+    s2.active.truncate(base);
+    let cv2 = covariance(&q, &s2, &[], &tight()).unwrap();
+    for c in 0..p.cameras.len() {
+        let (a, b) = (cv.cameras[c], cv2.cameras[c]);
+        let scale = b.norm().max(1e-12);
+        assert!((a - b).norm() <= 1e-6 * scale, "camera {c}: {a} against {b}");
+    }
+    assert!(cv.cameras[parked].diagonal().iter().all(|v| v.is_finite() && *v > 0.0));
+}
