@@ -3,6 +3,9 @@
 # on the same problems, in one run, alternating, 2 threads each. Not part of CI (Ceres is not a
 # dependency). Usage, from the workspace root:
 #   CERES=/work/wt/ceres-build/bal_ceres crates/bundle/benches/bal_vs_ceres.sh [ROUNDS]
+# The peer: apt-get install -y --no-install-recommends libceres-dev g++, then
+#   g++ -O3 -DNDEBUG -std=c++17 -I/usr/include/eigen3 ../shared/peers/bal_ceres.cc -o bal_ceres \
+#       -lceres -lglog -lpthread
 # Builds the release binary and the synthetic (unseen) problem first. Prints one JSON line per run.
 set -euo pipefail
 ROUNDS=${1:-3}

@@ -486,6 +486,9 @@ struct Engine<'p, const D: usize, M> {
     /// Observations by point (CSR).
     pt_ptr: Vec<usize>,
     pt_obs: Vec<usize>,
+    /// The reduced camera of each entry of `pt_obs` (`u32::MAX`: none), for the Schur build's
+    /// pair loop to read in order.
+    pt_red: Vec<u32>,
     /// Observations by reduced camera (CSR).
     cam_ptr: Vec<usize>,
     cam_obs: Vec<usize>,
@@ -532,6 +535,8 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         }
         let nr = red_cams.len();
         let (pt_ptr, pt_obs) = csr(np, p.observations.iter().map(|o| Some(o.point)));
+        let pt_red: Vec<u32> =
+            pt_obs.iter().map(|&o| cam_red[p.observations[o].camera].map_or(u32::MAX, |k| k as u32)).collect();
         let (cam_ptr, cam_obs) = csr(nr, p.observations.iter().map(|o| cam_red[o.camera]));
         // Coupling pattern.
         let rows: Vec<Vec<usize>> = (0..nr)
@@ -585,6 +590,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
             n: nr * D,
             pt_ptr,
             pt_obs,
+            pt_red,
             cam_ptr,
             cam_obs,
             rows,
@@ -948,7 +954,7 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
         let (y, gp, u, gc, jc, r) = (&self.y, &self.gp, &self.u, &self.gc, &self.jc, &self.r);
         let (cam_ptr, cam_obs, rows, cam_red, masks, red_cams) =
             (&self.cam_ptr, &self.cam_obs, &self.rows, &self.cam_red, &self.masks, &self.red_cams);
-        let (rel_slots, rel_lin) = (&self.rel_slots, &self.rel_lin);
+        let (rel_slots, rel_lin, pt_red) = (&self.rel_slots, &self.rel_lin, &self.pt_red);
         let n_red = rows.len();
         // Per worker: the slot of each reduced camera in the row being built (`u32::MAX`: none),
         // set from the row's pattern and cleared after it, in place of a search per pair.
@@ -983,9 +989,11 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                     }
                     let yo = &y[o];
                     *rhs += yo * gp[j];
-                    for &o2 in &pt_obs[pt_ptr[j]..pt_ptr[j + 1]] {
-                        let Some(k) = cam_red[p.observations[o2].camera] else { continue };
-                        if k < i {
+                    let range = pt_ptr[j]..pt_ptr[j + 1];
+                    for (&o2, &k) in pt_obs[range.clone()].iter().zip(&pt_red[range]) {
+                        // No reduced camera (`u32::MAX`) or one before this row.
+                        let k = k as usize;
+                        if k < i || k == u32::MAX as usize {
                             continue;
                         }
                         let slot = match slot_of[k] {
@@ -994,15 +1002,14 @@ impl<'p, const D: usize, M: CameraBlock<D>> Engine<'p, D, M> {
                         };
                         // vals[slot] −= Y_o W_o2ᵀ, accumulated in place (no temporaries), column by
                         // column of the D × D block.
-                        let (dst, wo2) = (&mut vals[slot], &w[o2]);
-                        for b in 0..D {
-                            for c in 0..3 {
-                                let x = wo2[(b, c)];
-                                if x != 0.0 {
-                                    for a in 0..D {
-                                        dst[(a, b)] -= yo[(a, c)] * x;
-                                    }
-                                }
+                        // Column-major slices, zipped: no bounds checks in the inner loop.
+                        let (ys, ws) = (yo.as_slice(), w[o2].as_slice());
+                        let (y0, rest) = ys.split_at(D);
+                        let (y1, y2) = rest.split_at(D);
+                        for (b, col) in vals[slot].as_mut_slice().chunks_exact_mut(D).enumerate() {
+                            let (x0, x1, x2) = (ws[b], ws[D + b], ws[2 * D + b]);
+                            for (((dv, a0), a1), a2) in col.iter_mut().zip(y0).zip(y1).zip(y2) {
+                                *dv -= a0 * x0 + a1 * x1 + a2 * x2;
                             }
                         }
                     }
