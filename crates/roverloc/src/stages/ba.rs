@@ -179,6 +179,27 @@ pub struct BundleScore {
     pub incremental_warnings: Vec<String>,
     /// Wall time of the tie-point network, seconds.
     pub tiepoints_s: f64,
+    /// Places whose stereo pairs' pointing was refined about the place's adjusted pose (the maps
+    /// are built on the refined image poses), and the pairs in them.
+    pub pointing_places: usize,
+    /// Stereo pairs in the refined places.
+    pub pointing_pairs: usize,
+    /// Pixel RMS of those places' tie observations before and after the refinement.
+    pub pointing_rms_px_before: f64,
+    /// The same after the refinement.
+    pub pointing_rms_px_after: f64,
+    /// RMS of the pairs' pointing corrections, mrad.
+    pub pointing_correction_mrad_rms: f64,
+    /// RMS error of the images' pointing within their place (each place's mean error removed:
+    /// what the maps' seams see) against the true camera models, before and after the refinement,
+    /// mrad (needs truth with camera models).
+    pub pointing_error_mrad_rms_before: Option<f64>,
+    /// The same after the refinement.
+    pub pointing_error_mrad_rms_after: Option<f64>,
+    /// Places whose refinement failed, with why (their images keep the place's pose).
+    pub pointing_warnings: Vec<String>,
+    /// Wall time of the pointing refinement, seconds.
+    pub pointing_s: f64,
     /// Wall time of the integrated adjustment and its covariance, seconds.
     pub integrated_s: f64,
     /// Wall time of all incremental steps, seconds.
@@ -401,6 +422,10 @@ struct Net {
     image_in_block: Vec<(String, Isometry3<f64>)>,
     /// Per network image: pixel σ floor from the pointing error.
     floor_px: Vec<f64>,
+    /// Per network image: the other image of its stereo pair, when it is in the network.
+    partner: Vec<Option<usize>>,
+    /// Per network image: width and height, pixels.
+    size_px: Vec<(usize, usize)>,
     /// Tracks: observations (network image, pixel, σ).
     tracks: Vec<Vec<(usize, [f64; 2], f64)>>,
     /// Initial points (S frame), one per track.
@@ -556,6 +581,8 @@ fn assemble(
             stereo_partner: r.stereo_partner.as_deref().and_then(|p| index.get(p).copied()),
         });
     }
+    let partner: Vec<Option<usize>> = net_images.iter().map(|n| n.stereo_partner).collect();
+    let size_px: Vec<(usize, usize)> = images.iter().map(|i| (i.width(), i.height())).collect();
     let pairs = plan_pairs(&net_images, &PlanConfig::default());
     let network = build_network(&net_images, &pairs, config).context("tie-point network")?;
     let mut ties = BTreeMap::new();
@@ -599,6 +626,8 @@ fn assemble(
         sensors,
         image_in_block,
         floor_px,
+        partner,
+        size_px,
         tracks,
         points,
         ties,
@@ -989,9 +1018,16 @@ fn initial_point(
     (range.is_finite() && range < MAX_POINT_RANGE_M).then_some(x)
 }
 
+/// The adjustments' solver settings. The tolerances are far tighter than Ceres' defaults: a
+/// rover network has directions the cost hardly sees (a place that only VO's prior and a distant
+/// orbital fix hold moves by a fraction of its σ for a change of cost of 1e-6 of it), and
+/// stopping there leaves the solution where it started (gusev-1km seed 202: places 0.1–0.15 m and
+/// the DTM's near range 1 cm apart from the prior's start and from the incremental solution's).
 fn solver_config() -> SolverConfig {
     SolverConfig {
-        max_iterations: 30,
+        max_iterations: 100,
+        function_tolerance: 1e-10,
+        parameter_tolerance: 1e-12,
         loss: Loss::Huber { scale_sigma: 3.0 },
         outlier_threshold_sigma: Some(5.0),
         outlier_rounds: 3,
@@ -1282,31 +1318,262 @@ fn adjust(built: Built) -> Result<Adjusted> {
     Ok(Adjusted { solution, covariance, problem, which: built.which, landmark_points: built.landmark_points })
 }
 
-/// The integrated adjustment of the whole network.
-fn integrated(net: &Net) -> Result<Adjusted> {
-    let window = Window {
+/// Where the integrated adjustment starts: every block's and map frame's pose (the same
+/// tangent vectors as the problem's cameras).
+struct Start {
+    blocks: Vec<SVector<f64, 6>>,
+    maps: Vec<SVector<f64, 6>>,
+}
+
+impl Start {
+    /// The prior: every block at the prior solution's pose, every map frame at its georeference.
+    fn prior(net: &Net) -> Self {
+        Self {
+            blocks: net.blocks.iter().map(|b| pose_vector(&pose_of(&b.onboard))).collect(),
+            maps: net.maps.iter().map(|m| m.init).collect(),
+        }
+    }
+
+    /// The incremental solution: each block at its latest adjusted pose (the prior's where it has
+    /// none), each map frame at its latest.
+    fn incremental(net: &Net, latest: &[Latest], map_latest: &[SVector<f64, 6>]) -> Self {
+        let prior = Self::prior(net);
+        Self {
+            blocks: prior.blocks.iter().zip(latest).map(|(p, l)| l.map_or(*p, |(v, _, _)| v)).collect(),
+            maps: prior.maps.iter().zip(map_latest).map(|(_, m)| *m).collect(),
+        }
+    }
+
+    /// Every tie track's point triangulated through these poses (the network's initial point
+    /// where the track's geometry gives none).
+    fn points(&self, net: &Net) -> Vec<Vector3<f64>> {
+        let models_s: Vec<CameraModel> = (0..net.sensors.len())
+            .map(|i| {
+                let pose = iso_of(&vector_pose::<S, Rover>(&self.blocks[net.image_block[i]]));
+                net.sensors[i].transformed(&pose)
+            })
+            .collect();
+        net.tracks
+            .iter()
+            .zip(&net.points)
+            .map(|(t, p)| initial_point(t, &net.image_block, &models_s).unwrap_or(*p))
+            .collect()
+    }
+}
+
+/// The integrated adjustment of the whole network, from `start` (its tie points re-triangulated
+/// through the start's poses).
+fn integrated_window<'n>(net: &'n Net, start: &Start, points: Vec<Vector3<f64>>) -> Window<'n> {
+    Window {
         net,
         blocks: (0..net.blocks.len()).collect(),
-        init: net.blocks.iter().map(|b| pose_vector(&pose_of(&b.onboard))).collect(),
+        init: start.blocks.clone(),
         carried: BTreeMap::new(),
-        maps: net.maps.iter().enumerate().map(|(k, m)| (k, m.init, m.cov)).collect(),
+        maps: net.maps.iter().zip(&start.maps).enumerate().map(|(k, (m, s))| (k, *s, m.cov)).collect(),
         tracks: (0..net.tracks.len()).collect(),
-        points: net.points.clone(),
+        points,
         landmarks: (0..net.landmarks.len()).collect(),
         fixes: net.fixes.iter().map(|f| f.block).collect(),
+    }
+}
+
+/// Translation σ of a stereo pair's pose about its place's adjusted pose in the pointing
+/// refinement, metres: the mast head's position is known to the mechanism's precision; a
+/// correction of the pointing turns the pair about the rover body's origin, which moves the
+/// mast head by under a millimetre.
+const PAIR_POSITION_SIGMA_M: f64 = 1e-3;
+
+/// Roll σ of a stereo pair about its optical axis in the pointing refinement, radians: the
+/// mast's pan and tilt joints cannot roll the head (what is left is the head's stiffness).
+const PAIR_ROLL_SIGMA_RAD: f64 = 2e-5;
+
+/// What the per-pair pointing refinement did.
+#[derive(Debug, Clone, Default)]
+struct Pointing {
+    /// Per network image: its rover pose `t_s_rover` after the refinement (its place's adjusted
+    /// pose carried by the prior's pose of the image in the place where a place's refinement
+    /// failed or had nothing to refine).
+    poses: Vec<Isometry3<f64>>,
+    /// Places refined and stereo pairs in them.
+    places: usize,
+    pairs: usize,
+    /// Pixel RMS of the places' tie observations before and after (active observations).
+    rms_px_before: f64,
+    rms_px_after: f64,
+    /// RMS of the pairs' pointing corrections, radians.
+    correction_rms_rad: f64,
+    /// Places whose refinement failed, with why.
+    warnings: Vec<String>,
+}
+
+/// The pointing of every stereo pair refined within its place: the place's pose held at the
+/// integrated adjustment's (`after`), each pair a pose block about it with the mast's pointing σ
+/// on its rotation ([`POINTING_SIGMA_RAD`], the error the place's single pose cannot take) and
+/// [`PAIR_POSITION_SIGMA_M`] on its position, adjusted on the tie points seen from the place
+/// with the network's σ (the matching σ with the pointing floor: the matching σ alone is several
+/// times smaller than the ties' errors against truth on `quick`, 0.05 against 0.2–0.3 px). The panorama's images
+/// then agree with each other at their seams, which the place's pose alone cannot make them do.
+fn refine_pointing(net: &Net, after: &[Isometry3<f64>]) -> Pointing {
+    let mut out = Pointing {
+        poses: net.image_in_block.iter().zip(&net.image_block).map(|((_, t_bi), &b)| after[b] * t_bi).collect(),
+        ..Pointing::default()
     };
-    adjust(window.build()?)
+    let (mut sum_before, mut sum_after, mut n_obs, mut sum_corr, mut n_corr) = (0.0, 0.0, 0usize, 0.0, 0usize);
+    let models_s: Vec<CameraModel> =
+        (0..net.sensors.len()).map(|i| net.sensors[i].transformed(&after[net.image_block[i]])).collect();
+    for (b, block_pose) in after.iter().enumerate() {
+        let images: Vec<usize> = (0..net.image_block.len()).filter(|&i| net.image_block[i] == b).collect();
+        // Pairs: an image and its partner in the place, else the image alone; the pair's frame
+        // is its first image's rover pose.
+        let mut pair_of: BTreeMap<usize, usize> = BTreeMap::new();
+        let mut pair_ref: Vec<usize> = Vec::new();
+        for &i in &images {
+            if pair_of.contains_key(&i) {
+                continue;
+            }
+            let c = pair_ref.len();
+            pair_ref.push(i);
+            pair_of.insert(i, c);
+            if let Some(q) = net.partner[i]
+                && net.image_block.get(q) == Some(&b)
+                && !pair_of.contains_key(&q)
+            {
+                pair_of.insert(q, c);
+            }
+        }
+        if pair_ref.len() < 2 {
+            continue;
+        }
+        let local: BTreeMap<usize, usize> = images.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+        // Each image's model in its pair's frame.
+        let sensors: Vec<CameraModel> = images
+            .iter()
+            .map(|&i| {
+                let r = pair_ref[pair_of[&i]];
+                net.sensors[i].transformed(&(net.image_in_block[r].1.inverse()))
+            })
+            .collect();
+        let init: Vec<SVector<f64, 6>> =
+            pair_ref.iter().map(|&r| pose_vector(&pose_of(&(block_pose * net.image_in_block[r].1)))).collect();
+        let mut obs = Vec::new();
+        let mut pts = Vec::new();
+        for t in &net.tracks {
+            let kept: Vec<TrackObs> = t.iter().copied().filter(|o| local.contains_key(&o.0)).collect();
+            let pairs_seen: BTreeSet<usize> = kept.iter().map(|o| pair_of[&o.0]).collect();
+            // A track seen from one pair says nothing about the pairs' pointing.
+            if pairs_seen.len() < 2 {
+                continue;
+            }
+            let Some(x) = initial_point(&kept, &net.image_block, &models_s) else { continue };
+            let j = pts.len();
+            pts.push(x);
+            for o in kept {
+                obs.push(Observation {
+                    camera: pair_of[&o.0],
+                    point: j,
+                    sensor: local[&o.0] as u32,
+                    pixel: o.1,
+                    sigma_px: o.2.hypot(net.floor_px[o.0]),
+                });
+            }
+        }
+        if pts.is_empty() {
+            continue;
+        }
+        // Each pair's prior: the mast's azimuth (about the rover's z axis) and elevation (about
+        // the horizontal axis across the view) with the pointing σ, no roll about the optical
+        // axis (the mast has no such joint), and the position held.
+        let priors: Vec<Matrix6<f64>> = pair_ref
+            .iter()
+            .zip(&init)
+            .map(|(&r, v)| {
+                let rot = vector_pose::<S, Rover>(v).rotation();
+                let axis = sensors[local[&r]].linear_part().ok().map(|c| rot * c.a.normalize());
+                let z = rot * Vector3::z();
+                let mut cov = Matrix6::zeros();
+                let across = axis.and_then(|a| a.cross(&z).try_normalize(1e-6));
+                match (axis, across) {
+                    (Some(a), Some(e)) => {
+                        let m = POINTING_SIGMA_RAD.powi(2) * (z * z.transpose() + e * e.transpose())
+                            + PAIR_ROLL_SIGMA_RAD.powi(2) * a * a.transpose();
+                        cov.fixed_view_mut::<3, 3>(0, 0).copy_from(&m);
+                    }
+                    // Looking along the mast's axis: azimuth is roll there; every rotation free.
+                    _ => {
+                        cov.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * POINTING_SIGMA_RAD.powi(2)))
+                    }
+                }
+                for a in 3..6 {
+                    cov[(a, a)] = PAIR_POSITION_SIGMA_M.powi(2);
+                }
+                cov
+            })
+            .collect();
+        let solved = (|| -> Result<Solution<6>> {
+            let mut problem = Problem::new(PoseBlock::new(sensors), init.clone(), pts, obs)?;
+            problem.camera_priors = (0..init.len())
+                .map(|c| CameraPrior::from_covariance(c, init[c], &priors[c]))
+                .collect::<Result<_, _>>()?;
+            let before = pixel_rms(&problem, &problem.cameras, &problem.points, None);
+            let sol = solve(&problem, &solver_config())?;
+            let after_rms = pixel_rms(&problem, &sol.cameras, &sol.points, Some(&sol.active));
+            let n = sol.active.iter().filter(|a| **a).count();
+            sum_before += before * before * n as f64;
+            sum_after += after_rms * after_rms * n as f64;
+            n_obs += n;
+            Ok(sol)
+        })();
+        let sol = match solved {
+            Ok(sol) => sol,
+            Err(e) => {
+                out.warnings.push(format!("pointing of place {b} (site {}) not refined: {e:#}", net.blocks[b].site));
+                continue;
+            }
+        };
+        for (c, (&r, v)) in pair_ref.iter().zip(&sol.cameras).enumerate() {
+            let pose = iso_of(&vector_pose::<S, Rover>(v));
+            let d = (pose.rotation * (block_pose * net.image_in_block[r].1).rotation.inverse()).angle();
+            sum_corr += d * d;
+            n_corr += 1;
+            for &i in images.iter().filter(|&&i| pair_of[&i] == c) {
+                // The image's rover pose: the pair's frame carried by the image's pose in it.
+                out.poses[i] = pose * (net.image_in_block[r].1.inverse() * net.image_in_block[i].1);
+            }
+        }
+        out.places += 1;
+        out.pairs += pair_ref.len();
+    }
+    if n_obs > 0 {
+        out.rms_px_before = (sum_before / n_obs as f64).sqrt();
+        out.rms_px_after = (sum_after / n_obs as f64).sqrt();
+    }
+    if n_corr > 0 {
+        out.correction_rms_rad = (sum_corr / n_corr as f64).sqrt();
+    }
+    out
 }
 
 /// The latest adjusted pose of a block, its marginal covariance and the variance factor of the
 /// step that gave them.
 type Latest = Option<(SVector<f64, 6>, Matrix6<f64>, f64)>;
 
-/// The incremental adjustment, sol by sol; returns each block's latest pose and covariance, the
-/// number of steps adjusted, and what went wrong in steps that could not be adjusted (their new
+/// What the incremental adjustment gives.
+struct Incremental {
+    /// Each block's latest pose and covariance.
+    latest: Vec<Latest>,
+    /// Each map frame's latest pose.
+    maps: Vec<SVector<f64, 6>>,
+    /// Steps adjusted.
+    steps: usize,
+    /// What went wrong in steps that could not be adjusted.
+    warnings: Vec<String>,
+}
+
+/// The incremental adjustment, sol by sol; returns each block's latest pose and covariance, each
+/// map frame's latest pose, the number of steps adjusted, and what went wrong in steps that could not be adjusted (their new
 /// blocks keep the chain's prediction, as a sol with nothing observed does, and the next step
 /// goes on from there).
-fn incremental(net: &Net) -> Result<(Vec<Latest>, usize, Vec<String>)> {
+fn incremental(net: &Net) -> Result<Incremental> {
     let sols: Vec<u32> = net.blocks.iter().map(|b| b.sol).collect::<BTreeSet<u32>>().into_iter().collect();
     let sol_of = |image: usize| net.blocks[net.image_block[image]].sol;
     // The latest sol of each track and landmark: each is adjusted once, in that sol's step.
@@ -1426,7 +1693,8 @@ fn incremental(net: &Net) -> Result<(Vec<Latest>, usize, Vec<String>)> {
         }
         steps += 1;
     }
-    Ok((latest, steps, warnings))
+    let maps = map_latest.into_iter().map(|m| m.0).collect();
+    Ok(Incremental { latest, maps, steps, warnings })
 }
 
 impl MapBlock {
@@ -1440,6 +1708,53 @@ impl MapBlock {
         }
         c
     }
+}
+
+/// The rotation that turns the rays of `est` onto those of `truth` through five pixels of a
+/// `w` × `h` image (the centre and four points 35 % of the way to the edges): the pointing error
+/// as the image's pixels see it (a principal point's error is a pointing error there), as a
+/// rotation vector (Kabsch).
+fn ray_rotation(est: &CameraModel, truth: &CameraModel, w: usize, h: usize) -> Option<Vector3<f64>> {
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    let (dx, dy) = (0.35 * w as f64, 0.35 * h as f64);
+    let mut m = Matrix3::zeros();
+    for (x, y) in [(cx, cy), (cx - dx, cy), (cx + dx, cy), (cx, cy - dy), (cx, cy + dy)] {
+        let px = Point2::new(x, y);
+        let (a, b) = (est.unproject(&px).ok()?.direction, truth.unproject(&px).ok()?.direction);
+        m += b * a.transpose();
+    }
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant().signum();
+    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+    let v = nalgebra::Rotation3::from_matrix_unchecked(r).scaled_axis();
+    v.iter().all(|x| x.is_finite()).then_some(v)
+}
+
+/// RMS of the images' pointing errors (rover pose `poses[i]` with the recorded model, against
+/// the true model in S, by [`ray_rotation`]) within their place: each error a rotation vector, each place's mean
+/// removed (a place's common error is its pose's, scored with the stations). Radians; `None`
+/// without true camera models.
+fn pointing_error_rms(net: &Net, poses: &[Isometry3<f64>], truth: &Truth) -> Option<f64> {
+    let mut by_block: BTreeMap<usize, Vec<Vector3<f64>>> = BTreeMap::new();
+    for (i, ((id, t_bi), &b)) in net.image_in_block.iter().zip(&net.image_block).enumerate() {
+        let Some(t) = truth.camera_model(id) else { continue };
+        // The recorded model in the rover frame, then in S through the pose.
+        let est = net.sensors[i].transformed(&t_bi.inverse()).transformed(&poses[i]);
+        let (w, h) = net.size_px[i];
+        if let Some(err) = ray_rotation(&est, &t.model_s, w, h) {
+            by_block.entry(b).or_default().push(err);
+        }
+    }
+    let (mut sum, mut n) = (0.0, 0usize);
+    for errs in by_block.values() {
+        let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
+        for e in errs {
+            sum += (e - mean).norm_squared();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sum / n as f64).sqrt())
 }
 
 /// The stations as scored estimates, each with its covariance.
@@ -1505,14 +1820,25 @@ pub fn run_with_fixes(
     let net = assemble(ds, onboard, noise, &NetworkConfig::default(), orbital)?;
     let tiepoints_s = t0.elapsed().as_secs_f64();
 
+    // The incremental adjustment first: the integrated one starts from its solution, as
+    // operations would, rather than from the prior, whose errors at places no orbital fix holds
+    // can leave the whole-network adjustment in a false minimum near the prior (gusev-1km seed
+    // 303: sites 7–12 7 m off from the prior, 2.6 m from the incremental solution).
+    let t2 = std::time::Instant::now();
+    let inc = incremental(&net)?;
+    let incremental_s = t2.elapsed().as_secs_f64();
+
     let t1 = std::time::Instant::now();
-    let adj = integrated(&net)?;
-    let which = adj.which.clone();
+    let start = Start::incremental(&net, &inc.latest, &inc.maps);
+    let adj = adjust(integrated_window(&net, &start, start.points(&net)).build()?)?;
     let integrated_s = t1.elapsed().as_secs_f64();
+    let which = adj.which.clone();
     let sol = &adj.solution;
     let before_poses: Vec<Isometry3<f64>> = net.blocks.iter().map(|b| b.onboard).collect();
     let after_poses: Vec<Isometry3<f64>> = sol.cameras.iter().map(|c| iso_of(&vector_pose::<S, Rover>(c))).collect();
-    let image_rms_px_before = pixel_rms(&adj.problem, &adj.problem.cameras, &adj.problem.points, None);
+    // "Before" is the network at the prior: its poses and the points triangulated through them.
+    let at_prior = integrated_window(&net, &Start::prior(&net), net.points.clone()).build()?;
+    let image_rms_px_before = pixel_rms(&at_prior.problem, &at_prior.problem.cameras, &at_prior.problem.points, None);
     let image_rms_px_after = pixel_rms(&adj.problem, &sol.cameras, &sol.points, Some(&sol.active));
     let vf = adj.covariance.variance_factor;
 
@@ -1532,18 +1858,24 @@ pub fn run_with_fixes(
         })
         .collect();
 
+    // Each stereo pair's pointing refined about its place's adjusted pose; the maps are built on
+    // those image poses.
+    let t3 = std::time::Instant::now();
+    let pointing = refine_pointing(&net, &after_poses);
+    let pointing_s = t3.elapsed().as_secs_f64();
     let integrated_image_poses = net
         .image_in_block
         .iter()
         .zip(&net.image_block)
-        .map(|((id, t_block_image), &b)| {
-            let pose = crate::stages::mapping::ImagePose {
-                site: net.blocks[b].site,
-                t_s_rover: after_poses[b] * t_block_image,
-            };
-            (id.clone(), pose)
+        .zip(&pointing.poses)
+        .map(|(((id, _), &b), pose)| {
+            (id.clone(), crate::stages::mapping::ImagePose { site: net.blocks[b].site, t_s_rover: *pose })
         })
         .collect();
+    let unrefined: Vec<Isometry3<f64>> =
+        net.image_in_block.iter().zip(&net.image_block).map(|((_, t_bi), &b)| after_poses[b] * t_bi).collect();
+    let pointing_truth =
+        truth.map(|t| (pointing_error_rms(&net, &unrefined, t), pointing_error_rms(&net, &pointing.poses, t)));
 
     let map_frames = net
         .maps
@@ -1555,9 +1887,7 @@ pub fn run_with_fixes(
         })
         .collect();
 
-    let t2 = std::time::Instant::now();
-    let (latest, steps, incremental_warnings) = incremental(&net)?;
-    let incremental_s = t2.elapsed().as_secs_f64();
+    let (latest, steps, incremental_warnings) = (inc.latest, inc.steps, inc.warnings);
     let incremental_stations: Vec<Station> = sites
         .iter()
         .filter_map(|(&site, &b)| {
@@ -1594,6 +1924,15 @@ pub fn run_with_fixes(
         }),
         incremental_steps: steps,
         incremental_warnings,
+        pointing_places: pointing.places,
+        pointing_pairs: pointing.pairs,
+        pointing_rms_px_before: pointing.rms_px_before,
+        pointing_rms_px_after: pointing.rms_px_after,
+        pointing_correction_mrad_rms: pointing.correction_rms_rad * 1e3,
+        pointing_error_mrad_rms_before: pointing_truth.and_then(|p| p.0).map(|v| v * 1e3),
+        pointing_error_mrad_rms_after: pointing_truth.and_then(|p| p.1).map(|v| v * 1e3),
+        pointing_warnings: pointing.warnings,
+        pointing_s,
         tiepoints_s,
         integrated_s,
         incremental_s,

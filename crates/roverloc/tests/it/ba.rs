@@ -92,6 +92,19 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     assert_eq!(report["mapping"]["pose_source"], "bundle_adjusted");
     let near = report["mapping"]["dtm_rmse_by_range"][0]["rmse_m"].as_f64().unwrap();
     assert!(near < 0.03, "DTM RMSE within 5 m: {near} m");
+    // Every site's stereo pairs have their pointing refined about the site's adjusted pose: the
+    // ties agree better (0.34 → 0.17 px on seed 7), the pointing within a site is no worse
+    // against the true camera models (0.72 → 0.69 mrad on seed 7, the mast's error is 0.5 mrad
+    // per axis; tolerance +10 %: a wrong frame would double it), and the mosaics' seams meet the
+    // 0.5 px goal (0.35 px without the refinement on this seed).
+    assert!(b["pointing_places"].as_u64().unwrap() >= 3, "places refined: {}", b["pointing_places"]);
+    let (pb, pa) = (b["pointing_rms_px_before"].as_f64().unwrap(), b["pointing_rms_px_after"].as_f64().unwrap());
+    assert!(pa < pb, "ties' RMS over the places {pb} → {pa} px");
+    let (eb, ea) =
+        (b["pointing_error_mrad_rms_before"].as_f64().unwrap(), b["pointing_error_mrad_rms_after"].as_f64().unwrap());
+    assert!(ea < 1.1 * eb && eb > 0.3, "pointing error within the sites {eb} → {ea} mrad");
+    let seam = report["mapping"]["mosaic_seam_px"].as_f64().unwrap();
+    assert!(seam <= 0.5, "mosaic seams {seam} px");
     // The incremental solution exists for the same stations.
     let n = |s: &str| report["localization"][s]["stations"].as_array().map_or(0, Vec::len);
     assert_eq!(n("ba_incremental"), n("ba_integrated"));
