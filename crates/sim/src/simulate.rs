@@ -354,6 +354,16 @@ struct Hazard {
     radius_m: f64,
 }
 
+/// The world's rocks taller than [`HAZARD_ROCK_HEIGHT_M`], as hazards.
+fn hazards_of(world: &World) -> Vec<Hazard> {
+    world
+        .rocks()
+        .iter()
+        .filter(|r| r.height_m > HAZARD_ROCK_HEIGHT_M)
+        .map(|r| Hazard { north_m: r.center.x, east_m: r.center.y, radius_m: 0.5 * r.diameter_m })
+        .collect()
+}
+
 /// How far the operators back the rover away from where its last drive was halted, metres.
 const BACK_AWAY_M: f64 = 1.0;
 
@@ -769,12 +779,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
     let mut rover = RoverSim::new(rover_config, scenario.noise.rover, derive_seed(scenario.seed, seeds::ROVER))?;
     let lander: LocalFrame = *rover.lander_frame();
     let rover_ground = crate::ground_cache::CachedGround::new(&world);
-    let hazards: Vec<Hazard> = world
-        .rocks()
-        .iter()
-        .filter(|r| r.height_m > HAZARD_ROCK_HEIGHT_M)
-        .map(|r| Hazard { north_m: r.center.x, east_m: r.center.y, radius_m: 0.5 * r.diameter_m })
-        .collect();
+    let hazards = hazards_of(&world);
 
     // 2. The mission plan.
     let t1 = Instant::now();
@@ -1750,12 +1755,7 @@ mod tests {
     fn diagnose_gusev_303_routing() {
         let scenario = Scenario::load("gusev-1km").unwrap().with_seed(303);
         let world = World::generate(&scenario.scene.world, derive_seed(scenario.seed, seeds::WORLD)).unwrap();
-        let hazards: Vec<Hazard> = world
-            .rocks()
-            .iter()
-            .filter(|r| r.height_m > HAZARD_ROCK_HEIGHT_M)
-            .map(|r| Hazard { north_m: r.center.x, east_m: r.center.y, radius_m: 0.5 * r.diameter_m })
-            .collect();
+        let hazards = hazards_of(&world);
         let elevation = |n: f64, e: f64| world.terrain_elevation_m(n, e);
         let site9 = ((268.822_644_757_485_25, 460.958_305_331_630_87), 6.78);
         let legs: [((f64, f64), f64, Vec<DriveCommand>); 5] = [

@@ -1340,7 +1340,7 @@ impl Start {
         let prior = Self::prior(net);
         Self {
             blocks: prior.blocks.iter().zip(latest).map(|(p, l)| l.map_or(*p, |(v, _, _)| v)).collect(),
-            maps: prior.maps.iter().zip(map_latest).map(|(_, m)| *m).collect(),
+            maps: map_latest.to_vec(),
         }
     }
 
@@ -1406,6 +1406,12 @@ struct Pointing {
     warnings: Vec<String>,
 }
 
+/// Every network image's rover pose `t_s_rover`: its place's pose `after` carried by the
+/// prior's pose of the image in the place.
+fn image_poses(net: &Net, after: &[Isometry3<f64>]) -> Vec<Isometry3<f64>> {
+    net.image_in_block.iter().zip(&net.image_block).map(|((_, t_bi), &b)| after[b] * t_bi).collect()
+}
+
 /// The pointing of every stereo pair refined within its place: the place's pose held at the
 /// integrated adjustment's (`after`), each pair a pose block about it with the mast's pointing σ
 /// on its rotation ([`POINTING_SIGMA_RAD`], the error the place's single pose cannot take) and
@@ -1414,10 +1420,7 @@ struct Pointing {
 /// times smaller than the ties' errors against truth on `quick`, 0.05 against 0.2–0.3 px). The panorama's images
 /// then agree with each other at their seams, which the place's pose alone cannot make them do.
 fn refine_pointing(net: &Net, after: &[Isometry3<f64>]) -> Pointing {
-    let mut out = Pointing {
-        poses: net.image_in_block.iter().zip(&net.image_block).map(|((_, t_bi), &b)| after[b] * t_bi).collect(),
-        ..Pointing::default()
-    };
+    let mut out = Pointing { poses: image_poses(net, after), ..Pointing::default() };
     let (mut sum_before, mut sum_after, mut n_obs, mut sum_corr, mut n_corr) = (0.0, 0.0, 0usize, 0.0, 0usize);
     let models_s: Vec<CameraModel> =
         (0..net.sensors.len()).map(|i| net.sensors[i].transformed(&after[net.image_block[i]])).collect();
@@ -1872,8 +1875,7 @@ pub fn run_with_fixes(
             (id.clone(), crate::stages::mapping::ImagePose { site: net.blocks[b].site, t_s_rover: *pose })
         })
         .collect();
-    let unrefined: Vec<Isometry3<f64>> =
-        net.image_in_block.iter().zip(&net.image_block).map(|((_, t_bi), &b)| after_poses[b] * t_bi).collect();
+    let unrefined = image_poses(&net, &after_poses);
     let pointing_truth =
         truth.map(|t| (pointing_error_rms(&net, &unrefined, t), pointing_error_rms(&net, &pointing.poses, t)));
 
