@@ -19,6 +19,7 @@ use crate::attitude::{
     Tilt, attitude, heading_from_sun, heading_of, mars_rate_s, rotation_of, sun_direction_s, sun_heading_sigma,
     tilt_from_down, tilt_of, wrap_pi,
 };
+use crate::budget::ErrorBudget;
 use crate::error::{Result, SappError};
 use crate::odometry::{PlanarMotion, STEER_INDEX, blended_turn, chord_mid_axes, six_wheel_motion};
 
@@ -32,9 +33,11 @@ pub const SAME_TIME_S: f64 = 1e-4;
 pub struct SappConfig {
     /// Length of the start of each drive whose accelerometer increments give the tilt, seconds.
     pub level_window_s: f64,
-    /// 1-σ of the tilt from the accelerometers (bias 300 µg of 3.71 m/s² ≈ 0.05°), radians.
+    /// 1-σ of the tilt from the accelerometers (bias 300 µg of 3.71 m/s² ≈ 0.05°), radians; the
+    /// bias is the same at every levelling.
     pub tilt_sigma_rad: f64,
-    /// 1-σ gyro bias the heading error grows by, rad/s (LN-200: 1 °/h).
+    /// 1-σ gyro bias the attitude error grows by, rad/s per axis (LN-200: 1 °/h), the same on
+    /// every drive.
     pub gyro_bias_sigma_rad_s: f64,
     /// 1-σ gyro scale-factor error (LN-200: 100 ppm), applied to the angle turned.
     pub gyro_scale_sigma: f64,
@@ -426,8 +429,9 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
     let mut q: Option<UnitQuaternion<f64>> = None;
     let mut sigma_heading: f64 = 0.0;
     let mut distance_m = 0.0;
-    // Covariance terms: the scale term is rebuilt from the displacement; the rest accumulates.
-    let mut cov_past = Matrix3::zeros();
+    // Covariance: the scale term is rebuilt from the displacement, the random walk from the
+    // path; the attitude's errors, shared between drives where they are, are the budget's.
+    let mut budget = ErrorBudget::new(config.tilt_sigma_rad, config.gyro_bias_sigma_rad_s);
     let mut prev_end = f64::NEG_INFINITY;
     let mut imu_used = 0usize;
     let h = crate::attitude::horizontal();
@@ -520,6 +524,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         {
             tilt = level(Some(attitude(psi, t))).or(tilt);
         }
+        let levelled = tilt.is_some();
         let tilt = match tilt {
             Some(t) => t,
             None => match q {
@@ -538,13 +543,19 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         let sun = sun_fix.as_ref().map(|(p, s, _)| (*p, *s));
         let sun_tdb = sun_fix.map(|(_, _, t)| t).unwrap_or_default();
         let gyro = q.map(|q0| (heading_of(&q0), sigma_heading));
+        // The heading, and the fix it takes in (its σ and weight) for the error budget.
+        let mut fix = None;
         let (heading, sigma, source) = match (sun, gyro) {
             (Some((ps, ss)), Some((pg, sg))) => {
                 let (ws, wg) = (ss.powi(-2), sg.max(1e-12).powi(-2));
                 let psi = ps + wg / (ws + wg) * wrap_pi(pg - ps);
+                fix = Some((ss, ws / (ws + wg)));
                 (psi, (ws + wg).powi(-1).sqrt(), HeadingSource::SunAndGyro { sightings: sun_tdb.len() })
             }
-            (Some((ps, ss)), None) => (ps, ss, HeadingSource::Sun { sightings: sun_tdb.len() }),
+            (Some((ps, ss)), None) => {
+                fix = Some((ss, 1.0));
+                (ps, ss, HeadingSource::Sun { sightings: sun_tdb.len() })
+            }
             (None, Some((pg, sg))) => {
                 warnings.push(format!(
                     "{label}: no usable sun sighting at rest; heading propagated by the gyros from the previous drive (σ {:.2}°)",
@@ -555,6 +566,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             (None, None) => match config.initial_heading_rad {
                 Some(psi) => {
                     warnings.push(format!("{label}: no usable sun sighting; the configured initial heading is used"));
+                    fix = Some((config.initial_heading_sigma_rad, 1.0));
                     (psi, config.initial_heading_sigma_rad, HeadingSource::Configured)
                 }
                 None => return Err(SappError::NoHeading { drive: d.id, site: d.site, start_tdb_s: d.start_tdb_s }),
@@ -574,12 +586,17 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             sun_tdb_s: sun_tdb,
         });
         let mut qd = attitude(heading, tilt);
+        if levelled {
+            budget.level(qd.to_rotation_matrix().matrix());
+        }
+        if let Some((sigma_fix, weight)) = fix {
+            budget.fix_heading(sigma_fix, weight);
+        }
         sigma_heading = sigma;
-        let sigma_heading0 = sigma;
         let mut sigma_tilt = config.tilt_sigma_rad;
         let scale_cov = |p: &Vector3<f64>| config.odometry_scale_sigma.powi(2) * p * p.transpose();
-        let cov_of = |p: &Vector3<f64>, past: &Matrix3<f64>, drive: &Matrix3<f64>, dist: f64| {
-            scale_cov(p) + past + drive + h * (config.odometry_random_walk_m2_per_m * dist)
+        let cov_of = |p: &Vector3<f64>, budget: &ErrorBudget, dist: f64| {
+            scale_cov(p) + budget.position_cov() + h * (config.odometry_random_walk_m2_per_m * dist)
         };
         states.push(State {
             tdb_s: d.start_tdb_s,
@@ -587,52 +604,40 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             drive: di,
             p_s,
             q: qd,
-            cov: cov_of(&p_s, &cov_past, &Matrix3::zeros(), distance_m),
+            cov: cov_of(&p_s, &budget, distance_m),
             sigma_heading,
             sigma_tilt,
             distance_m,
         });
 
         // Propagation at the IMU rate.
-        let (mut a_cross, mut b_cross) = (Vector3::zeros(), Vector3::zeros());
-        // The height error of the drive: the tilt error (levelled at the start, then drifting
-        // with the gyro bias) integrated along the path, ∫ σ_tilt ds.
-        let mut vertical_sigma = 0.0;
-        let mut cov_drive = Matrix3::zeros();
         for (s, m) in samples.iter().zip(&motions) {
             let dtheta = Vector3::from(s.delta_angle_rad) - qd.inverse() * omega_s * s.dt_s;
             let q_mid = qd * rotation_of(&(dtheta * 0.5));
+            let mut dp = Vector3::zeros();
             if let Some(m) = m {
                 let (turn, _) = blended_turn(m, dtheta.z);
                 let [cx, cy] = chord_mid_axes(m, turn);
-                let dp = q_mid * Vector3::new(cx, cy, 0.0);
+                dp = q_mid * Vector3::new(cx, cy, 0.0);
                 p_s += dp;
-                let arc = m.dx_m.hypot(m.dy_m);
-                distance_m += arc;
-                vertical_sigma += sigma_tilt * arc;
-                let cross = Vector3::new(-dp.y, dp.x, 0.0);
-                a_cross += cross;
-                b_cross += cross * (s.tdb_s - d.start_tdb_s);
+                distance_m += m.dx_m.hypot(m.dy_m);
             }
+            budget.step(&dp, q_mid.to_rotation_matrix().matrix(), s.dt_s);
             qd *= rotation_of(&dtheta);
             sigma_heading += config.gyro_bias_sigma_rad_s * s.dt_s + config.gyro_scale_sigma * dtheta.z.abs();
             sigma_tilt += config.gyro_bias_sigma_rad_s * s.dt_s;
-            cov_drive = sigma_heading0.powi(2) * a_cross * a_cross.transpose()
-                + config.gyro_bias_sigma_rad_s.powi(2) * b_cross * b_cross.transpose()
-                + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, vertical_sigma.powi(2)));
             states.push(State {
                 tdb_s: s.tdb_s,
                 acquisition: false,
                 drive: di,
                 p_s,
                 q: qd,
-                cov: cov_of(&p_s, &cov_past, &cov_drive, distance_m),
+                cov: cov_of(&p_s, &budget, distance_m),
                 sigma_heading,
                 sigma_tilt,
                 distance_m,
             });
         }
-        cov_past += cov_drive;
         q = Some(qd);
         prev_end = samples.last().map_or(d.end_tdb_s, |s| s.tdb_s);
     }

@@ -36,6 +36,7 @@
 //! ```
 
 pub mod attitude;
+pub mod budget;
 pub mod error;
 pub mod estimate;
 pub mod odometry;

@@ -462,3 +462,69 @@ fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
         (fixed.sites[&2].t_parent_site.translation() - (fixed.sites[&2].t_s_site.translation() - s1)).norm() < 1e-9
     );
 }
+
+#[test]
+fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
+    // Six straight drives of 45 m over level ground, each 900 s long, each levelled and
+    // sun-fixed at rest; the pitch gyro carries a bias of 1 °/h (the estimator's 1-σ) on every
+    // one. Each drive's heights then sink alike, so the height error grows with the number of
+    // drives, not with its square root: the predicted σ must grow the same way, or the error
+    // leaves its bound (drives in quadrature would put it at 2.3 σ by the sixth).
+    let bias = SappConfig::default().gyro_bias_sigma_rad_s;
+    let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let straight = [Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 7200 }];
+    let mut t = sunny_time();
+    let (mut imu, mut encoders, mut sun) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut drives, mut sites, mut images) = (Vec::new(), Vec::new(), Vec::new());
+    let mut carried = [0i64; 6];
+    for k in 0..6u32 {
+        let mut s = make_stream(t, r0, &straight, 1e-6);
+        for x in &mut s.imu {
+            x.delta_angle_rad[1] += bias * x.dt_s;
+        }
+        imu.extend(s.imu.iter().copied());
+        let skip = usize::from(k > 0); // consecutive drives share the instant at rest
+        encoders.extend(
+            s.encoders
+                .iter()
+                .skip(skip)
+                .map(|e| EncoderSample { wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + carried[i]), ..*e }),
+        );
+        carried = encoders.last().map(|e: &EncoderSample| e.wheel_counts).unwrap();
+        sun.extend(s.sun.iter().copied());
+        sites.push(SiteRecord { id: k, sol: 2, parent: k.checked_sub(1), telemetry_pose: None });
+        drives.push(DriveRecord {
+            id: 1,
+            site: k,
+            sol: 2,
+            start_tdb_s: t,
+            end_tdb_s: s.end_tdb_s,
+            commanded_length_m: 45.0,
+        });
+        images.push(ImageEpoch { id: format!("pano{}", k + 1), tdb_s: s.end_tdb_s + 10.0, site: k + 1 });
+        t = s.end_tdb_s + 300.0;
+    }
+    sites.push(SiteRecord { id: 6, sol: 2, parent: Some(5), telemetry_pose: None });
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &sites,
+        drives: &drives,
+        images: &images,
+        imu: &imu,
+        encoders: &encoders,
+        sun: &sun,
+    };
+    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    let mut ratios = Vec::new();
+    for k in 1..=6u32 {
+        let p = &sol.image_poses[&format!("pano{k}")];
+        // The ground is level at z = 0: the height is the error.
+        let (dz, sz) = (p.t_s_rover.translation().z, p.position_cov_s_m2[(2, 2)].sqrt());
+        ratios.push(dz.abs() / sz);
+        assert!(dz.abs() < 1.96 * sz, "after drive {k}: height error {dz} m against σ {sz} m");
+    }
+    // A bias of 1 σ is about 1 σ of height at every drive: the bound is not padded either.
+    assert!(ratios.iter().all(|r| (0.7..1.1).contains(r)), "error / σ after each drive: {ratios:?}");
+}

@@ -60,5 +60,37 @@ fn main() -> Result<()> {
         "all drives: {sum_len:.1} m, height error {sum_dz:+.3} m ({:+.3}°)",
         (sum_dz / sum_len.max(1e-6)).atan().to_degrees()
     );
+    // The stations against their predicted bounds: the error's vertical and horizontal parts
+    // beside the 1-σ of each, and whether the 3-D error lies inside its 95 % ellipsoid.
+    if let Some(score) = roverloc::stages::onboard::score_stations(&onboard, Some(&truth)) {
+        for s in &score.stations {
+            let (Some(c), Some(p), Some(t)) = (s.covariance_s_m2, s.position_s_m, s.truth_s_m) else { continue };
+            let c = nalgebra::Matrix3::from(c);
+            let e = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(t);
+            println!(
+                "site {:2} at {:7.1} m: error up {:+6.2} m (σ {:5.2}), horizontal {:6.2} m (σ {:5.2}), inside 95 %: {:?}",
+                s.site,
+                s.distance_m,
+                -e.z,
+                c[(2, 2)].max(0.0).sqrt(),
+                e.x.hypot(e.y),
+                (c[(0, 0)] + c[(1, 1)]).max(0.0).sqrt(),
+                s.inside_95pct
+            );
+            // The error along the covariance's principal axes, in σ of each.
+            let eig = nalgebra::SymmetricEigen::new(c);
+            let parts: Vec<String> = (0..3)
+                .map(|k| {
+                    let v = eig.eigenvectors.column(k);
+                    format!(
+                        "{:+.2}σ of {:.2} m",
+                        v.dot(&e) / eig.eigenvalues[k].max(1e-18).sqrt(),
+                        eig.eigenvalues[k].max(0.0).sqrt()
+                    )
+                })
+                .collect();
+            println!("          principal axes: {}", parts.join(", "));
+        }
+    }
     Ok(())
 }
