@@ -136,7 +136,10 @@ impl VoConfig {
             motion: MotionConfig {
                 ransac_iterations: 400,
                 inlier_chi2: 16.27,
-                min_inliers: 12,
+                // Eight points (18 degrees of freedom over the motion's 6) with the σ limits
+                // and the odometry gate behind them; 12 left a quarter of gusev-1km's sand
+                // steps on slipping odometry (docs/notes/vo.md, "Fewest inliers").
+                min_inliers: 8,
                 max_rotation_sigma_rad: 1.0_f64.to_radians(),
                 max_translation_sigma_m: 0.05,
                 seed: 0x564f,
