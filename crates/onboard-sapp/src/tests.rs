@@ -369,6 +369,20 @@ fn degenerate_inputs_give_named_errors_or_flagged_fallbacks() {
 /// with the sun sighted before the first only; the first drive's pitch gyro carries
 /// `pitch_bias_rad_s`. Returns the two streams, the images (one panorama after each drive) and
 /// the onboard solution.
+/// The estimator with the default configuration on the test landing site and rover.
+fn estimate_on(
+    sites: &[SiteRecord],
+    drives: &[DriveRecord],
+    images: &[ImageEpoch],
+    imu: &[ImuSample],
+    encoders: &[EncoderSample],
+    sun: &[SunObservation],
+) -> crate::OnboardSolution {
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput { landing_site: &ls, rover: Some(&rv), sites, drives, images, imu, encoders, sun };
+    estimate(&input, &SappConfig::default()).unwrap()
+}
+
 fn two_drives(pitch_bias_rad_s: f64) -> (Stream, Stream, Vec<ImageEpoch>, crate::OnboardSolution) {
     let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
     let t0 = sunny_time();
@@ -402,18 +416,7 @@ fn two_drives(pitch_bias_rad_s: f64) -> (Stream, Stream, Vec<ImageEpoch>, crate:
         ImageEpoch { id: "pano1".into(), tdb_s: a.end_tdb_s + 10.0, site: 1 },
         ImageEpoch { id: "pano2".into(), tdb_s: b.end_tdb_s + 10.0, site: 2 },
     ];
-    let (ls, rv) = (landing(), rover());
-    let input = SappInput {
-        landing_site: &ls,
-        rover: Some(&rv),
-        sites: &sites,
-        drives: &drives,
-        images: &images,
-        imu: &imu,
-        encoders: &encoders,
-        sun: &a.sun,
-    };
-    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    let sol = estimate_on(&sites, &drives, &images, &imu, &encoders, &a.sun);
     (a, b, images, sol)
 }
 
@@ -505,18 +508,7 @@ fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
         t = s.end_tdb_s + 300.0;
     }
     sites.push(SiteRecord { id: 6, sol: 2, parent: Some(5), telemetry_pose: None });
-    let (ls, rv) = (landing(), rover());
-    let input = SappInput {
-        landing_site: &ls,
-        rover: Some(&rv),
-        sites: &sites,
-        drives: &drives,
-        images: &images,
-        imu: &imu,
-        encoders: &encoders,
-        sun: &sun,
-    };
-    let sol = estimate(&input, &SappConfig::default()).unwrap();
+    let sol = estimate_on(&sites, &drives, &images, &imu, &encoders, &sun);
     let mut ratios = Vec::new();
     for k in 1..=6u32 {
         let p = &sol.image_poses[&format!("pano{k}")];
