@@ -69,6 +69,10 @@ impl ErrorBudget {
         }
     }
 
+    fn sources(&self) -> impl Iterator<Item = &Source> {
+        self.level.iter().chain(&self.gyro).chain(&self.headings)
+    }
+
     fn sources_mut(&mut self) -> impl Iterator<Item = &mut Source> {
         self.level.iter_mut().chain(self.gyro.iter_mut()).chain(self.headings.iter_mut())
     }
@@ -129,22 +133,14 @@ impl ErrorBudget {
 
     /// The position covariance of the budget, S axes, m².
     pub fn position_cov(&self) -> Matrix3<f64> {
-        self.level
-            .iter()
-            .chain(&self.gyro)
-            .chain(&self.headings)
-            .fold(self.folded, |acc, s| acc + s.sigma.powi(2) * s.pi * s.pi.transpose())
+        self.sources().fold(self.folded, |acc, s| acc + s.sigma.powi(2) * s.pi * s.pi.transpose())
     }
 
-    /// The 1-σ of the heading the budget implies, radians.
-    pub fn heading_sigma(&self) -> f64 {
-        self.level
-            .iter()
-            .chain(&self.gyro)
-            .chain(&self.headings)
-            .map(|s| (s.sigma * s.phi.z).powi(2))
-            .sum::<f64>()
-            .sqrt()
+    /// The 1-σ of the heading the budget implies, radians (the tests' check that fixes blend
+    /// as the estimator weighs them).
+    #[cfg(test)]
+    fn heading_sigma(&self) -> f64 {
+        self.sources().map(|s| (s.sigma * s.phi.z).powi(2)).sum::<f64>().sqrt()
     }
 }
 
