@@ -305,7 +305,8 @@ fn vo(r: &Value, rows: &mut Vec<Row>) {
     }
     // KITTI's translational error is measured from each segment's true start pose, as VO's chains
     // are here (`vo.chain_error_pct_of_distance`: the chains' end errors over their true length,
-    // odometry where VO failed); the row above also holds the S frame's heading, which VO cannot see.
+    // odometry corrected by its neighbours' slip where VO failed); the row above also holds the S
+    // frame's heading, which VO cannot see.
     let name = "vo: chain drift from the true start pose (≤ 0.7 %, as KITTI measures ORB-SLAM2)";
     if let Some(p) = r.pointer("/vo/chain_error_pct_of_distance").and_then(Value::as_f64) {
         let length = r.pointer("/vo/chain_length_m").and_then(Value::as_f64);

@@ -83,6 +83,34 @@ fn main() -> Result<()> {
             k * 100.0
         );
     }
+    // Each chain's end error split: along the true displacement, across it (level), vertical; and
+    // the end error with VO's translations composed on the true rotations (what the rotations add).
+    let fallback = roverloc::stages::vo::fallback_motions(steps);
+    let mut chains: std::collections::BTreeMap<usize, [nalgebra::Isometry3<f64>; 3]> = Default::default();
+    for (s, (comp, _)) in steps.iter().zip(&fallback) {
+        let Some(t) = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b) else { continue };
+        let m = s.vo.as_ref().map_or(*comp, |(m, _)| *m);
+        let c = chains.entry(s.chain).or_insert([nalgebra::Isometry3::identity(); 3]);
+        c[0] *= m;
+        c[1] *= nalgebra::Isometry3::from_parts(m.translation, t.rotation);
+        c[2] *= t;
+    }
+    let (mut along, mut across, mut up, mut e_vo, mut e_true_rot) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for c in chains.values() {
+        let e = c[0].translation.vector - c[2].translation.vector;
+        let d = c[2].translation.vector;
+        let level = nalgebra::Vector3::new(d.x, d.y, 0.0).normalize();
+        let side = nalgebra::Vector3::new(-level.y, level.x, 0.0);
+        along += e.dot(&level).abs();
+        across += e.dot(&side).abs();
+        up += e.z.abs();
+        e_vo += e.norm();
+        e_true_rot += (c[1].translation.vector - c[2].translation.vector).norm();
+    }
+    println!(
+        "chain end errors summed over {} chains: {e_vo:.3} m (along {along:.3}, across {across:.3}, vertical {up:.3} m); with the true rotations {e_true_rot:.3} m",
+        chains.len()
+    );
     println!("VO stage {dt:.1} s for {} steps", steps.len());
     Ok(())
 }

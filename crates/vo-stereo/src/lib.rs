@@ -12,7 +12,8 @@
 //! 3-point sets and then the maximum-likelihood estimate of Eq. 3 by Gauss–Newton, with its 6×6
 //! covariance ([`motion`]). The disparity offset that would make the steps rigid (a check of the
 //! stereo calibration along the baseline) is estimated from their misfit ([`calibration`]). A step that cannot give a trustworthy motion fails by name
-//! ([`VoError`]); the caller keeps the odometry motion then.
+//! ([`VoError`]); the caller keeps the odometry motion then, corrected by the slip that the
+//! converged steps around it measured ([`slip`]).
 //!
 //! # Conventions
 //!
@@ -28,6 +29,7 @@ pub mod features;
 pub mod motion;
 pub mod pyramid;
 pub mod refine;
+pub mod slip;
 pub mod step;
 pub mod stereo;
 
@@ -35,6 +37,7 @@ pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_off
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
 pub use refine::{PairPixels, StepModels, refine_in_pixels};
+pub use slip::{ChainStep, Slip, SlipConfig, compensated_odometry};
 pub use step::{
     MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, select_points, stereo_points, track, vo_step,
     vo_step_traced,

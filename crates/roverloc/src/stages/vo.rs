@@ -35,12 +35,13 @@ use onboard_sapp::{OnboardSolution, PoseWithCov};
 use rayon::prelude::*;
 use serde::Serialize;
 use vo_stereo::{
-    CalibrationConfig, DisparityOffset, MotionEstimate, MotionPrior, PointPair, StepTrace, StereoPair, VoConfig,
-    VoStep, estimate_disparity_offset, vo_step_traced,
+    CalibrationConfig, ChainStep, DisparityOffset, MotionEstimate, MotionPrior, PointPair, Slip, SlipConfig, StepTrace,
+    StereoPair, VoConfig, VoStep, compensated_odometry, estimate_disparity_offset, vo_step_traced,
 };
 
-/// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres).
-type Chain = (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64);
+/// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres, VO pose with
+/// the uncorrected odometry where VO failed).
+type Chain = (Isometry3<f64>, Isometry3<f64>, Isometry3<f64>, f64, Isometry3<f64>);
 
 /// Consecutive pairs farther apart than this (by odometry) are not a VO step.
 pub const MAX_STEP_M: f64 = 2.0;
@@ -84,10 +85,16 @@ pub struct VoReport {
     /// covariances are honest).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub step_error_over_sigma: Option<[f64; 3]>,
-    /// End-of-chain position error of VO (odometry where it failed), summed over chains, as a
-    /// percentage of the chains' true path length.
+    /// End-of-chain position error of VO (where it failed, the odometry corrected by the slip its
+    /// converged neighbours measured, [`fallback_motions`]), summed over chains, as a percentage
+    /// of the chains' true path length.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub chain_error_pct_of_distance: Option<f64>,
+    /// The same with the odometry as it is where VO failed (no slip correction).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chain_error_uncompensated_pct_of_distance: Option<f64>,
+    /// Failed steps whose odometry was corrected by their neighbours' slip.
+    pub slip_compensated_steps: usize,
     /// The same for odometry alone.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub odometry_chain_error_pct_of_distance: Option<f64>,
@@ -243,6 +250,7 @@ fn failure_kind(e: &str) -> String {
 /// dataset's images, is [`true_disparity_offset`]'s.
 pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
     let steps = &run.steps;
+    let fallback = fallback_motions(steps);
     let ok: Vec<&StepResult> = steps.iter().filter(|s| s.vo.is_ok()).collect();
     let mut failures = BTreeMap::new();
     for s in steps {
@@ -258,6 +266,8 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         attitude_error_deg: None,
         step_error_over_sigma: None,
         chain_error_pct_of_distance: None,
+        chain_error_uncompensated_pct_of_distance: None,
+        slip_compensated_steps: fallback.iter().filter(|f| f.1.is_some()).count(),
         odometry_chain_error_pct_of_distance: None,
         chain_length_m: None,
         failures,
@@ -274,18 +284,24 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
     let mut sq_sigma = [0.0; 3];
     let mut att = 0.0;
     let mut n = 0usize;
-    // Chains: (vo pose, odometry pose, true pose, true length).
+    // Chains: (vo pose, odometry pose, true pose, true length, vo pose with the plain odometry
+    // where VO failed).
     let mut chains: BTreeMap<usize, Chain> = BTreeMap::new();
-    for s in steps {
+    for (s, (comp, _)) in steps.iter().zip(&fallback) {
         let (Some(a), Some(b)) = (pose(&s.prev), pose(&s.next)) else { continue };
         let true_step = a.inverse() * b;
-        let c =
-            chains.entry(s.chain).or_insert((Isometry3::identity(), Isometry3::identity(), Isometry3::identity(), 0.0));
-        let used = s.vo.as_ref().map_or(s.prior, |(m, _)| *m);
-        c.0 *= used;
+        let c = chains.entry(s.chain).or_insert((
+            Isometry3::identity(),
+            Isometry3::identity(),
+            Isometry3::identity(),
+            0.0,
+            Isometry3::identity(),
+        ));
+        c.0 *= s.vo.as_ref().map_or(*comp, |(m, _)| *m);
         c.1 *= s.prior;
         c.2 *= true_step;
         c.3 += true_step.translation.vector.norm();
+        c.4 *= s.vo.as_ref().map_or(s.prior, |(m, _)| *m);
         if let Ok((m, cov)) = &s.vo {
             let e = m.translation.vector - true_step.translation.vector;
             for k in 0..3 {
@@ -309,6 +325,7 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
                 * 100.0
         };
         report.chain_error_pct_of_distance = Some(err(|c| c.0));
+        report.chain_error_uncompensated_pct_of_distance = Some(err(|c| c.4));
         report.odometry_chain_error_pct_of_distance = Some(err(|c| c.1));
         report.chain_length_m = Some(length);
     }
@@ -434,6 +451,18 @@ fn apply(corrections: &[Correction], tdb_s: f64, p: &PoseWithCov) -> PoseWithCov
     }
 }
 
+/// Per step of `steps`, the motion kept where VO failed: the odometry prior corrected by the slip
+/// that the converged steps around it in its chain measured, with that slip, or the prior as it is
+/// where too few neighbours measured one ([`vo_stereo::slip`]). Converged steps get their prior
+/// and `None`.
+pub fn fallback_motions(steps: &[StepResult]) -> Vec<(Isometry3<f64>, Option<Slip>)> {
+    let chain: Vec<ChainStep> = steps
+        .iter()
+        .map(|s| ChainStep { chain: s.chain, odometry: s.prior, vo: s.vo.as_ref().ok().map(|(m, _)| *m) })
+        .collect();
+    compensated_odometry(&chain, &SlipConfig::default())
+}
+
 /// The time spans (TDB seconds, earlier image to later) of the steps where VO gave a motion.
 pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
     let time = |id: &str| ds.manifest.images.iter().find(|i| i.id == id).map(|i| i.tdb_s);
@@ -451,7 +480,8 @@ pub fn converged_spans(ds: &Dataset, steps: &[StepResult]) -> Vec<(f64, f64)> {
 /// Along each chain of `steps` the rover pose at every VO image is the previous one composed with
 /// the step's motion: VO's where the step converged (its rotation fused with the onboard
 /// attitude's change, [`fuse_rotation`]), else the onboard solution's own motion
-/// between the two images with the odometry prior's translation covariance (10 % of the distance
+/// between the two images, its translation corrected by the slip of the converged steps around it
+/// ([`fallback_motions`]), with the odometry prior's translation covariance (10 % of the distance
 /// plus 1 cm per axis — what a failed step falls back to) and the gyros' rotation σ (the onboard
 /// heading σ's growth over the step). The covariance is propagated
 /// through the composition (`Σ_k = F Σ_{k−1} Fᵀ + G Σ_step Gᵀ`, see `docs/notes/vo.md`). Every
@@ -477,7 +507,8 @@ fn solution_at_times(
     // calibration is one error for every step of every chain, so it moves a pose by its share
     // of this sum, `σ_s² V Vᵀ`, not by independent per-step terms.
     let mut vo_sum = Vector3::zeros();
-    for s in steps {
+    let fallback = fallback_motions(steps);
+    for (s, (comp, _)) in steps.iter().zip(&fallback) {
         let (Some(&t_prev), Some(&t_next)) = (time_of.get(s.prev.as_str()), time_of.get(s.next.as_str())) else {
             continue;
         };
@@ -501,11 +532,14 @@ fn solution_at_times(
         let (motion, cov_m) = match &s.vo {
             Ok((m, c)) => fuse_rotation(m, c, &onboard_motion.rotation, gyro_sigma * gyro_sigma),
             Err(_) => {
-                // The onboard motion: the wheels' translation with the odometry prior's σ, the
-                // gyros' rotation with theirs, not the prior's 1°.
+                // The onboard motion, its translation corrected by the neighbours' slip (the
+                // correction is the compensated prior's less the prior's), with the odometry
+                // prior's σ; the gyros' rotation with theirs, not the prior's 1°.
                 let mut c = odometry_covariance(&s.prior);
                 c.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * gyro_sigma * gyro_sigma));
-                (onboard_motion, c)
+                let slip = comp.translation.vector - s.prior.translation.vector;
+                let t = onboard_motion.translation.vector + slip;
+                (Isometry3::from_parts(Translation3::from(t), onboard_motion.rotation), c)
             }
         };
         let r = pose_prev.rotation.to_rotation_matrix().into_inner();
@@ -759,6 +793,78 @@ mod tests {
         // Odometry alone: 1.0 against 1.5.
         assert!((r.odometry_chain_error_pct_of_distance.unwrap() - 50.0 / 1.5).abs() < 1e-9);
         assert_eq!(r.failures.get("too few inliers"), Some(&1));
+    }
+
+    /// The wheels slip by a fifth on every step (odometry 1.0 m, truth 0.8 m): VO measures it on
+    /// the converged steps, and the failed step between them falls back to its odometry
+    /// corrected by that slip, so the chain ends on the truth; with the odometry as it is, it
+    /// would end 0.2 m long. The VO solution takes the same corrected motion.
+    #[test]
+    fn a_failed_step_falls_back_to_odometry_corrected_by_its_neighbours_slip() {
+        let step = |prev: &str, next: &str, vo| StepResult {
+            prev: prev.into(),
+            next: next.into(),
+            prior: Isometry3::translation(1.0, 0.0, 0.0),
+            vo,
+            tracked: 40,
+            chain: 0,
+            trace: StepTrace::default(),
+        };
+        let cov = Matrix6::identity() * 1e-6;
+        let ok = || Ok((Isometry3::translation(0.8, 0.0, 0.0), cov));
+        let ids = ["a", "b", "c", "d", "e"];
+        let steps = vec![
+            step("a", "b", ok()),
+            step("b", "c", ok()),
+            step("c", "d", Err("too few inliers: 5 (needs 8)".into())),
+            step("d", "e", ok()),
+        ];
+        let pose = |id: &str, x: f64| dataset::telemetry::ImagePoseTruth {
+            image: id.into(),
+            t_s_rover: dataset::PoseRecord::from_isometry(&Isometry3::translation(x, 0.0, 0.0)),
+        };
+        let truth = Truth {
+            summary: None,
+            rover_poses: vec![],
+            image_poses: ids.iter().enumerate().map(|(k, id)| pose(id, 0.8 * k as f64)).collect(),
+            dem: None,
+            radio: None,
+            camera_models: vec![],
+            range_dir: None,
+            site_dems: Default::default(),
+            site_orthos: Default::default(),
+        };
+        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
+        let r = score(&run, Some(&truth));
+        assert_eq!(r.slip_compensated_steps, 1);
+        assert!(r.chain_error_pct_of_distance.unwrap() < 1e-9, "{:?}", r.chain_error_pct_of_distance);
+        let plain = r.chain_error_uncompensated_pct_of_distance.unwrap();
+        assert!((plain - 20.0 / 3.2).abs() < 1e-9, "{plain}");
+
+        // The solution: onboard poses 1 m apart (the wheels'), VO's 0.8 m in their place, and
+        // the failed step's 1 m corrected to 0.8 m.
+        let pose_cov = |x: f64| PoseWithCov {
+            t_s_rover: Pose::from_parts(UnitQuaternion::identity(), Vector3::new(x, 0.0, 0.0)),
+            t_site_rover: Pose::from_parts(UnitQuaternion::identity(), Vector3::new(x, 0.0, 0.0)),
+            site: 0,
+            position_cov_s_m2: Matrix3::identity() * 1e-4 * (1.0 + x),
+            heading_sigma_rad: 1e-3,
+            tilt_sigma_rad: 1e-3,
+            distance_m: x,
+        };
+        let onboard = OnboardSolution {
+            samples: Vec::new(),
+            image_poses: ids.iter().enumerate().map(|(k, id)| (id.to_string(), pose_cov(k as f64))).collect(),
+            sites: BTreeMap::new(),
+            attitude_fixes: Vec::new(),
+            warnings: Vec::new(),
+        };
+        let times: BTreeMap<&str, f64> = ids.iter().enumerate().map(|(k, id)| (*id, k as f64)).collect();
+        let sol = solution_at_times(&times, &onboard, &run.steps);
+        for (k, id) in ids.iter().enumerate() {
+            let x = sol.image_poses[*id].t_s_rover.translation();
+            assert!((x - Vector3::new(0.8 * k as f64, 0.0, 0.0)).norm() < 1e-9, "{id}: {x}");
+        }
     }
 
     #[test]
