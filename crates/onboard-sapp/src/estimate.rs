@@ -33,6 +33,10 @@ pub const SAME_TIME_S: f64 = 1e-4;
 pub struct SappConfig {
     /// Length of the start of each drive whose accelerometer increments give the tilt, seconds.
     pub level_window_s: f64,
+    /// Length of the end of each drive whose accelerometer increments give the tilt there,
+    /// seconds (the rover still moving: the odometry's change of velocity is taken out). The
+    /// images after the last drive, which no next drive levels, take that tilt.
+    pub end_level_window_s: f64,
     /// 1-σ of the tilt from the accelerometers (bias 300 µg of 3.71 m/s² ≈ 0.05°), radians; the
     /// bias is the same at every levelling.
     pub tilt_sigma_rad: f64,
@@ -60,6 +64,7 @@ impl Default for SappConfig {
     fn default() -> Self {
         Self {
             level_window_s: 2.0,
+            end_level_window_s: 10.0,
             tilt_sigma_rad: 0.05f64.to_radians(),
             gyro_bias_sigma_rad_s: 1.0f64.to_radians() / 3600.0,
             gyro_scale_sigma: 100e-6,
@@ -638,6 +643,15 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
                 distance_m,
             });
         }
+        // Levelled again at the drive's end; the heading is the gyros'.
+        let drive_states = &states[states.len() - samples.len()..];
+        if let Some(t_end) = level_at_end(samples, &motions, drive_states, config.end_level_window_s) {
+            qd = attitude(heading_of(&qd), t_end);
+            budget.level(qd.to_rotation_matrix().matrix());
+            sigma_tilt = config.tilt_sigma_rad;
+            let last = drive_states[drive_states.len() - 1];
+            states.push(State { acquisition: true, q: qd, cov: cov_of(&p_s, &budget, distance_m), sigma_tilt, ..last });
+        }
         q = Some(qd);
         prev_end = samples.last().map_or(d.end_tdb_s, |s| s.tdb_s);
     }
@@ -721,6 +735,44 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         tracing::warn!("{w}");
     }
     Ok(OnboardSolution { samples, image_poses, sites, attitude_fixes: fixes, warnings })
+}
+
+/// The tilt at a drive's end, in the end's rover axes, from the accelerometer increments over the
+/// drive's last `window_s`: `g T = Δv − ∫ f dt`, with the specific force taken into S by each
+/// sample's propagated attitude and `Δv` the odometry's velocity change from the window's first
+/// moving interval to its last (mid-interval to mid-interval, the force integrated over the same
+/// span), then brought into the end's axes by the propagated attitude there. The propagated
+/// attitude's own tilt error is common to the window and cancels; its change over the window is
+/// the gyros'. `None` when the window holds fewer than two moving intervals (a drive that ended
+/// at rest is levelled by the next drive's start) or the result is not finite.
+fn level_at_end(
+    samples: &[ImuSample],
+    motions: &[Option<PlanarMotion>],
+    states: &[State],
+    window_s: f64,
+) -> Option<Tilt> {
+    let (n, end) = (samples.len().min(motions.len()).min(states.len()), samples.last()?.tdb_s);
+    let lo = samples[..n].partition_point(|s| s.tdb_s <= end - window_s);
+    let moving = |k: &usize| motions[*k].is_some_and(|m| m.dx_m != 0.0 || m.dy_m != 0.0);
+    let a = (lo..n).find(moving)?;
+    let b = (lo..n).rfind(moving)?;
+    if b <= a + 1 {
+        return None;
+    }
+    // The attitude at the middle of interval k.
+    let mid = |k: usize| if k == 0 { states[0].q } else { states[k - 1].q.slerp(&states[k].q, 0.5) };
+    let velocity = |k: usize| {
+        let m = motions[k]?;
+        Some(mid(k) * Vector3::new(m.dx_m, m.dy_m, 0.0) / samples[k].dt_s)
+    };
+    let force = |k: usize| mid(k) * Vector3::from(samples[k].delta_velocity_m_s);
+    let mut f_int = 0.5 * (force(a) + force(b));
+    for k in a + 1..b {
+        f_int += force(k);
+    }
+    let g_t = velocity(b)? - velocity(a)? - f_int;
+    let down_end = states[n - 1].q.inverse() * g_t;
+    tilt_from_down(&down_end).filter(|t| t.roll_rad.is_finite() && t.pitch_rad.is_finite())
 }
 
 /// The heading from sun sightings with the rover at `tilt`: the weighted circular mean, its 1-σ

@@ -467,6 +467,36 @@ fn relevelling_takes_a_drives_pitch_drift_out_of_its_heights() {
 }
 
 #[test]
+fn the_images_after_the_last_drive_take_the_tilt_levelled_at_its_end() {
+    // One drive on a plane tilted 5° in roll and 10° in pitch, its pitch gyro biased by 1e-4 rad/s
+    // (14 mrad over the 140 s drive). No next drive levels the rover, so the panorama after it
+    // takes the tilt the accelerometers give over the drive's last 10 s, while it still moves.
+    let r0 = attitude(0.3, Tilt { roll_rad: 5f64.to_radians(), pitch_rad: 10f64.to_radians() });
+    let t0 = sunny_time();
+    let mut s = make_stream(t0, r0, &segments(), 1e-6);
+    for x in &mut s.imu {
+        x.delta_angle_rad[1] += 1e-4 * x.dt_s;
+    }
+    let fx = fixture(t0, s.end_tdb_s);
+    let sol = estimate_on(&fx.sites, &fx.drives, &fx.images, &s.imu, &s.encoders, &s.sun);
+    let (_, _, r_end) = *s.truth.last().unwrap();
+    let z = Vector3::z();
+    let tilt_error = |q: &UnitQuaternion<f64>| (q * z).angle(&(r_end * z));
+    // The last propagated sample carries the drift; the panorama does not.
+    let drifted = tilt_error(&sol.samples.last().unwrap().pose.t_s_rover.rotation());
+    let pano = sol.image_poses["pano1"];
+    let levelled = tilt_error(&pano.t_s_rover.rotation());
+    assert!(drifted > 0.01, "the bias must show at the drive's end: {drifted} rad");
+    // The window's own drift (1 mrad over 10 s) is all that is left: under 2 σ of the levelling.
+    let sigma = SappConfig::default().tilt_sigma_rad;
+    assert!(levelled < 2.0 * sigma && levelled < drifted / 10.0, "tilt error {drifted} → {levelled} rad");
+    assert_eq!(pano.tilt_sigma_rad, sigma);
+    // The heading is the gyros' (the bias is about the pitch axis: it hardly turns it).
+    let dh = crate::attitude::wrap_pi(heading_of(&pano.t_s_rover.rotation()) - heading_of(&r_end));
+    assert!(dh.abs() < 2e-3, "heading error {dh} rad");
+}
+
+#[test]
 fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
     // Six straight drives of 45 m over level ground, each 900 s long, each levelled and
     // sun-fixed at rest; the pitch gyro carries a bias of 1 °/h (the estimator's 1-σ) on every

@@ -3,8 +3,9 @@
 //! scored against the truth DEM; plus the onboard attitude's spread over each site's panorama and
 //! its error against truth.
 //!
-//! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude]`
-//! (`attitude`: only the attitude figures).
+//! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude|true]`
+//! (`attitude`: only the attitude figures; `true`: only the true poses, with the stage's default
+//! configuration).
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -105,8 +106,13 @@ fn main() -> anyhow::Result<()> {
     with_lsm.site.triangulate.dense.lsm = Some(mapping::lsm::LsmConfig::default());
     println!("| poses | LSM | site | RMSE 0-5 m | 5-15 m | coverage |");
     println!("|---|---|---|---|---|---|");
-    let runs = variants.iter().flat_map(|v| [(v, &with_lsm), (v, &no_lsm)]);
-    for (k, (poses, config)) in runs.enumerate() {
+    let only_true = args.get(3).map(String::as_str) == Some("true");
+    let runs: Vec<_> = if only_true {
+        vec![(&variants[1], &config)]
+    } else {
+        variants.iter().flat_map(|v| [(v, &with_lsm), (v, &no_lsm)]).collect()
+    };
+    for (k, (poses, config)) in runs.into_iter().enumerate() {
         let r = run(&ds, poses, Some(&truth), &out.join(format!("v{k}")), config);
         let lsm = if config.site.triangulate.dense.lsm.is_some() { "yes" } else { "no" };
         for s in &r.per_site {
