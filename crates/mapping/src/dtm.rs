@@ -282,6 +282,10 @@ pub struct RangeBand {
     pub to_m: f64,
     /// RMSE of the cells with data, metres (NaN when none).
     pub rmse_m: f64,
+    /// Mean error (DTM − truth) of the cells with data, metres (NaN when none): the bias part of
+    /// the RMSE.
+    #[serde(default)]
+    pub mean_m: f64,
     /// Cells with data.
     pub cells: usize,
     /// Cells in the band within the DTM's reach.
@@ -296,6 +300,7 @@ pub const RANGE_BANDS_M: [(f64, f64); 4] = [(0.0, 5.0), (5.0, 15.0), (15.0, 40.0
 /// `truth` is not finite (outside the truth's grid) are left out of every figure.
 pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + Sync) -> DtmScore {
     let mut acc = [(0.0f64, 0usize, 0usize); 4];
+    let mut sum = [0.0f64; 4];
     let (mut all, mut all_n) = (0.0, 0usize);
     // Coverage by area (levels have different cells).
     let (mut area_data, mut area_total) = (0.0f64, 0.0f64);
@@ -321,6 +326,7 @@ pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + 
                 if let Some(h) = level.raster.get(col, row) {
                     let err = f64::from(h) - t;
                     acc[band].0 += err * err;
+                    sum[band] += err;
                     acc[band].1 += 1;
                     all += err * err;
                     all_n += 1;
@@ -335,12 +341,49 @@ pub fn score_dtm(dtm: &Dtm, min_range_m: f64, truth: impl Fn(f64, f64) -> f64 + 
         bands: RANGE_BANDS_M
             .iter()
             .zip(acc)
-            .map(|(&(a, b), (s, n, t))| RangeBand { from_m: a, to_m: b, rmse_m: rmse(s, n), cells: n, cells_total: t })
+            .zip(sum)
+            .map(|((&(a, b), (s, n, t)), m)| RangeBand {
+                from_m: a,
+                to_m: b,
+                rmse_m: rmse(s, n),
+                mean_m: if n > 0 { m / n as f64 } else { f64::NAN },
+                cells: n,
+                cells_total: t,
+            })
             .collect(),
         coverage: if area_total > 0.0 { area_data / area_total } else { 0.0 },
         area_total_m2: area_total,
         area_data_m2: area_data,
     }
+}
+
+/// The DTM's error against a truth height function, one raster per level on the level's grid:
+/// `DTM − truth` where both have a height, NaN elsewhere (no data, no truth, or outside the
+/// level's ring). A validation product: where the error lies (rock flanks, shadows, far smear).
+pub fn error_rasters(dtm: &Dtm, truth: impl Fn(f64, f64) -> f64 + Sync) -> Vec<Raster> {
+    dtm.levels
+        .iter()
+        .map(|level| {
+            let g = &level.raster.grid;
+            let mut data = vec![f32::NAN; g.cols * g.rows];
+            for row in 0..g.rows {
+                for col in 0..g.cols {
+                    let (n, e) = g.cell_centre(col, row);
+                    let r = (n - dtm.centre_ne_m.0).hypot(e - dtm.centre_ne_m.1);
+                    if r < level.inner_range_m || r >= level.outer_range_m {
+                        continue;
+                    }
+                    if let Some(h) = level.raster.get(col, row) {
+                        let t = truth(n, e);
+                        if t.is_finite() {
+                            data[row * g.cols + col] = (f64::from(h) - t) as f32;
+                        }
+                    }
+                }
+            }
+            Raster { grid: g.clone(), data }
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -384,6 +427,30 @@ mod tests {
         // Coverage: the disc of radius 3 m minus the 1 m² hole, of the disc of 4 m.
         let expected = (std::f64::consts::PI * 9.0 - 1.0) / (std::f64::consts::PI * 16.0);
         assert!((s.coverage - expected).abs() < 0.02, "coverage {} vs {expected}", s.coverage);
+
+        // Against a truth 3 cm lower, every band's mean is +3 cm and so is its RMSE; the error
+        // rasters hold +3 cm wherever the DTM has data and the truth a height, NaN in the hole.
+        let lower = |n: f64, e: f64| plane(n, e) - 0.03;
+        let s = score_dtm(&dtm, 0.0, lower);
+        for b in s.bands.iter().filter(|b| b.cells > 0) {
+            assert!((b.mean_m - 0.03).abs() < 1e-6 && (b.rmse_m - 0.03).abs() < 1e-6, "{b:?}");
+        }
+        let errors = error_rasters(&dtm, lower);
+        assert_eq!(errors.len(), 2);
+        let r0 = &errors[0];
+        assert_eq!(r0.grid, dtm.levels[0].raster.grid);
+        let (c, r) = r0.grid.cell_of(0.5, 0.5).unwrap();
+        assert!((r0.get(c, r).unwrap() - 0.03).abs() < 1e-6);
+        let (c, r) = r0.grid.cell_of(1.5, 0.0).unwrap();
+        assert!(r0.get(c, r).is_none(), "no error where the DTM has no data");
+        // Level 1 holds no error inside level 0's reach, where it does not apply.
+        let r1 = &errors[1];
+        let (c, r) = r1.grid.cell_of(0.5, 0.5).unwrap();
+        assert!(r1.get(c, r).is_none());
+        let (c, r) = r1.grid.cell_of(2.6, 0.0).unwrap();
+        assert!((r1.get(c, r).unwrap() - 0.03).abs() < 1e-6);
+        // No truth, no error.
+        assert!(error_rasters(&dtm, |_, _| f64::NAN).iter().all(|r| r.data.iter().all(|v| v.is_nan())));
     }
 
     #[test]

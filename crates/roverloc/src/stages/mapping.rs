@@ -351,6 +351,35 @@ fn score_site(
     (score, outside)
 }
 
+/// Half range of the colour scale of `dtm_l0_error.png`, metres.
+pub const ERROR_PNG_HALF_RANGE_M: f32 = 0.1;
+
+/// Writes the DTM's error against truth (`mapping::dtm::error_rasters`) into a site's products:
+/// `dtm_l{k}_error.tif` per level (float32 GeoTIFF, DTM − truth, metres, georeferenced as the
+/// DTM) and `dtm_l0_error.png` (white for no error, red where the DTM is high, blue where it is
+/// low, saturated at ±[`ERROR_PNG_HALF_RANGE_M`]; gray where no error is known).
+fn write_error_products(errors: &[mapping::writers::Raster], dir: &Path) -> mapping::error::Result<()> {
+    for (k, r) in errors.iter().enumerate() {
+        mapping::writers::write_geotiff(&dir.join(format!("dtm_l{k}_error.tif")), r)?;
+    }
+    if let Some(r) = errors.first() {
+        let rgb: Vec<u8> = r
+            .data
+            .iter()
+            .flat_map(|&e| {
+                if !e.is_finite() {
+                    return [128, 128, 128];
+                }
+                let t = (e / ERROR_PNG_HALF_RANGE_M).clamp(-1.0, 1.0);
+                let fade = (255.0 * (1.0 - t.abs())).round() as u8;
+                if t >= 0.0 { [255, fade, fade] } else { [fade, fade, 255] }
+            })
+            .collect();
+        mapping::writers::write_png8(&dir.join("dtm_l0_error.png"), r.grid.cols, r.grid.rows, 3, &rgb)?;
+    }
+    Ok(())
+}
+
 /// Rocks scored in the orthophoto: footprint diameter above this, metres.
 const ORTHO_ROCK_MIN_DIAMETER_M: f64 = 0.15;
 /// Rocks scored in the orthophoto: between these ranges from the true site origin, metres (the
@@ -412,17 +441,19 @@ fn combine(scores: &[mapping::dtm::DtmScore]) -> Option<mapping::dtm::DtmScore> 
     let first = scores.first()?;
     let mut bands = first.bands.clone();
     for b in &mut bands {
-        let (mut sq, mut n, mut total) = (0.0, 0usize, 0usize);
+        let (mut sq, mut sum, mut n, mut total) = (0.0, 0.0, 0usize, 0usize);
         for s in scores {
             if let Some(x) = s.bands.iter().find(|x| x.from_m == b.from_m) {
                 if x.cells > 0 {
                     sq += x.rmse_m * x.rmse_m * x.cells as f64;
+                    sum += x.mean_m * x.cells as f64;
                 }
                 n += x.cells;
                 total += x.cells_total;
             }
         }
         b.rmse_m = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
+        b.mean_m = if n > 0 { sum / n as f64 } else { f64::NAN };
         b.cells = n;
         b.cells_total = total;
     }
@@ -558,6 +589,12 @@ pub fn run(
                 }
                 site_report = site_report.with_dtm_score(&score);
                 scores.push(score);
+                let errors = mapping::dtm::error_rasters(&maps.dtm, |n, e| {
+                    truth_height(fine, dem, n + t_s_site.x, e + t_s_site.y).map_or(f64::NAN, |h| h + t_s_site.z)
+                });
+                if let Err(e) = write_error_products(&errors, &out_dir.join(&rel)) {
+                    report.warnings.push(format!("site {}: DTM error rasters not written: {e}", site.site));
+                }
             }
             (None, _) if truth.is_some() => report.warnings.push("no truth DEM: DTMs not scored".into()),
             (Some(_), None) => report.warnings.push(format!("site {}: no true site pose: DTM not scored", site.site)),
