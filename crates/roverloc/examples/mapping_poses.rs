@@ -5,7 +5,8 @@
 //!
 //! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude|true]`
 //! (`attitude`: only the attitude figures; `true`: only the true poses, with the stage's default
-//! configuration).
+//! configuration). Environment: `MIN_NCC=x` sets the dense matches' correlation floor,
+//! `MAX_SITES=n` the number of sites mapped.
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -99,7 +100,14 @@ fn main() -> anyhow::Result<()> {
             &true_sites,
         ),
     ];
-    let config = MappingConfig::default();
+    let mut config = MappingConfig::default();
+    // Experiments: `MIN_NCC=x` (the dense matches' correlation floor), `MAX_SITES=n`.
+    if let Some(v) = std::env::var("MIN_NCC").ok().and_then(|v| v.parse().ok()) {
+        config.site.triangulate.min_ncc = Some(v);
+    }
+    if let Some(v) = std::env::var("MAX_SITES").ok().and_then(|v| v.parse().ok()) {
+        config.max_sites = Some(v);
+    }
     let mut no_lsm = config.clone();
     no_lsm.site.triangulate.dense.lsm = None;
     let mut with_lsm = config.clone();
