@@ -56,6 +56,189 @@ pub struct TriangulateConfig {
     /// along the row: noise (flat shadow), where the windows do not correlate, and the sky's
     /// vertical gradient, where they correlate at every disparity alike.
     pub min_ncc: Option<f64>,
+    /// Estimate the vertical parallax the recorded calibration leaves between the rectified
+    /// images and, where it reaches [`VERTICAL_PARALLAX_MIN_PX`], match again on the right image
+    /// resampled by it ([`estimate_vertical_parallax`]).
+    pub vertical_parallax: bool,
+}
+
+/// Smallest vertical parallax (at any corner of the image) that is corrected, pixels.
+pub const VERTICAL_PARALLAX_MIN_PX: f64 = 0.15;
+/// Grid step of the samples of [`estimate_vertical_parallax`], pixels.
+const PARALLAX_STEP_PX: usize = 12;
+/// Least correlation of a sample's 2-D peak.
+const PARALLAX_MIN_NCC: f64 = 0.8;
+/// Fewest samples a parallax is estimated from.
+const PARALLAX_MIN_SAMPLES: usize = 40;
+
+/// The vertical parallax left between two rectified images: the right image's row of a point
+/// less the left one's, `dy(x, y) = offset + slope_x·u + slope_y·v`, `u, v` in half-widths and
+/// half-heights from the image centre (a rotation about the baseline or a principal-point
+/// difference is the offset, a roll difference the slope along x, a focal-length difference the
+/// slope along y).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VerticalParallax {
+    /// At the centre, pixels.
+    pub offset_px: f64,
+    /// Change per half-width, pixels.
+    pub slope_x_px: f64,
+    /// Change per half-height, pixels.
+    pub slope_y_px: f64,
+    /// Samples the fit kept.
+    pub samples: usize,
+    /// RMS of their residuals, pixels.
+    pub residual_rms_px: f64,
+    /// Image size it was fitted on, pixels.
+    pub size: (usize, usize),
+}
+
+impl VerticalParallax {
+    /// `dy` at left pixel `(x, y)`, pixels.
+    pub fn at(&self, x: f64, y: f64) -> f64 {
+        let (hw, hh) = (0.5 * self.size.0 as f64, 0.5 * self.size.1 as f64);
+        self.offset_px + self.slope_x_px * (x - hw) / hw + self.slope_y_px * (y - hh) / hh
+    }
+
+    /// The largest `|dy|` over the image's corners, pixels.
+    pub fn max_abs_px(&self) -> f64 {
+        let (w, h) = (self.size.0 as f64, self.size.1 as f64);
+        [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)].iter().map(|&(x, y)| self.at(x, y).abs()).fold(0.0, f64::max)
+    }
+}
+
+/// The NCC of the 7 × 7 window of `left` at `(i, j)` and that of `right` at `(x, y)` (bilinear),
+/// each less its mean; `None` where a window leaves an image or is flat.
+fn ncc_2d(left: &GrayImage, right: &GrayImage, i: usize, j: usize, x: f64, y: f64) -> Option<f64> {
+    let h = NCC_HALF_PX;
+    let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for v in -h..=h {
+        for u in -h..=h {
+            let a = f64::from(left.get((i as isize + u) as usize, (j as isize + v) as usize)?);
+            let b = right.sample_bilinear(x + u as f64, y + v as f64)?;
+            sa += a;
+            sb += b;
+            saa += a * a;
+            sbb += b * b;
+            sab += a * b;
+            n += 1.0;
+        }
+    }
+    let (va, vb) = (saa - sa * sa / n, sbb - sb * sb / n);
+    let c = (sab - sa * sb / n) / (va * vb).sqrt();
+    (va > 0.0 && vb > 0.0 && c.is_finite()).then_some(c)
+}
+
+/// The vertical parallax between the rectified `left` and `right` images, from the matches of
+/// `disparity` (row-constrained, so possibly biased where the parallax is not zero): on a grid
+/// of left pixels, the 7 × 7 correlation is searched in two dimensions about each match (±2 px
+/// along the row, ±3 px across), and a sample is kept where its peak is interior, correlates by
+/// at least 0.8 and is well defined in both directions (a quadratic fit over the 3 × 3 about it
+/// with a negative-definite curvature whose axes differ by less than 4×: an edge, which slides
+/// along itself, says nothing across it). A plane is fitted to the samples' `dy` by least
+/// squares, those beyond 3 robust σ (at least 0.1 px) are dropped and it is fitted again. `None`
+/// with fewer than [`PARALLAX_MIN_SAMPLES`].
+pub fn estimate_vertical_parallax(
+    left: &GrayImage,
+    right: &GrayImage,
+    disparity: &DisparityMap,
+) -> Option<VerticalParallax> {
+    let (w, h) = (left.width(), left.height());
+    let margin = 12;
+    if w <= 2 * margin || h <= 2 * margin {
+        return None;
+    }
+    let rows: Vec<usize> = (margin..h - margin).step_by(PARALLAX_STEP_PX).collect();
+    let samples: Vec<(f64, f64, f64)> = rows
+        .par_iter()
+        .flat_map_iter(|&j| {
+            (margin..w - margin).step_by(PARALLAX_STEP_PX).filter_map(move |i| {
+                let d = f64::from(disparity.get(i, j)?);
+                let x0 = (i as f64 - d).round();
+                // The 2-D correlation about the match, integer offsets.
+                let (nx, ny) = (2isize, 3isize);
+                let cols = (2 * nx + 1) as usize;
+                let mut c = vec![f64::NEG_INFINITY; cols * (2 * ny + 1) as usize];
+                let (mut best, mut bk) = (f64::NEG_INFINITY, (0isize, 0isize));
+                for dy in -ny..=ny {
+                    for dx in -nx..=nx {
+                        let v = ncc_2d(left, right, i, j, x0 + dx as f64, (j as isize + dy) as f64)?;
+                        c[((dy + ny) as usize) * cols + (dx + nx) as usize] = v;
+                        if v > best {
+                            (best, bk) = (v, (dx, dy));
+                        }
+                    }
+                }
+                if best < PARALLAX_MIN_NCC || bk.0.abs() == nx || bk.1.abs() == ny {
+                    return None;
+                }
+                let at = |dx: isize, dy: isize| c[((bk.1 + dy + ny) as usize) * cols + (bk.0 + dx + nx) as usize];
+                let gx = 0.5 * (at(1, 0) - at(-1, 0));
+                let gy = 0.5 * (at(0, 1) - at(0, -1));
+                let hxx = at(1, 0) - 2.0 * at(0, 0) + at(-1, 0);
+                let hyy = at(0, 1) - 2.0 * at(0, 0) + at(0, -1);
+                let hxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1));
+                let hess = nalgebra::Matrix2::new(hxx, hxy, hxy, hyy);
+                let e = hess.symmetric_eigen().eigenvalues;
+                let (lo, hi) = (e.x.max(e.y), e.x.min(e.y));
+                // Both curvatures negative, and the weaker at least a quarter of the stronger.
+                if !(lo < 0.0 && hi < 0.0 && lo / hi > 0.25) {
+                    return None;
+                }
+                let step = -hess.try_inverse()? * nalgebra::Vector2::new(gx, gy);
+                if step.x.abs() > 1.0 || step.y.abs() > 1.0 {
+                    return None;
+                }
+                Some((i as f64, j as f64, bk.1 as f64 + step.y))
+            })
+        })
+        .collect();
+    let fit = |pts: &[(f64, f64, f64)]| -> Option<Vector3<f64>> {
+        let (hw, hh) = (0.5 * w as f64, 0.5 * h as f64);
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = Vector3::<f64>::zeros();
+        for &(x, y, dy) in pts {
+            let a = Vector3::new(1.0, (x - hw) / hw, (y - hh) / hh);
+            ata += a * a.transpose();
+            atb += a * dy;
+        }
+        ata.try_inverse().map(|m| m * atb)
+    };
+    if samples.len() < PARALLAX_MIN_SAMPLES {
+        return None;
+    }
+    let mut p = fit(&samples)?;
+    let model = |p: &Vector3<f64>| VerticalParallax {
+        offset_px: p.x,
+        slope_x_px: p.y,
+        slope_y_px: p.z,
+        samples: 0,
+        residual_rms_px: 0.0,
+        size: (w, h),
+    };
+    let mut kept = samples.clone();
+    for _ in 0..2 {
+        let m = model(&p);
+        let mut res: Vec<f64> = samples.iter().map(|&(x, y, dy)| (dy - m.at(x, y)).abs()).collect();
+        res.sort_by(f64::total_cmp);
+        let limit = (3.0 * 1.4826 * res[res.len() / 2]).max(0.1);
+        kept = samples.iter().copied().filter(|&(x, y, dy)| (dy - m.at(x, y)).abs() <= limit).collect();
+        if kept.len() < PARALLAX_MIN_SAMPLES {
+            return None;
+        }
+        p = fit(&kept)?;
+    }
+    let m = model(&p);
+    let rms = (kept.iter().map(|&(x, y, dy)| (dy - m.at(x, y)).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
+    (p.iter().all(|v| v.is_finite())).then_some(VerticalParallax { samples: kept.len(), residual_rms_px: rms, ..m })
+}
+
+/// `right` resampled so that its row `y` holds what was at row `y + dy(x, y)` (bicubic): the
+/// rectified right image with the vertical parallax taken out. Pixels that fall outside stay 0.
+fn shift_rows(right: &GrayImage, parallax: &VerticalParallax) -> GrayImage {
+    GrayImage::from_fn(right.width(), right.height(), |x, y| {
+        let (xf, yf) = (x as f64, y as f64);
+        right.sample_bicubic(xf, yf + parallax.at(xf, yf)).unwrap_or(0.0) as f32
+    })
 }
 
 /// Half side of the windows of [`TriangulateConfig::min_ncc`], pixels.
@@ -139,7 +322,14 @@ impl Default for TriangulateConfig {
         // Least-squares refinement on: it removes the parabola's pixel locking, which shows as
         // range ripples in the DTM (on quick, 0–5 m RMSE 2.32 → 2.17 cm, 5–15 m 11.4 → 10.0 cm).
         let dense = DenseConfig { lsm: Some(crate::lsm::LsmConfig::default()), ..DenseConfig::default() };
-        Self { dense, min_range_m: 1.2, max_range_m: 120.0, max_disparities: 256, min_ncc: Some(0.5) }
+        Self {
+            dense,
+            min_range_m: 1.2,
+            max_range_m: 120.0,
+            max_disparities: 256,
+            min_ncc: Some(0.5),
+            vertical_parallax: true,
+        }
     }
 }
 
@@ -163,6 +353,9 @@ pub struct TriangulatedPair {
     pub disparity: DisparityMap,
     /// Disparities searched.
     pub num_disparities: usize,
+    /// The vertical parallax found between the rectified images (taken out before the final
+    /// match where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` when not estimated.
+    pub vertical_parallax: Option<VerticalParallax>,
 }
 
 /// Checks that two models form a rectified pair for images of `size`: points seen by the left
@@ -265,7 +458,20 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     }
     let mut dense = config.dense;
     dense.sgm.num_disparities = nd;
-    let (disparity, _) = dense_disparity(&li, &ri, &dense)?;
+    let (mut disparity, _) = dense_disparity(&li, &ri, &dense)?;
+    // The calibration's vertical parallax, taken out of the right image and matched again.
+    let mut parallax = None;
+    let mut ri = ri;
+    if config.vertical_parallax
+        && let Some(p) = estimate_vertical_parallax(&li, &ri, &disparity)
+    {
+        if p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX {
+            ri = shift_rows(&ri, &p);
+            disparity = dense_disparity(&li, &ri, &dense)?.0;
+        }
+        parallax = Some(p);
+    }
+    let applied = parallax.filter(|p| p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
     let points: Vec<GroundPoint> = (0..size.height)
         .into_par_iter()
         .flat_map_iter(|j| {
@@ -283,7 +489,8 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
                     return None;
                 }
                 let a = lm.unproject(&Point2::new(i as f64, j as f64)).ok()?;
-                let b = rm.unproject(&Point2::new(xr, j as f64)).ok()?;
+                let yr = applied.map_or(j as f64, |p| j as f64 + p.at(xr, j as f64));
+                let b = rm.unproject(&Point2::new(xr, yr)).ok()?;
                 let (p, range_m) = closest_midpoint(&a.origin, &a.direction, &b.origin, &b.direction)?;
                 (range_m >= 0.5 * config.min_range_m && range_m <= config.max_range_m)
                     .then_some(GroundPoint { p, range_m })
@@ -293,7 +500,7 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     if points.is_empty() {
         return Err(MappingError::NoOverlap { pair: pair.name.clone(), reason: "no reliable match" });
     }
-    Ok(TriangulatedPair { points, left_rectified: li, disparity, num_disparities: nd })
+    Ok(TriangulatedPair { points, left_rectified: li, disparity, num_disparities: nd, vertical_parallax: parallax })
 }
 
 #[cfg(test)]
@@ -309,6 +516,48 @@ mod tests {
         x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
         x ^= x >> 33;
         (x >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// A blob texture (smoothed noise, 2-D structure) seen by the right eye 6.5 px to the left
+    /// and `0.6 + 0.3 u − 0.2 v` px lower (a principal-point, roll and focal-length difference of
+    /// the eyes): the parallax comes back to 0.05 px in each term from row-constrained matches
+    /// that know only the disparity; with no parallax it is zero to 0.05 px.
+    #[test]
+    fn the_vertical_parallax_between_rectified_images_is_recovered() {
+        let (w, h, d) = (200, 160, 6.5);
+        // Smoothed noise: a sum of bumps at pseudo-random places.
+        let bumps: Vec<(f64, f64, f64)> = (0..900)
+            .map(|k| {
+                let (a, b, c) = (hash(k, 1, 11), hash(k, 2, 12), hash(k, 3, 13));
+                (f64::from(a) * 240.0 - 20.0, f64::from(b) * 200.0 - 20.0, f64::from(c) * 2.0 - 1.0)
+            })
+            .collect();
+        let tex = |x: f64, y: f64| -> f32 {
+            let v: f64 =
+                bumps.iter().map(|&(bx, by, s)| s * (-((x - bx).powi(2) + (y - by).powi(2)) / 8.0).exp()).sum();
+            (1000.0 + 300.0 * v) as f32
+        };
+        let truth = |x: f64, y: f64| 0.6 + 0.3 * (x - 100.0) / 100.0 - 0.2 * (y - 80.0) / 80.0;
+        let left = GrayImage::from_fn(w, h, |i, j| tex(i as f64, j as f64));
+        let disparity = DisparityMap { width: w, height: h, data: vec![d as f32; w * h] };
+        for (dy, name) in [(&truth as &dyn Fn(f64, f64) -> f64, "parallax"), (&|_, _| 0.0, "none")] {
+            // Right row y holds what the left saw at row y − dy (a point at left row y appears at
+            // right row y + dy).
+            let right = GrayImage::from_fn(w, h, |x, y| {
+                let (xf, yf) = (x as f64, y as f64);
+                tex(xf + d, yf - dy(xf + d, yf))
+            });
+            let p = estimate_vertical_parallax(&left, &right, &disparity).unwrap();
+            let expect = [dy(100.0, 80.0), dy(200.0, 80.0) - dy(100.0, 80.0), dy(100.0, 160.0) - dy(100.0, 80.0)];
+            let got = [p.offset_px, p.slope_x_px, p.slope_y_px];
+            for (g, e) in got.iter().zip(expect) {
+                assert!((g - e).abs() < 0.05, "{name}: {got:?} against {expect:?} ({} samples)", p.samples);
+            }
+            assert!(p.samples >= PARALLAX_MIN_SAMPLES);
+        }
+        // A flat image has nothing to measure.
+        let flat = GrayImage::from_fn(w, h, |_, _| 1000.0);
+        assert!(estimate_vertical_parallax(&flat, &flat, &disparity).is_none());
     }
 
     #[test]

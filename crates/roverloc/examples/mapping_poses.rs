@@ -6,7 +6,7 @@
 //! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude|true]`
 //! (`attitude`: only the attitude figures; `true`: only the true poses, with the stage's default
 //! configuration). Environment: `MIN_NCC=x` sets the dense matches' correlation floor,
-//! `MAX_SITES=n` the number of sites mapped.
+//! `MAX_SITES=n` the number of sites mapped, `MAX_PAIRS=n` the pairs per site (lowest first).
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -107,6 +107,9 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(v) = std::env::var("MAX_SITES").ok().and_then(|v| v.parse().ok()) {
         config.max_sites = Some(v);
+    }
+    if let Some(v) = std::env::var("MAX_PAIRS").ok().and_then(|v| v.parse().ok()) {
+        config.max_pairs_per_site = Some(v);
     }
     let mut no_lsm = config.clone();
     no_lsm.site.triangulate.dense.lsm = None;
