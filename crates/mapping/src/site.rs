@@ -60,6 +60,9 @@ pub struct SiteMaps {
     pub mosaic: Option<Mosaic>,
     /// Figures.
     pub stats: SiteStats,
+    /// Per pair (by name), the vertical parallax found between its rectified images (a check of
+    /// the stereo calibration; `None` where none was estimated).
+    pub vertical_parallax: Vec<(String, Option<crate::stereo::VerticalParallax>)>,
 }
 
 /// Maps one site: every pair triangulated, the DTM about `rover_ne_m`, the orthophoto from the
@@ -76,9 +79,11 @@ pub fn map_site(
     }
     let t0 = Instant::now();
     let mut points = Vec::new();
+    let mut vertical_parallax = Vec::with_capacity(pairs.len());
     for p in pairs {
         let tri = triangulate_pair(p, &config.triangulate)?;
         points.extend(tri.points.iter().map(|g| g.p));
+        vertical_parallax.push((p.name.clone(), tri.vertical_parallax));
     }
     let match_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
@@ -94,7 +99,7 @@ pub fn map_site(
     let mosaic = config.mosaic.map(|m| cylindrical_mosaic(mast_pivot, &views, Some(&dtm), &m)).transpose()?;
     let mosaic_s = t3.elapsed().as_secs_f64();
     let stats = SiteStats { pairs: pairs.len(), points: points.len(), match_s, grid_s, ortho_s, mosaic_s };
-    Ok(SiteMaps { dtm, ortho, mosaic, stats })
+    Ok(SiteMaps { dtm, ortho, mosaic, stats, vertical_parallax })
 }
 
 fn range(data: &[f32]) -> (f32, f32) {

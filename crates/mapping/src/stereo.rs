@@ -56,9 +56,12 @@ pub struct TriangulateConfig {
     /// along the row: noise (flat shadow), where the windows do not correlate, and the sky's
     /// vertical gradient, where they correlate at every disparity alike.
     pub min_ncc: Option<f64>,
-    /// Estimate the vertical parallax the recorded calibration leaves between the rectified
-    /// images and, where it reaches [`VERTICAL_PARALLAX_MIN_PX`], match again on the right image
-    /// resampled by it ([`estimate_vertical_parallax`]).
+    /// Take out the vertical parallax the recorded calibration leaves between the rectified
+    /// images where it reaches [`VERTICAL_PARALLAX_MIN_PX`]: match again on the right image
+    /// resampled by it. The parallax is always estimated and reported
+    /// ([`estimate_vertical_parallax`]); off by default: with every tier of a gusev panorama the
+    /// second match put points at the camera's height 1–2 m from the rover
+    /// (`docs/notes/mapping.md` §14).
     pub vertical_parallax: bool,
 }
 
@@ -76,7 +79,7 @@ const PARALLAX_MIN_SAMPLES: usize = 40;
 /// half-heights from the image centre (a rotation about the baseline or a principal-point
 /// difference is the offset, a roll difference the slope along x, a focal-length difference the
 /// slope along y).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct VerticalParallax {
     /// At the centre, pixels.
     pub offset_px: f64,
@@ -233,12 +236,22 @@ pub fn estimate_vertical_parallax(
 }
 
 /// `right` resampled so that its row `y` holds what was at row `y + dy(x, y)` (bicubic): the
-/// rectified right image with the vertical parallax taken out. Pixels that fall outside stay 0.
-fn shift_rows(right: &GrayImage, parallax: &VerticalParallax) -> GrayImage {
-    GrayImage::from_fn(right.width(), right.height(), |x, y| {
+/// rectified right image with the vertical parallax taken out, and which of its pixels came
+/// from inside the image. A pixel whose source row falls outside takes the nearest row's value
+/// (no false edge for the census) and is marked invalid, so that no match lands on it.
+fn shift_rows(right: &GrayImage, parallax: &VerticalParallax) -> (GrayImage, Vec<bool>) {
+    let (w, h) = (right.width(), right.height());
+    let last = (h - 1) as f64;
+    let mut valid = vec![true; w * h];
+    let image = GrayImage::from_fn(w, h, |x, y| {
         let (xf, yf) = (x as f64, y as f64);
-        right.sample_bicubic(xf, yf + parallax.at(xf, yf)).unwrap_or(0.0) as f32
-    })
+        let src = yf + parallax.at(xf, yf);
+        if !(0.0..=last).contains(&src) {
+            valid[y * w + x] = false;
+        }
+        right.sample_bicubic(xf, src.clamp(0.0, last)).unwrap_or(0.0) as f32
+    });
+    (image, valid)
 }
 
 /// Half side of the windows of [`TriangulateConfig::min_ncc`], pixels.
@@ -328,7 +341,7 @@ impl Default for TriangulateConfig {
             max_range_m: 120.0,
             max_disparities: 256,
             min_ncc: Some(0.5),
-            vertical_parallax: true,
+            vertical_parallax: false,
         }
     }
 }
@@ -354,7 +367,8 @@ pub struct TriangulatedPair {
     /// Disparities searched.
     pub num_disparities: usize,
     /// The vertical parallax found between the rectified images (taken out before the final
-    /// match where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` when not estimated.
+    /// match where asked and where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` where too few
+    /// samples had a well-defined peak.
     pub vertical_parallax: Option<VerticalParallax>,
 }
 
@@ -461,17 +475,19 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     let (mut disparity, _) = dense_disparity(&li, &ri, &dense)?;
     // The calibration's vertical parallax, taken out of the right image and matched again.
     let mut parallax = None;
-    let mut ri = ri;
-    if config.vertical_parallax
-        && let Some(p) = estimate_vertical_parallax(&li, &ri, &disparity)
-    {
-        if p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX {
-            ri = shift_rows(&ri, &p);
+    let (mut ri, mut rmask) = (ri, rmask);
+    if let Some(p) = estimate_vertical_parallax(&li, &ri, &disparity) {
+        if config.vertical_parallax && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX {
+            let (shifted, valid) = shift_rows(&ri, &p);
+            ri = shifted;
+            for (m, v) in rmask.iter_mut().zip(valid) {
+                *m = *m && v;
+            }
             disparity = dense_disparity(&li, &ri, &dense)?.0;
         }
         parallax = Some(p);
     }
-    let applied = parallax.filter(|p| p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
+    let applied = parallax.filter(|p| config.vertical_parallax && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
     let points: Vec<GroundPoint> = (0..size.height)
         .into_par_iter()
         .flat_map_iter(|j| {

@@ -144,6 +144,20 @@ pub struct SiteMapping {
     pub report: MappingReport,
     /// The products' directory, relative to the run's output directory.
     pub products: String,
+    /// Per pair, the vertical parallax left between its rectified images by the recorded
+    /// calibration (`mapping::stereo::estimate_vertical_parallax`): a check of the stereo
+    /// calibration, taken out before the final match only where the configuration asks.
+    pub vertical_parallax: Vec<PairParallax>,
+}
+
+/// One pair's vertical parallax in the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairParallax {
+    /// The pair.
+    pub pair: String,
+    /// The fit, absent where too few samples had a well-defined peak.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub parallax: Option<mapping::stereo::VerticalParallax>,
 }
 
 /// The `mapping` section of `report.json`.
@@ -628,6 +642,11 @@ pub fn run(
             stats: maps.stats,
             report: site_report,
             products: rel,
+            vertical_parallax: maps
+                .vertical_parallax
+                .iter()
+                .map(|(pair, parallax)| PairParallax { pair: pair.clone(), parallax: *parallax })
+                .collect(),
         });
     }
     report.warnings.dedup();

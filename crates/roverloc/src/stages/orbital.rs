@@ -237,9 +237,6 @@ fn site_dtm(pairs: &[StereoPair], rover_s: &Vector3<f64>) -> Result<mapping::dtm
         max_range_m: 1.5 * half,
         dense: mapping::disparity::DenseConfig { lsm: None, ..Default::default() },
         min_ncc: None,
-        // Not measured here yet (the maps' DTM takes the calibration's vertical parallax out,
-        // docs/notes/mapping.md §14); the template is 0.25 m cells of half-resolution images.
-        vertical_parallax: false,
         ..TriangulateConfig::default()
     };
     let clouds: Vec<Vec<Vector3<f64>>> = pairs
