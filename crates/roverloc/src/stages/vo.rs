@@ -713,15 +713,7 @@ mod tests {
         };
         let times: BTreeMap<&str, f64> = [("a", 0.0), ("b", 1.0), ("c", 2.0), ("d", 3.0)].into_iter().collect();
         let vo_cov = Matrix6::from_diagonal(&Vector6::new(1e-10, 1e-10, 1e-10, 1e-6, 1e-6, 1e-6));
-        let step = |prev: &str, next: &str, vo| StepResult {
-            prev: prev.into(),
-            next: next.into(),
-            prior: Isometry3::translation(1.0, 0.0, 0.0),
-            vo,
-            tracked: 40,
-            chain: 0,
-            trace: StepTrace::default(),
-        };
+        let step = |prev: &str, next: &str, vo| step_result(prev, next, 1.0, vo);
         let steps = vec![
             step("a", "b", Ok((Isometry3::translation(1.1, 0.0, 0.0), vo_cov))),
             step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
@@ -749,39 +741,54 @@ mod tests {
         assert!((sol.sites[&1].position_cov_s_m2[(0, 0)] - var("d")).abs() < 1e-9);
     }
 
-    /// One converged step 1 cm off forward and one failed step: half the steps converge, the
-    /// forward error is 1 cm, and the chain's end error is the 1 cm over its 1.5 m.
-    #[test]
-    fn scoring_counts_steps_and_measures_errors_against_truth() {
-        let step = |prev: &str, next: &str, vo| StepResult {
+    /// A step of chain 0 from `prev` to `next` whose odometry prior is `prior_x` metres forward.
+    fn step_result(
+        prev: &str,
+        next: &str,
+        prior_x: f64,
+        vo: std::result::Result<(Isometry3<f64>, Matrix6<f64>), String>,
+    ) -> StepResult {
+        StepResult {
             prev: prev.into(),
             next: next.into(),
-            prior: Isometry3::translation(0.5, 0.0, 0.0),
+            prior: Isometry3::translation(prior_x, 0.0, 0.0),
             vo,
             tracked: 40,
             chain: 0,
             trace: StepTrace::default(),
-        };
-        let cov = Matrix6::identity() * 1e-4;
-        let steps = vec![
-            step("a", "b", Ok((Isometry3::translation(1.01, 0.0, 0.0), cov))),
-            step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
-        ];
+        }
+    }
+
+    /// A truth holding only image poses, each `(image, x)` at `x` metres along S's x axis.
+    fn truth_along_x(images: &[(&str, f64)]) -> Truth {
         let pose = |id: &str, x: f64| dataset::telemetry::ImagePoseTruth {
             image: id.into(),
             t_s_rover: dataset::PoseRecord::from_isometry(&Isometry3::translation(x, 0.0, 0.0)),
         };
-        let truth = Truth {
+        Truth {
             summary: None,
             rover_poses: vec![],
-            image_poses: vec![pose("a", 0.0), pose("b", 1.0), pose("c", 1.5)],
+            image_poses: images.iter().map(|&(id, x)| pose(id, x)).collect(),
             dem: None,
             radio: None,
             camera_models: vec![],
             range_dir: None,
             site_dems: Default::default(),
             site_orthos: Default::default(),
-        };
+        }
+    }
+
+    /// One converged step 1 cm off forward and one failed step: half the steps converge, the
+    /// forward error is 1 cm, and the chain's end error is the 1 cm over its 1.5 m.
+    #[test]
+    fn scoring_counts_steps_and_measures_errors_against_truth() {
+        let step = |prev: &str, next: &str, vo| step_result(prev, next, 0.5, vo);
+        let cov = Matrix6::identity() * 1e-4;
+        let steps = vec![
+            step("a", "b", Ok((Isometry3::translation(1.01, 0.0, 0.0), cov))),
+            step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
+        ];
+        let truth = truth_along_x(&[("a", 0.0), ("b", 1.0), ("c", 1.5)]);
         let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
         let r = score(&run, Some(&truth));
         assert_eq!(r.steps, 2);
@@ -801,15 +808,7 @@ mod tests {
     /// would end 0.2 m long. The VO solution takes the same corrected motion.
     #[test]
     fn a_failed_step_falls_back_to_odometry_corrected_by_its_neighbours_slip() {
-        let step = |prev: &str, next: &str, vo| StepResult {
-            prev: prev.into(),
-            next: next.into(),
-            prior: Isometry3::translation(1.0, 0.0, 0.0),
-            vo,
-            tracked: 40,
-            chain: 0,
-            trace: StepTrace::default(),
-        };
+        let step = |prev: &str, next: &str, vo| step_result(prev, next, 1.0, vo);
         let cov = Matrix6::identity() * 1e-6;
         let ok = || Ok((Isometry3::translation(0.8, 0.0, 0.0), cov));
         let ids = ["a", "b", "c", "d", "e"];
@@ -819,21 +818,8 @@ mod tests {
             step("c", "d", Err("too few inliers: 5 (needs 8)".into())),
             step("d", "e", ok()),
         ];
-        let pose = |id: &str, x: f64| dataset::telemetry::ImagePoseTruth {
-            image: id.into(),
-            t_s_rover: dataset::PoseRecord::from_isometry(&Isometry3::translation(x, 0.0, 0.0)),
-        };
-        let truth = Truth {
-            summary: None,
-            rover_poses: vec![],
-            image_poses: ids.iter().enumerate().map(|(k, id)| pose(id, 0.8 * k as f64)).collect(),
-            dem: None,
-            radio: None,
-            camera_models: vec![],
-            range_dir: None,
-            site_dems: Default::default(),
-            site_orthos: Default::default(),
-        };
+        let along: Vec<(&str, f64)> = ids.iter().enumerate().map(|(k, id)| (*id, 0.8 * k as f64)).collect();
+        let truth = truth_along_x(&along);
         let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
         let r = score(&run, Some(&truth));
         assert_eq!(r.slip_compensated_steps, 1);
