@@ -8,8 +8,9 @@
 //! written for any model). Derivation: `docs/notes/mapping.md` §3.
 
 use camera::{CameraModel, GrayImage, ImageSize, Interpolation, RectifyConfig, StereoRig};
-use nalgebra::{Point2, Vector3};
+use nalgebra::{Matrix2, Point2, Vector3};
 use rayon::prelude::*;
+use tiepoints::Template;
 
 use crate::disparity::{DenseConfig, dense_disparity};
 use crate::error::{MappingError, Result};
@@ -56,13 +57,23 @@ pub struct TriangulateConfig {
     /// along the row: noise (flat shadow), where the windows do not correlate, and the sky's
     /// vertical gradient, where they correlate at every disparity alike.
     pub min_ncc: Option<f64>,
-    /// Take out the vertical parallax the recorded calibration leaves between the rectified
-    /// images where it reaches [`VERTICAL_PARALLAX_MIN_PX`]: match again on the right image
-    /// resampled by it. The parallax is always estimated and reported
-    /// ([`estimate_vertical_parallax`]); off by default: with every tier of a gusev panorama the
-    /// second match put points at the camera's height 1–2 m from the rover
+    /// What to do with the vertical parallax the recorded calibration leaves between the
+    /// rectified images ([`estimate_vertical_parallax`]).
+    pub vertical_parallax: ParallaxMode,
+}
+
+/// [`TriangulateConfig::vertical_parallax`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParallaxMode {
+    /// Not estimated.
+    Off,
+    /// Estimated and reported (the default): a check of the stereo calibration.
+    Estimate,
+    /// Estimated, and where it reaches [`VERTICAL_PARALLAX_MIN_PX`] taken out: the right image
+    /// resampled by it and matched again. Not the default: with every tier of a gusev panorama
+    /// the second match put points at the camera's height 1–2 m from the rover
     /// (`docs/notes/mapping.md` §14).
-    pub vertical_parallax: bool,
+    Correct,
 }
 
 /// Smallest vertical parallax (at any corner of the image) that is corrected, pixels.
@@ -109,28 +120,6 @@ impl VerticalParallax {
     }
 }
 
-/// The NCC of the 7 × 7 window of `left` at `(i, j)` and that of `right` at `(x, y)` (bilinear),
-/// each less its mean; `None` where a window leaves an image or is flat.
-fn ncc_2d(left: &GrayImage, right: &GrayImage, i: usize, j: usize, x: f64, y: f64) -> Option<f64> {
-    let h = NCC_HALF_PX;
-    let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for v in -h..=h {
-        for u in -h..=h {
-            let a = f64::from(left.get((i as isize + u) as usize, (j as isize + v) as usize)?);
-            let b = right.sample_bilinear(x + u as f64, y + v as f64)?;
-            sa += a;
-            sb += b;
-            saa += a * a;
-            sbb += b * b;
-            sab += a * b;
-            n += 1.0;
-        }
-    }
-    let (va, vb) = (saa - sa * sa / n, sbb - sb * sb / n);
-    let c = (sab - sa * sb / n) / (va * vb).sqrt();
-    (va > 0.0 && vb > 0.0 && c.is_finite()).then_some(c)
-}
-
 /// The vertical parallax between the rectified `left` and `right` images, from the matches of
 /// `disparity` (row-constrained, so possibly biased where the parallax is not zero): on a grid
 /// of left pixels, the 7 × 7 correlation is searched in two dimensions about each match (±2 px
@@ -156,7 +145,15 @@ pub fn estimate_vertical_parallax(
         .flat_map_iter(|&j| {
             (margin..w - margin).step_by(PARALLAX_STEP_PX).filter_map(move |i| {
                 let d = f64::from(disparity.get(i, j)?);
-                let x0 = (i as f64 - d).round();
+                let x0 = (i as f64 - d).round() as isize;
+                let centre = Point2::new(i as f64, j as f64);
+                let template = Template::sample(
+                    left,
+                    &centre,
+                    NCC_HALF_PX as usize,
+                    &Matrix2::identity(),
+                    Interpolation::Nearest,
+                )?;
                 // The 2-D correlation about the match, integer offsets.
                 let (nx, ny) = (2isize, 3isize);
                 let cols = (2 * nx + 1) as usize;
@@ -164,7 +161,8 @@ pub fn estimate_vertical_parallax(
                 let (mut best, mut bk) = (f64::NEG_INFINITY, (0isize, 0isize));
                 for dy in -ny..=ny {
                     for dx in -nx..=nx {
-                        let v = ncc_2d(left, right, i, j, x0 + dx as f64, (j as isize + dy) as f64)?;
+                        let (x, y) = (usize::try_from(x0 + dx).ok()?, usize::try_from(j as isize + dy).ok()?);
+                        let v = template.ncc_at_integer(right, x, y)?;
                         c[((dy + ny) as usize) * cols + (dx + nx) as usize] = v;
                         if v > best {
                             (best, bk) = (v, (dx, dy));
@@ -180,7 +178,7 @@ pub fn estimate_vertical_parallax(
                 let hxx = at(1, 0) - 2.0 * at(0, 0) + at(-1, 0);
                 let hyy = at(0, 1) - 2.0 * at(0, 0) + at(0, -1);
                 let hxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1));
-                let hess = nalgebra::Matrix2::new(hxx, hxy, hxy, hyy);
+                let hess = Matrix2::new(hxx, hxy, hxy, hyy);
                 let e = hess.symmetric_eigen().eigenvalues;
                 let (lo, hi) = (e.x.max(e.y), e.x.min(e.y));
                 // Both curvatures negative, and the weaker at least a quarter of the stronger.
@@ -218,7 +216,7 @@ pub fn estimate_vertical_parallax(
         residual_rms_px: 0.0,
         size: (w, h),
     };
-    let mut kept = samples.clone();
+    let mut kept = Vec::new();
     for _ in 0..2 {
         let m = model(&p);
         let mut res: Vec<f64> = samples.iter().map(|&(x, y, dy)| (dy - m.at(x, y)).abs()).collect();
@@ -341,7 +339,7 @@ impl Default for TriangulateConfig {
             max_range_m: 120.0,
             max_disparities: 256,
             min_ncc: Some(0.5),
-            vertical_parallax: false,
+            vertical_parallax: ParallaxMode::Estimate,
         }
     }
 }
@@ -367,8 +365,8 @@ pub struct TriangulatedPair {
     /// Disparities searched.
     pub num_disparities: usize,
     /// The vertical parallax found between the rectified images (taken out before the final
-    /// match where asked and where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` where too few
-    /// samples had a well-defined peak.
+    /// match where asked and where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` where not
+    /// estimated or too few samples had a well-defined peak.
     pub vertical_parallax: Option<VerticalParallax>,
 }
 
@@ -473,21 +471,23 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     let mut dense = config.dense;
     dense.sgm.num_disparities = nd;
     let (mut disparity, _) = dense_disparity(&li, &ri, &dense)?;
-    // The calibration's vertical parallax, taken out of the right image and matched again.
-    let mut parallax = None;
+    // The calibration's vertical parallax; where asked, taken out of the right image and matched
+    // again.
+    let parallax = match config.vertical_parallax {
+        ParallaxMode::Off => None,
+        ParallaxMode::Estimate | ParallaxMode::Correct => estimate_vertical_parallax(&li, &ri, &disparity),
+    };
+    let applied = parallax
+        .filter(|p| config.vertical_parallax == ParallaxMode::Correct && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
     let (mut ri, mut rmask) = (ri, rmask);
-    if let Some(p) = estimate_vertical_parallax(&li, &ri, &disparity) {
-        if config.vertical_parallax && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX {
-            let (shifted, valid) = shift_rows(&ri, &p);
-            ri = shifted;
-            for (m, v) in rmask.iter_mut().zip(valid) {
-                *m = *m && v;
-            }
-            disparity = dense_disparity(&li, &ri, &dense)?.0;
+    if let Some(p) = &applied {
+        let (shifted, valid) = shift_rows(&ri, p);
+        ri = shifted;
+        for (m, v) in rmask.iter_mut().zip(valid) {
+            *m = *m && v;
         }
-        parallax = Some(p);
+        disparity = dense_disparity(&li, &ri, &dense)?.0;
     }
-    let applied = parallax.filter(|p| config.vertical_parallax && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
     let points: Vec<GroundPoint> = (0..size.height)
         .into_par_iter()
         .flat_map_iter(|j| {

@@ -334,6 +334,19 @@ fn truth_height(fine: Option<&Dem>, dem: &Dem, north_m: f64, east_m: f64) -> Opt
     fine.and_then(|f| dem_height(f, north_m, east_m)).or_else(|| dem_height(dem, north_m, east_m))
 }
 
+/// The truth height under site-frame `(north, east)`, in the site frame, with the site placed in S
+/// by `t_s_site_true` (axes parallel): the site's fine DEM where it reaches, the traverse's
+/// beyond; NaN outside both.
+fn site_truth<'a>(
+    fine: Option<&'a Dem>,
+    dem: &'a Dem,
+    t_s_site_true: &'a Vector3<f64>,
+) -> impl Fn(f64, f64) -> f64 + Sync + 'a {
+    move |n, e| {
+        truth_height(fine, dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
+    }
+}
+
 /// Scores a site's DTM (site frame) against the truth DEMs (S frame: the site's fine one where it
 /// reaches, the traverse's beyond), the site placed in S by `t_s_site_true` (axes parallel):
 /// `h_site(n, e) = h_S(n + x₀, e + y₀) + z₀`. Cells outside the truth DEM are not scored (neither in
@@ -345,6 +358,7 @@ fn score_site(
     t_s_site_true: &Vector3<f64>,
     min_range_m: f64,
 ) -> (mapping::dtm::DtmScore, usize) {
+    let truth = site_truth(fine, dem, t_s_site_true);
     let mut outside = 0usize;
     for level in &dtm.levels {
         let g = &level.raster.grid;
@@ -352,16 +366,14 @@ fn score_site(
             for col in 0..g.cols {
                 if level.raster.data[row * g.cols + col].is_finite() {
                     let (n, e) = g.cell_centre(col, row);
-                    if truth_height(fine, dem, n + t_s_site_true.x, e + t_s_site_true.y).is_none() {
+                    if truth(n, e).is_nan() {
                         outside += 1;
                     }
                 }
             }
         }
     }
-    let score = score_dtm(dtm, min_range_m, |n, e| {
-        truth_height(fine, dem, n + t_s_site_true.x, e + t_s_site_true.y).map_or(f64::NAN, |h| h + t_s_site_true.z)
-    });
+    let score = score_dtm(dtm, min_range_m, &truth);
     (score, outside)
 }
 
@@ -603,9 +615,7 @@ pub fn run(
                 }
                 site_report = site_report.with_dtm_score(&score);
                 scores.push(score);
-                let errors = mapping::dtm::error_rasters(&maps.dtm, |n, e| {
-                    truth_height(fine, dem, n + t_s_site.x, e + t_s_site.y).map_or(f64::NAN, |h| h + t_s_site.z)
-                });
+                let errors = mapping::dtm::error_rasters(&maps.dtm, site_truth(fine, dem, t_s_site));
                 if let Err(e) = write_error_products(&errors, &out_dir.join(&rel)) {
                     report.warnings.push(format!("site {}: DTM error rasters not written: {e}", site.site));
                 }

@@ -237,6 +237,8 @@ fn site_dtm(pairs: &[StereoPair], rover_s: &Vector3<f64>) -> Result<mapping::dtm
         max_range_m: 1.5 * half,
         dense: mapping::disparity::DenseConfig { lsm: None, ..Default::default() },
         min_ncc: None,
+        // Nothing here reads the calibration check.
+        vertical_parallax: mapping::stereo::ParallaxMode::Off,
         ..TriangulateConfig::default()
     };
     let clouds: Vec<Vec<Vector3<f64>>> = pairs
