@@ -16,7 +16,7 @@ use crate::error::{MappingError, Result};
 use crate::mosaic::{Mosaic, MosaicConfig, cylindrical_mosaic};
 use crate::ortho::{OrthoConfig, View, orthophoto};
 use crate::products::{gray_coded, hillshade};
-use crate::stereo::{StereoPair, TriangulateConfig, triangulate_pair};
+use crate::stereo::{StereoPair, TriangulateConfig, VerticalParallax, triangulate_pairs};
 use crate::writers::{Raster, staging_path, write_exr, write_geotiff, write_png8, write_png16};
 
 /// Options of [`map_site`].
@@ -61,8 +61,9 @@ pub struct SiteMaps {
     /// Figures.
     pub stats: SiteStats,
     /// Per pair (by name), the vertical parallax found between its rectified images (a check of
-    /// the stereo calibration; `None` where none was estimated).
-    pub vertical_parallax: Vec<(String, Option<crate::stereo::VerticalParallax>)>,
+    /// the stereo calibration; `None` where none was estimated) and the one taken out before its
+    /// final match (its rig's, `crate::stereo::triangulate_pairs`; `None` where none was).
+    pub vertical_parallax: Vec<(String, Option<VerticalParallax>, Option<VerticalParallax>)>,
 }
 
 /// Maps one site: every pair triangulated, the DTM about `rover_ne_m`, the orthophoto from the
@@ -80,10 +81,9 @@ pub fn map_site(
     let t0 = Instant::now();
     let mut points = Vec::new();
     let mut vertical_parallax = Vec::with_capacity(pairs.len());
-    for p in pairs {
-        let tri = triangulate_pair(p, &config.triangulate)?;
+    for (p, tri) in pairs.iter().zip(triangulate_pairs(pairs, &config.triangulate)?) {
         points.extend(tri.points.iter().map(|g| g.p));
-        vertical_parallax.push((p.name.clone(), tri.vertical_parallax));
+        vertical_parallax.push((p.name.clone(), tri.vertical_parallax, tri.applied_parallax));
     }
     let match_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();

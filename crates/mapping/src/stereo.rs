@@ -134,14 +134,19 @@ pub fn estimate_vertical_parallax(
     right: &GrayImage,
     disparity: &DisparityMap,
 ) -> Option<VerticalParallax> {
+    fit_vertical_parallax(&parallax_samples(left, right, disparity), (left.width(), left.height()))
+}
+
+/// The samples of [`estimate_vertical_parallax`]: left pixel `(x, y)` and the right row less the
+/// left one, pixels.
+fn parallax_samples(left: &GrayImage, right: &GrayImage, disparity: &DisparityMap) -> Vec<(f64, f64, f64)> {
     let (w, h) = (left.width(), left.height());
     let margin = 12;
     if w <= 2 * margin || h <= 2 * margin {
-        return None;
+        return Vec::new();
     }
     let rows: Vec<usize> = (margin..h - margin).step_by(PARALLAX_STEP_PX).collect();
-    let samples: Vec<(f64, f64, f64)> = rows
-        .par_iter()
+    rows.par_iter()
         .flat_map_iter(|&j| {
             (margin..w - margin).step_by(PARALLAX_STEP_PX).filter_map(move |i| {
                 let d = f64::from(disparity.get(i, j)?);
@@ -192,7 +197,13 @@ pub fn estimate_vertical_parallax(
                 Some((i as f64, j as f64, bk.1 as f64 + step.y))
             })
         })
-        .collect();
+        .collect()
+}
+
+/// The plane of [`estimate_vertical_parallax`] fitted to `samples` (from images of `size`),
+/// robustly; `None` with fewer than [`PARALLAX_MIN_SAMPLES`].
+fn fit_vertical_parallax(samples: &[(f64, f64, f64)], size: (usize, usize)) -> Option<VerticalParallax> {
+    let (w, h) = size;
     let fit = |pts: &[(f64, f64, f64)]| -> Option<Vector3<f64>> {
         let (hw, hh) = (0.5 * w as f64, 0.5 * h as f64);
         let mut ata = nalgebra::Matrix3::<f64>::zeros();
@@ -207,7 +218,7 @@ pub fn estimate_vertical_parallax(
     if samples.len() < PARALLAX_MIN_SAMPLES {
         return None;
     }
-    let mut p = fit(&samples)?;
+    let mut p = fit(samples)?;
     let model = |p: &Vector3<f64>| VerticalParallax {
         offset_px: p.x,
         slope_x_px: p.y,
@@ -368,6 +379,10 @@ pub struct TriangulatedPair {
     /// match where asked and where it reached [`VERTICAL_PARALLAX_MIN_PX`]); `None` where not
     /// estimated or too few samples had a well-defined peak.
     pub vertical_parallax: Option<VerticalParallax>,
+    /// The parallax taken out of the right image before the final match (this pair's own
+    /// estimate in [`triangulate_pair`], its rig's in [`triangulate_pairs`]); `None` where none
+    /// was.
+    pub applied_parallax: Option<VerticalParallax>,
 }
 
 /// Checks that two models form a rectified pair for images of `size`: points seen by the left
@@ -395,18 +410,45 @@ pub fn check_rectified(name: &str, left: &CameraModel, right: &CameraModel, size
     Ok(())
 }
 
-/// Midpoint of the closest approach of two rays, with the distance along the first.
-fn closest_midpoint(
+/// The ground point of a left and a right ray whose image rows may disagree (where a vertical
+/// parallax was taken out): the range comes from the rays' convergence within the left ray's
+/// epipolar plane (the right ray's direction projected on the plane through the baseline and the
+/// left ray), and the point is the midpoint of the two rays at that intersection, so the rows'
+/// disagreement is split between the eyes. Returns it with the distance along the left ray.
+///
+/// The plain closest approach of two skew rays is ill-conditioned when they are nearly parallel:
+/// a far point with a disparity of a tenth of a pixel and rows a pixel apart comes out tens of
+/// times too near, at the cameras' height (`docs/notes/mapping.md` §15). For coplanar rays
+/// (rows that agree) the two are the same point.
+fn epipolar_midpoint(
     o1: &Vector3<f64>,
     d1: &Vector3<f64>,
     o2: &Vector3<f64>,
     d2: &Vector3<f64>,
 ) -> Option<(Vector3<f64>, f64)> {
+    let normal = (o2 - o1).cross(d1).try_normalize(1e-12)?;
+    let in_plane = d2 - normal * d2.dot(&normal);
+    let (_, s, t) = closest_approach(o1, d1, o2, &in_plane)?;
+    let (d1n, d2n) = (d1.norm(), d2.norm());
+    // The same distance along the right ray's own direction as along its projection.
+    let t_own = t * in_plane.norm() / d2n;
+    let p = 0.5 * ((o1 + s * d1) + (o2 + t_own * d2));
+    Some((p, s * d1n))
+}
+
+/// Closest approach of two lines `o + s·d`: its midpoint and the parameters `s`, `t`, both
+/// positive (in front of both rays).
+fn closest_approach(
+    o1: &Vector3<f64>,
+    d1: &Vector3<f64>,
+    o2: &Vector3<f64>,
+    d2: &Vector3<f64>,
+) -> Option<(Vector3<f64>, f64, f64)> {
     let w = o1 - o2;
     let (a, b, c) = (d1.dot(d1), d1.dot(d2), d2.dot(d2));
     let (d, e) = (d1.dot(&w), d2.dot(&w));
     let den = a * c - b * b;
-    if den <= 1e-14 {
+    if den <= 1e-14 * a * c {
         return None;
     }
     let s = (b * e - c * d) / den;
@@ -414,12 +456,36 @@ fn closest_midpoint(
     if s <= 0.0 || t <= 0.0 {
         return None;
     }
-    Some((0.5 * ((o1 + s * d1) + (o2 + t * d2)), s))
+    Some((0.5 * ((o1 + s * d1) + (o2 + t * d2)), s, t))
 }
 
-/// Rectifies (or checks), densely matches and triangulates one pair. Errors: a missing image,
-/// sizes that differ, a pair declared rectified that is not, no overlap, or no match at all.
-pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result<TriangulatedPair> {
+/// A pair rectified and matched once, with its parallax samples: the first half of
+/// [`triangulate_pair`].
+struct Matched {
+    name: String,
+    lm: CameraModel,
+    rm: CameraModel,
+    li: GrayImage,
+    ri: GrayImage,
+    lmask: Vec<bool>,
+    rmask: Vec<bool>,
+    dense: DenseConfig,
+    disparity: DisparityMap,
+    num_disparities: usize,
+    /// The parallax samples (empty where not estimated).
+    samples: Vec<(f64, f64, f64)>,
+}
+
+impl Matched {
+    /// This pair's own estimate of the parallax.
+    fn estimate(&self) -> Option<VerticalParallax> {
+        fit_vertical_parallax(&self.samples, (self.li.width(), self.li.height()))
+    }
+}
+
+/// Rectifies (or checks) and densely matches one pair, and samples its vertical parallax where
+/// the configuration asks for it.
+fn match_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result<Matched> {
     let left = pair.left.as_ref().ok_or_else(|| MappingError::ImageMissing { pair: pair.name.clone(), eye: "left" })?;
     let right =
         pair.right.as_ref().ok_or_else(|| MappingError::ImageMissing { pair: pair.name.clone(), eye: "right" })?;
@@ -470,16 +536,37 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
     }
     let mut dense = config.dense;
     dense.sgm.num_disparities = nd;
-    let (mut disparity, _) = dense_disparity(&li, &ri, &dense)?;
-    // The calibration's vertical parallax; where asked, taken out of the right image and matched
-    // again.
-    let parallax = match config.vertical_parallax {
-        ParallaxMode::Off => None,
-        ParallaxMode::Estimate | ParallaxMode::Correct => estimate_vertical_parallax(&li, &ri, &disparity),
+    let (disparity, _) = dense_disparity(&li, &ri, &dense)?;
+    let samples = match config.vertical_parallax {
+        ParallaxMode::Off => Vec::new(),
+        ParallaxMode::Estimate | ParallaxMode::Correct => parallax_samples(&li, &ri, &disparity),
     };
-    let applied = parallax
-        .filter(|p| config.vertical_parallax == ParallaxMode::Correct && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX);
-    let (mut ri, mut rmask) = (ri, rmask);
+    Ok(Matched {
+        name: pair.name.clone(),
+        lm,
+        rm,
+        li,
+        ri,
+        lmask,
+        rmask,
+        dense,
+        disparity,
+        num_disparities: nd,
+        samples,
+    })
+}
+
+/// The second half of [`triangulate_pair`]: `applied` (where given) taken out of the right image,
+/// which is then matched again, and every match triangulated.
+fn finish_pair(
+    m: Matched,
+    estimate: Option<VerticalParallax>,
+    applied: Option<VerticalParallax>,
+    config: &TriangulateConfig,
+) -> Result<TriangulatedPair> {
+    let Matched { name, lm, rm, li, ri, lmask, mut rmask, dense, mut disparity, num_disparities, .. } = m;
+    let w = li.width();
+    let mut ri = ri;
     if let Some(p) = &applied {
         let (shifted, valid) = shift_rows(&ri, p);
         ri = shifted;
@@ -488,7 +575,7 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
         }
         disparity = dense_disparity(&li, &ri, &dense)?.0;
     }
-    let points: Vec<GroundPoint> = (0..size.height)
+    let points: Vec<GroundPoint> = (0..li.height())
         .into_par_iter()
         .flat_map_iter(|j| {
             let (disparity, lmask, rmask, li, ri) = (&disparity, &lmask, &rmask, &li, &ri);
@@ -507,16 +594,113 @@ pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result
                 let a = lm.unproject(&Point2::new(i as f64, j as f64)).ok()?;
                 let yr = applied.map_or(j as f64, |p| j as f64 + p.at(xr, j as f64));
                 let b = rm.unproject(&Point2::new(xr, yr)).ok()?;
-                let (p, range_m) = closest_midpoint(&a.origin, &a.direction, &b.origin, &b.direction)?;
+                let (p, range_m) = epipolar_midpoint(&a.origin, &a.direction, &b.origin, &b.direction)?;
                 (range_m >= 0.5 * config.min_range_m && range_m <= config.max_range_m)
                     .then_some(GroundPoint { p, range_m })
             })
         })
         .collect();
     if points.is_empty() {
-        return Err(MappingError::NoOverlap { pair: pair.name.clone(), reason: "no reliable match" });
+        return Err(MappingError::NoOverlap { pair: name, reason: "no reliable match" });
     }
-    Ok(TriangulatedPair { points, left_rectified: li, disparity, num_disparities: nd, vertical_parallax: parallax })
+    Ok(TriangulatedPair {
+        points,
+        left_rectified: li,
+        disparity,
+        num_disparities,
+        vertical_parallax: estimate,
+        applied_parallax: applied,
+    })
+}
+
+/// The parallax to take out, where the mode asks for it and it reaches
+/// [`VERTICAL_PARALLAX_MIN_PX`].
+fn to_apply(estimate: Option<VerticalParallax>, config: &TriangulateConfig) -> Option<VerticalParallax> {
+    estimate.filter(|p| config.vertical_parallax == ParallaxMode::Correct && p.max_abs_px() >= VERTICAL_PARALLAX_MIN_PX)
+}
+
+/// Rectifies (or checks), densely matches and triangulates one pair. Errors: a missing image,
+/// sizes that differ, a pair declared rectified that is not, no overlap, or no match at all.
+/// With [`ParallaxMode::Correct`] the parallax taken out is this pair's own estimate;
+/// [`triangulate_pairs`] estimates it from every pair of the same rig.
+pub fn triangulate_pair(pair: &StereoPair, config: &TriangulateConfig) -> Result<TriangulatedPair> {
+    let m = match_pair(pair, config)?;
+    let estimate = m.estimate();
+    finish_pair(m, estimate, to_apply(estimate, config), config)
+}
+
+/// The relative geometry of a pair's two models, invariant to where the pair points: the Gram
+/// matrix of the left and right linear parts' `A, H, V` and their centres' difference. Pairs of
+/// one rig (one calibration, both eyes turned together by the mast) share it. `None` where a
+/// model has no linear part.
+fn rig_signature(pair: &StereoPair) -> Option<Vec<f64>> {
+    let (l, r) = (pair.left_model.linear_part().ok()?, pair.right_model.linear_part().ok()?);
+    let v = [r.c - l.c, l.a, l.h, l.v, r.a, r.h, r.v];
+    let mut g = Vec::with_capacity(28);
+    for i in 0..v.len() {
+        for j in i..v.len() {
+            g.push(v[i].dot(&v[j]));
+        }
+    }
+    g.iter().all(|x| x.is_finite()).then_some(g)
+}
+
+/// Whether two rig signatures agree (relative tolerance 1e-6).
+fn same_rig(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + x.abs().max(y.abs())))
+}
+
+/// [`triangulate_pair`] for several pairs. The vertical parallax is a property of the stereo
+/// calibration, the same for every pair of one rig (pairs whose models have the same relative
+/// geometry, [`rig_signature`]), whichever way the mast points: it is fitted once per rig to the
+/// samples of all its pairs of the same image size, and that fit is what
+/// [`ParallaxMode::Correct`] takes out of each. A pair's own estimate is still reported in
+/// [`TriangulatedPair::vertical_parallax`]. Pairs aimed at the sky or at featureless sand give
+/// few or poor samples of their own; the rig's lowest, best-textured views decide for them.
+pub fn triangulate_pairs(pairs: &[StereoPair], config: &TriangulateConfig) -> Result<Vec<TriangulatedPair>> {
+    let mut matched = Vec::with_capacity(pairs.len());
+    for p in pairs {
+        matched.push(match_pair(p, config)?);
+    }
+    // Group by rig and image size.
+    struct Rig {
+        signature: Option<Vec<f64>>,
+        size: (usize, usize),
+        members: Vec<usize>,
+    }
+    let mut rigs: Vec<Rig> = Vec::new();
+    for (k, (p, m)) in pairs.iter().zip(&matched).enumerate() {
+        let signature = rig_signature(p);
+        let size = (m.li.width(), m.li.height());
+        let found = rigs.iter_mut().find(|r| {
+            r.size == size
+                && match (&r.signature, &signature) {
+                    (Some(a), Some(b)) => same_rig(a, b),
+                    _ => false,
+                }
+        });
+        match found {
+            Some(r) => r.members.push(k),
+            None => rigs.push(Rig { signature, size, members: vec![k] }),
+        }
+    }
+    let mut pooled: Vec<Option<VerticalParallax>> = vec![None; pairs.len()];
+    for rig in &rigs {
+        let samples: Vec<(f64, f64, f64)> =
+            rig.members.iter().flat_map(|&k| matched[k].samples.iter().copied()).collect();
+        let fit = fit_vertical_parallax(&samples, rig.size);
+        for &k in &rig.members {
+            pooled[k] = fit;
+        }
+    }
+    matched
+        .into_iter()
+        .zip(pooled)
+        .map(|(m, rig)| {
+            let own = m.estimate();
+            finish_pair(m, own, to_apply(rig, config), config)
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -574,6 +758,30 @@ mod tests {
         // A flat image has nothing to measure.
         let flat = GrayImage::from_fn(w, h, |_, _| 1000.0);
         assert!(estimate_vertical_parallax(&flat, &flat, &disparity).is_none());
+    }
+
+    /// A point 400 m out seen by a 0.2 m baseline (a disparity of 0.5 px at f = 1000 px), the
+    /// right ray turned 1 px (1 mrad) about the baseline, as rows that disagree by a pixel leave
+    /// it: the plain closest approach of the two nearly parallel, skew rays falls at 80 m; the
+    /// epipolar midpoint keeps the range to 0.1 % and splits the 0.4 m between the rays. With
+    /// rays that meet, both give the point.
+    #[test]
+    fn skew_nearly_parallel_rays_keep_their_range() {
+        let (o1, o2) = (Vector3::zeros(), Vector3::new(0.2, 0.0, 0.0));
+        let p = Vector3::new(0.0, 0.0, 400.0);
+        let d1 = p.normalize();
+        let d2 = (p - o2).normalize();
+        let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 1e-3);
+        let d2_skew = turn * d2;
+        let (q, range) = epipolar_midpoint(&o1, &d1, &o2, &d2_skew).unwrap();
+        assert!((range - 400.0).abs() < 0.4, "range {range} m");
+        assert!((q - p).norm() < 0.25, "{q:?}: the 0.4 m between the rays, halved");
+        let (plain, s, _) = closest_approach(&o1, &d1, &o2, &d2_skew).unwrap();
+        assert!(s < 100.0 && plain.z < 100.0, "the plain closest approach at {s} m");
+        let (q, range) = epipolar_midpoint(&o1, &d1, &o2, &d2).unwrap();
+        assert!((q - p).norm() < 1e-6 && (range - 400.0).abs() < 1e-6);
+        // Rays that diverge meet behind the cameras: none.
+        assert!(epipolar_midpoint(&o1, &(-d1), &o2, &d2).is_none());
     }
 
     #[test]

@@ -6,7 +6,8 @@
 //! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude|true]`
 //! (`attitude`: only the attitude figures; `true`: only the true poses, with the stage's default
 //! configuration). Environment: `MIN_NCC=x` sets the dense matches' correlation floor,
-//! `MAX_SITES=n` the number of sites mapped, `MAX_PAIRS=n` the pairs per site (lowest first).
+//! `MAX_SITES=n` the number of sites mapped, `MAX_PAIRS=n` the pairs per site (lowest first), `PARALLAX=correct` takes the
+//! vertical parallax out; each pair's parallax estimate is printed.
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -111,6 +112,9 @@ fn main() -> anyhow::Result<()> {
     if let Some(v) = std::env::var("MAX_PAIRS").ok().and_then(|v| v.parse().ok()) {
         config.max_pairs_per_site = Some(v);
     }
+    if std::env::var("PARALLAX").is_ok_and(|v| v == "correct") {
+        config.site.triangulate.vertical_parallax = mapping::stereo::ParallaxMode::Correct;
+    }
     let mut no_lsm = config.clone();
     no_lsm.site.triangulate.dense.lsm = None;
     let mut with_lsm = config.clone();
@@ -137,6 +141,26 @@ fn main() -> anyhow::Result<()> {
                 band(5.0),
                 s.report.dtm_coverage.unwrap_or(f64::NAN)
             );
+        }
+        for s in &r.per_site {
+            for p in s.vertical_parallax.iter() {
+                if let Some(v) = &p.parallax {
+                    println!(
+                        "  site {} {}: parallax {:+.3} {:+.3}u {:+.3}v px ({} samples, rms {:.3} px){}",
+                        s.site,
+                        p.pair,
+                        v.offset_px,
+                        v.slope_x_px,
+                        v.slope_y_px,
+                        v.samples,
+                        v.residual_rms_px,
+                        p.applied.map_or(String::new(), |a| format!(
+                            "; taken out: {:+.3} {:+.3}u {:+.3}v px",
+                            a.offset_px, a.slope_x_px, a.slope_y_px
+                        ))
+                    );
+                }
+            }
         }
         for w in &r.warnings {
             println!("  warning: {w}");

@@ -50,6 +50,11 @@ enum Command {
         /// A site of a 1024² panorama takes about a minute on 2 cores.
         #[arg(long, value_parser = parse_map_sites)]
         map_sites: Option<MapSites>,
+        /// The stereo calibration's vertical parallax in the maps: `correct` (fitted once per
+        /// camera pair over each site's pairs and taken out before the final match), `estimate`
+        /// (reported only) or `off`; without it, the mapping stage's default.
+        #[arg(long, value_parser = parse_parallax_mode)]
+        vertical_parallax: Option<mapping::stereo::ParallaxMode>,
     },
     /// Import real rover products (PDS3 labels, VICAR files, Mars 2020 raw-image JSON) into a dataset.
     ///
@@ -357,8 +362,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run { dataset, out, map_sites } => {
-            let mut options = roverloc::pipeline::RunOptions::default();
+        Command::Run { dataset, out, map_sites, vertical_parallax } => {
+            let mut options = roverloc::pipeline::RunOptions { vertical_parallax, ..Default::default() };
             if let Some(MapSites(n)) = map_sites {
                 options.map_sites = n;
             }
@@ -396,6 +401,17 @@ fn parse_map_sites(s: &str) -> std::result::Result<MapSites, String> {
             Ok(k) if k > 0 => Ok(MapSites(Some(k))),
             _ => Err(format!("{s:?} is neither a number of sites (1 or more) nor \"all\"")),
         },
+    }
+}
+
+/// `--vertical-parallax`: `off`, `estimate` or `correct`.
+fn parse_parallax_mode(s: &str) -> std::result::Result<mapping::stereo::ParallaxMode, String> {
+    use mapping::stereo::ParallaxMode;
+    match s.trim() {
+        "off" => Ok(ParallaxMode::Off),
+        "estimate" => Ok(ParallaxMode::Estimate),
+        "correct" => Ok(ParallaxMode::Correct),
+        _ => Err(format!("{s:?} is none of off, estimate, correct")),
     }
 }
 

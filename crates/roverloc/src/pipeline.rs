@@ -48,11 +48,14 @@ pub struct RunOptions {
     /// Sites mapped at most (`None`: every site); see
     /// [`crate::stages::mapping::MappingConfig::max_sites`].
     pub map_sites: Option<usize>,
+    /// What the mapping stage does with the stereo calibration's vertical parallax (`None`: the
+    /// stage's default, [`mapping::stereo::TriangulateConfig::default`]).
+    pub vertical_parallax: Option<mapping::stereo::ParallaxMode>,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        Self { map_sites: crate::stages::mapping::MappingConfig::default().max_sites }
+        Self { map_sites: crate::stages::mapping::MappingConfig::default().max_sites, vertical_parallax: None }
     }
 }
 
@@ -303,7 +306,11 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         Some(_) => StageStatus::new("radio", "ran", "", t2.elapsed().as_secs_f64()),
     });
     let t_map = Instant::now();
-    let mapping_config = crate::stages::mapping::MappingConfig { max_sites: options.map_sites, ..Default::default() };
+    let mut mapping_config =
+        crate::stages::mapping::MappingConfig { max_sites: options.map_sites, ..Default::default() };
+    if let Some(mode) = options.vertical_parallax {
+        mapping_config.site.triangulate.vertical_parallax = mode;
+    }
     // The maps are built on the best poses there are: the bundle-adjusted ones when BA exposes its
     // image poses (`MappingPoses::new`), else the onboard solution's.
     let mapping = crate::stages::mapping::run(&ds, &mapping_poses, truth.as_ref(), out_dir, &mapping_config);

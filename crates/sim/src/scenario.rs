@@ -271,7 +271,8 @@ pub struct CalibrationErrorConfig {
     pub principal_point_sigma_px: f64,
     /// Error of each stereo pair's baseline length, millimetres.
     pub baseline_sigma_mm: f64,
-    /// Error of the right eye's rotation relative to the left, per axis, mrad.
+    /// Error of the right eye's rotation relative to the left, per axis of the camera bar (it turns
+    /// with the mast head), mrad.
     pub stereo_rotation_sigma_mrad: f64,
 }
 

@@ -157,13 +157,17 @@ impl CalibratedPair {
     }
 
     /// `model`, the model of `eye` built from this pair's specification, with the right eye's
-    /// rotation error applied about its centre.
-    fn finish(&self, eye: Eye, model: CameraModel) -> CameraModel {
+    /// rotation error applied about its centre. The error is the camera bar's: it is drawn in the
+    /// bar's axes, and `bar` turns them into the model's frame (the mast head's attitude for a
+    /// mast camera, so that the error turns with the head as a real calibration's does; the
+    /// identity for a body-fixed camera, whose bar is the rover's frame).
+    fn finish(&self, eye: Eye, model: CameraModel, bar: &nalgebra::UnitQuaternion<f64>) -> CameraModel {
         if eye == Eye::Left {
             return model;
         }
         let c = model.centre();
-        let about_centre = Isometry3::from_parts(nalgebra::Translation3::from(c), self.right_rotation)
+        let error = bar * self.right_rotation * bar.inverse();
+        let about_centre = Isometry3::from_parts(nalgebra::Translation3::from(c), error)
             * Isometry3::from_parts(nalgebra::Translation3::from(-c), nalgebra::UnitQuaternion::identity());
         model.transformed(&about_centre)
     }
@@ -239,10 +243,14 @@ impl Mission<'_> {
         };
         let n = self.jobs.len();
         let base = format!("{prefix}_s{site:02}_{n:05}");
+        let head = self.cameras.mast.t_rover_head(az_rad + daz, el_rad + del)?.rotation;
         for (k, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let true_model = self.cameras.mast.model_for(spec, eye, az_rad, el_rad)?;
-            let recorded = calibrated
-                .finish(eye, self.cameras.mast.model_for(&calibrated.eyes[k], eye, az_rad + daz, el_rad + del)?);
+            let recorded = calibrated.finish(
+                eye,
+                self.cameras.mast.model_for(&calibrated.eyes[k], eye, az_rad + daz, el_rad + del)?,
+                &head,
+            );
             let side = if k == 0 { "l" } else { "r" };
             let other = if k == 0 { "r" } else { "l" };
             self.jobs.push(ImageJob {
@@ -278,7 +286,8 @@ impl Mission<'_> {
         for (k, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let model = self.cameras.hazcam.body_model(eye)?;
             let calibrated = &self.cameras.recorded.hazcam;
-            let recorded = calibrated.finish(eye, calibrated.eyes[k].body_model(eye)?);
+            let recorded =
+                calibrated.finish(eye, calibrated.eyes[k].body_model(eye)?, &nalgebra::UnitQuaternion::identity());
             let (side, other) = if k == 0 { ("l", "r") } else { ("r", "l") };
             self.jobs.push(ImageJob {
                 id: format!("{base}_{side}"),
@@ -1462,6 +1471,39 @@ fn truth_dem(world: &World, truth: &[TruthSample]) -> Dem {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The right Navcam's rotation error is the camera bar's: the right eye's attitude relative
+    /// to the left is the same whichever way the mast points (to 1e-12), and differs from the
+    /// error-free rig by the error drawn (1.3 mrad). Drawn in the rover's axes, it would turn a
+    /// pitch error into a roll error as the mast turns, which no rigid bar does.
+    #[test]
+    fn the_stereo_rotation_error_turns_with_the_mast_head() {
+        let mast = MastHead::mer().unwrap();
+        let spec = MerCamera::Navcam.spec().unwrap();
+        let err = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(1.0e-3, 0.5e-3, -0.7e-3));
+        let pair = CalibratedPair { eyes: [spec.clone(), spec.clone()], right_rotation: err };
+        let axes = |m: &CameraModel| {
+            let c = m.linear_part().unwrap();
+            let a = c.a.normalize();
+            let h = (c.h - a * a.dot(&c.h)).normalize();
+            nalgebra::Matrix3::from_columns(&[a, h, a.cross(&h)])
+        };
+        let relative = |az_deg: f64, el_deg: f64, with_error: bool| {
+            let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
+            let head = mast.t_rover_head(az, el).unwrap().rotation;
+            let model = |eye| mast.model_for(&spec, eye, az, el).unwrap();
+            let right = if with_error { pair.finish(Eye::Right, model(Eye::Right), &head) } else { model(Eye::Right) };
+            let left = pair.finish(Eye::Left, model(Eye::Left), &head);
+            axes(&left).transpose() * axes(&right)
+        };
+        let a = relative(0.0, -22.0, true);
+        for (az, el) in [(90.0, -22.0), (200.0, 3.0), (-45.0, -60.0)] {
+            let b = relative(az, el, true);
+            assert!((a - b).abs().max() < 1e-12, "at az {az}°, el {el}°: {b} against {a}");
+        }
+        let angle = nalgebra::Rotation3::from_matrix_unchecked(relative(0.0, -22.0, false).transpose() * a).angle();
+        assert!((angle - err.angle()).abs() < 1e-9, "{angle} rad against the error's {}", err.angle());
+    }
 
     /// A turn in place of 90° (no path), then 3 m straight: with the 18° rule, pairs at the start
     /// and every 18° of the turn, then every 0.75 m; without it, only the start and the path's.

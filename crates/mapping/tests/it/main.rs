@@ -9,7 +9,7 @@ use mapping::disparity::{DenseConfig, dense_disparity, score};
 use mapping::dtm::{DtmConfig, LevelSpec, score_dtm};
 use mapping::lsm::LsmConfig;
 use mapping::site::{SiteConfig, map_site, write_site};
-use mapping::stereo::{StereoPair, TriangulateConfig, triangulate_pair};
+use mapping::stereo::{ParallaxMode, StereoPair, TriangulateConfig, triangulate_pair};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -224,4 +224,95 @@ fn bad_pairs_give_errors_and_no_products() {
     // The good pair alone writes the products.
     let tri = triangulate_pair(&good, &TriangulateConfig::default()).unwrap();
     assert!(!tri.points.is_empty());
+}
+
+/// Each Navcam eye's recorded principal point half a pixel off the true one, in opposite
+/// directions (at 192²): the vertical parallax this leaves between the rectified images is
+/// predicted from the models alone (a ground point projected by the true eyes, their pixels'
+/// rays taken through the recorded ones, into the rectified pair). The rig's one fit over three
+/// pairs (two looking down, one at the horizon with sky) must take it out of each to 0.1 px.
+/// With it taken out, the DTM within 5 m must be as good as with the true models (within 10 %
+/// and 2 mm), where uncorrected it is more than twice as bad, and the horizon pair must put no
+/// point near the rover off the ground.
+#[test]
+fn the_rigs_vertical_parallax_is_fitted_over_its_pairs_and_taken_out() {
+    let site = site(192);
+    // Each eye's recorded principal point half a pixel off, in opposite directions: the rays'
+    // midpoints are then unbiased once the rows agree.
+    let (mut recorded_left, mut recorded) = (site.navcam.clone(), site.navcam.clone());
+    recorded_left.principal_point_px[1] -= 0.5;
+    recorded.principal_point_px[1] += 0.5;
+    let views = [(0.0, -35.0), (70.0, -35.0), (0.0, 2.0)];
+    let true_pairs: Vec<StereoPair> = views.iter().map(|&(az, el)| rendered_pair(&site, az, el)).collect();
+    // The same images; the right models as the calibration records them.
+    let pairs: Vec<StereoPair> = true_pairs
+        .iter()
+        .zip(views)
+        .map(|(p, (az, el))| StereoPair {
+            left_model: site
+                .mast
+                .model_for(&recorded_left, Eye::Left, f64::to_radians(az), f64::to_radians(el))
+                .unwrap()
+                .transformed(&site.t_s_rover),
+            right_model: site
+                .mast
+                .model_for(&recorded, Eye::Right, f64::to_radians(az), f64::to_radians(el))
+                .unwrap()
+                .transformed(&site.t_s_rover),
+            ..p.clone()
+        })
+        .collect();
+
+    // The parallax predicted at the first pair's image centre.
+    let size = ImageSize::new(site.navcam.width, site.navcam.height);
+    let (lm_true, rm_true) = (true_pairs[0].left_model, true_pairs[0].right_model);
+    let (lm_rec, rm_rec) = (pairs[0].left_model, pairs[0].right_model);
+    let rect = camera::StereoRig::new(lm_rec, rm_rec, size.width, size.height)
+        .unwrap()
+        .rectify(&camera::RectifyConfig::default())
+        .unwrap();
+    let (rl, rr) = (CameraModel::from(rect.left), CameraModel::from(rect.right));
+    let centre = nalgebra::Point2::new(0.5 * size.width as f64, 0.5 * size.height as f64);
+    let ground = lm_true.unproject(&lm_rec.project(&rl.unproject(&centre).unwrap().at(4.0)).unwrap()).unwrap().at(4.0);
+    // Where the calibration believes the ground point's pixels look, in the rectified pair.
+    let seen = |true_model: &CameraModel, rec: &CameraModel, rectified: &CameraModel| {
+        rectified.project(&rec.unproject(&true_model.project(&ground).unwrap()).unwrap().at(4.0)).unwrap().y
+    };
+    let predicted = seen(&rm_true, &rm_rec, &rr) - seen(&lm_true, &lm_rec, &rl);
+    assert!(predicted.abs() > 0.5, "a 1 px principal-point error should leave a parallax, {predicted} px");
+
+    let config = |mode| SiteConfig {
+        triangulate: TriangulateConfig { vertical_parallax: mode, ..TriangulateConfig::default() },
+        dtm: DtmConfig { levels: vec![LevelSpec { cell_m: 0.05, outer_range_m: 6.0 }], ..DtmConfig::default() },
+        ..SiteConfig::default()
+    };
+    let rmse = |pairs: &[StereoPair], mode| {
+        let maps = map_site(pairs, (0.0, 0.0), &Vector3::zeros(), "S frame", &config(mode)).unwrap();
+        let s = score_dtm(&maps.dtm, 1.0, |n, e| site.world.elevation_m(n, e));
+        (s.bands[0].rmse_m, maps.vertical_parallax)
+    };
+    let (corrected, parallax) = rmse(&pairs, ParallaxMode::Correct);
+    let applied: Vec<_> =
+        parallax.iter().map(|(name, _, a)| a.unwrap_or_else(|| panic!("{name}: none taken out"))).collect();
+    for a in &applied {
+        assert_eq!(*a, applied[0], "one fit per rig");
+    }
+    let at_centre = applied[0].at(centre.x, centre.y);
+    assert!((at_centre - predicted).abs() < 0.1, "taken out {at_centre:+.3} px, predicted {predicted:+.3} px");
+    let (with_truth, _) = rmse(&true_pairs, ParallaxMode::Estimate);
+    let (plain, _) = rmse(&pairs, ParallaxMode::Estimate);
+    assert!(plain > 2.0 * with_truth, "the parallax should show: {plain:.4} m against {with_truth:.4} m");
+    // The horizon pair's far points, whose disparities are tenths of a pixel, stay far: none
+    // within 5 m of the rover off the terrain (rows that disagree make their rays skew).
+    let tri = mapping::stereo::triangulate_pairs(&pairs, &config(ParallaxMode::Correct).triangulate).unwrap();
+    let stray = tri[2]
+        .points
+        .iter()
+        .filter(|q| q.p.xy().norm() < 5.0 && (q.p.z + site.world.elevation_m(q.p.x, q.p.y)).abs() > 0.3)
+        .count();
+    assert_eq!(stray, 0, "points of the horizon pair near the rover and off the ground");
+    assert!(
+        corrected <= 1.1 * with_truth + 0.002,
+        "0–5 m RMSE {corrected:.4} m corrected, {with_truth:.4} m with the true models, {plain:.4} m uncorrected"
+    );
 }

@@ -158,6 +158,11 @@ pub struct PairParallax {
     /// The fit, absent where too few samples had a well-defined peak.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub parallax: Option<mapping::stereo::VerticalParallax>,
+    /// The parallax taken out of the right image before the final match: the rig's, fitted to
+    /// the samples of every pair of the site's rig (`mapping::stereo::triangulate_pairs`); absent
+    /// where none was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied: Option<mapping::stereo::VerticalParallax>,
 }
 
 /// The `mapping` section of `report.json`.
@@ -655,7 +660,11 @@ pub fn run(
             vertical_parallax: maps
                 .vertical_parallax
                 .iter()
-                .map(|(pair, parallax)| PairParallax { pair: pair.clone(), parallax: *parallax })
+                .map(|(pair, parallax, applied)| PairParallax {
+                    pair: pair.clone(),
+                    parallax: *parallax,
+                    applied: *applied,
+                })
                 .collect(),
         });
     }
