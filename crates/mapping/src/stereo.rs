@@ -67,12 +67,12 @@ pub struct TriangulateConfig {
 pub enum ParallaxMode {
     /// Not estimated.
     Off,
-    /// Estimated and reported (the default): a check of the stereo calibration.
+    /// Estimated and reported: a check of the stereo calibration.
     Estimate,
-    /// Estimated, and where it reaches [`VERTICAL_PARALLAX_MIN_PX`] taken out: the right image
-    /// resampled by it and matched again. Not the default: with every tier of a gusev panorama
-    /// the second match put points at the camera's height 1–2 m from the rover
-    /// (`docs/notes/mapping.md` §14).
+    /// Estimated (in [`triangulate_pairs`] once per rig, over all its pairs), and where it
+    /// reaches [`VERTICAL_PARALLAX_MIN_PX`] taken out: the right image resampled by it and matched
+    /// again, the rays intersected in the left ray's epipolar plane. The default
+    /// (`docs/notes/mapping.md` §14–15).
     Correct,
 }
 
@@ -350,7 +350,7 @@ impl Default for TriangulateConfig {
             max_range_m: 120.0,
             max_disparities: 256,
             min_ncc: Some(0.5),
-            vertical_parallax: ParallaxMode::Estimate,
+            vertical_parallax: ParallaxMode::Correct,
         }
     }
 }

@@ -311,6 +311,7 @@ fn the_rigs_vertical_parallax_is_fitted_over_its_pairs_and_taken_out() {
         .filter(|q| q.p.xy().norm() < 5.0 && (q.p.z + site.world.elevation_m(q.p.x, q.p.y)).abs() > 0.3)
         .count();
     assert_eq!(stray, 0, "points of the horizon pair near the rover and off the ground");
+    eprintln!("0–5 m RMSE: {corrected:.4} m corrected, {with_truth:.4} m true models, {plain:.4} m uncorrected");
     assert!(
         corrected <= 1.1 * with_truth + 0.002,
         "0–5 m RMSE {corrected:.4} m corrected, {with_truth:.4} m with the true models, {plain:.4} m uncorrected"

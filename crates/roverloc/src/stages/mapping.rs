@@ -145,8 +145,9 @@ pub struct SiteMapping {
     /// The products' directory, relative to the run's output directory.
     pub products: String,
     /// Per pair, the vertical parallax left between its rectified images by the recorded
-    /// calibration (`mapping::stereo::estimate_vertical_parallax`): a check of the stereo
-    /// calibration, taken out before the final match only where the configuration asks.
+    /// calibration (`mapping::stereo::estimate_vertical_parallax`), a check of the stereo
+    /// calibration, and the rig's fit taken out before the final match
+    /// (`mapping::stereo::triangulate_pairs`, unless the configuration says otherwise).
     pub vertical_parallax: Vec<PairParallax>,
 }
 
