@@ -69,6 +69,10 @@ pub struct StationScore {
     /// without a covariance, for a singular one, and for the start of the traverse (the datum).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub inside_95pct: Option<bool>,
+    /// The normalised squared error `eᵀ C⁻¹ e` behind `inside_95pct` (its mean is 3 over stations
+    /// whose covariance is right, less where it is too large); absent where `inside_95pct` is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nees: Option<f64>,
     /// Estimated position in the S frame, metres (for the report's plan view).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub position_s_m: Option<[f64; 3]>,
@@ -94,6 +98,13 @@ impl LocalizationScore {
         let flags: Vec<bool> = self.stations.iter().filter_map(|s| s.inside_95pct).collect();
         (!flags.is_empty()).then(|| flags.iter().filter(|b| **b).count() as f64 / flags.len() as f64)
     }
+
+    /// Mean of the stations' `nees` (3 for a right covariance of a 3-D position); `None` when no
+    /// station has one.
+    pub fn mean_nees(&self) -> Option<f64> {
+        let v: Vec<f64> = self.stations.iter().filter_map(|s| s.nees).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    }
 }
 
 /// Scores `estimates` against `truth` (matched by site id; sites missing from either are skipped).
@@ -102,12 +113,13 @@ pub fn score(estimates: &[StationEstimate], truth: &[StationTruth]) -> Localizat
     for t in truth {
         let Some(e) = estimates.iter().find(|e| e.site == t.site) else { continue };
         let d: f64 = (0..3).map(|k| (e.position_s_m[k] - t.position_s_m[k]).powi(2)).sum::<f64>().sqrt();
-        let inside_95pct = e.covariance_s_m2.filter(|_| t.distance_m > 0.0).and_then(|c| {
+        let nees = e.covariance_s_m2.filter(|_| t.distance_m > 0.0).and_then(|c| {
             let c = nalgebra::Matrix3::from_fn(|i, j| c[i][j]);
             let err = nalgebra::Vector3::from_fn(|k, _| e.position_s_m[k] - t.position_s_m[k]);
             let d2 = err.dot(&(c.try_inverse()? * err));
-            d2.is_finite().then_some(d2 <= CHI2_3_95)
+            d2.is_finite().then_some(d2)
         });
+        let inside_95pct = nees.map(|d2| d2 <= CHI2_3_95);
         stations.push(StationScore {
             site: t.site,
             distance_m: t.distance_m,
@@ -116,6 +128,7 @@ pub fn score(estimates: &[StationEstimate], truth: &[StationTruth]) -> Localizat
             sigma_m: e.sigma_m,
             covariance_s_m2: e.covariance_s_m2,
             inside_95pct,
+            nees,
             position_s_m: Some(e.position_s_m),
             truth_s_m: Some(t.position_s_m),
         });
@@ -181,8 +194,14 @@ mod tests {
             at(2, [90.3, 0.0, 0.0], Some(c)),
             at(3, [99.0, 0.0, 0.0], Some([[0.0; 3]; 3])),
         ];
-        let flags: Vec<Option<bool>> = score(&est, &truth).stations.iter().map(|s| s.inside_95pct).collect();
+        let scored = score(&est, &truth);
+        let flags: Vec<Option<bool>> = scored.stations.iter().map(|s| s.inside_95pct).collect();
         // The datum and a singular covariance have nothing to test.
         assert_eq!(flags, [None, Some(true), Some(false), None]);
+        // Their normalised squared errors, 2² / 1 and 0.3² / 0.01, and the mean of the two.
+        let nees: Vec<Option<f64>> = scored.stations.iter().map(|s| s.nees).collect();
+        assert!(nees[0].is_none() && nees[3].is_none());
+        assert!((nees[1].unwrap() - 4.0).abs() < 1e-9 && (nees[2].unwrap() - 9.0).abs() < 1e-9, "{nees:?}");
+        assert!((scored.mean_nees().unwrap() - 6.5).abs() < 1e-9);
     }
 }

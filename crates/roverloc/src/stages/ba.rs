@@ -145,6 +145,9 @@ pub struct BundleScore {
     pub inside_95pct: Option<f64>,
     /// The same for the incremental solution.
     pub inside_95pct_incremental: Option<f64>,
+    /// Mean normalised squared error `eᵀ C⁻¹ e` of the integrated stations (the same stations;
+    /// 3 where the predicted covariance is right, below 3 where it is too large).
+    pub nees_mean: Option<f64>,
     /// A-posteriori variance factor of the integrated adjustment (≈ 1 when the σ are right).
     pub variance_factor: f64,
     /// Ill-conditioned tie points the integrated covariance left out because with them the
@@ -1910,6 +1913,7 @@ pub fn run_with_fixes(
         outliers_rejected: sol.summary.outliers_rejected,
         inside_95pct: scored_int.as_ref().and_then(|s| s.1),
         inside_95pct_incremental: scored_inc.as_ref().and_then(|s| s.1),
+        nees_mean: scored_int.as_ref().and_then(|s| s.0.mean_nees()),
         variance_factor: vf,
         covariance_points_left_out: adj.covariance.points_left_out,
         blocks: net.blocks.len(),
