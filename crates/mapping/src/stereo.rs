@@ -428,7 +428,7 @@ fn epipolar_midpoint(
 ) -> Option<(Vector3<f64>, f64)> {
     let normal = (o2 - o1).cross(d1).try_normalize(1e-12)?;
     let in_plane = d2 - normal * d2.dot(&normal);
-    let (_, s, t) = closest_approach(o1, d1, o2, &in_plane)?;
+    let (s, t) = closest_approach(o1, d1, o2, &in_plane)?;
     let (d1n, d2n) = (d1.norm(), d2.norm());
     // The same distance along the right ray's own direction as along its projection.
     let t_own = t * in_plane.norm() / d2n;
@@ -436,14 +436,9 @@ fn epipolar_midpoint(
     Some((p, s * d1n))
 }
 
-/// Closest approach of two lines `o + s·d`: its midpoint and the parameters `s`, `t`, both
-/// positive (in front of both rays).
-fn closest_approach(
-    o1: &Vector3<f64>,
-    d1: &Vector3<f64>,
-    o2: &Vector3<f64>,
-    d2: &Vector3<f64>,
-) -> Option<(Vector3<f64>, f64, f64)> {
+/// Closest approach of two lines `o + s·d`: the parameters `s`, `t`, both positive (in front of
+/// both rays).
+fn closest_approach(o1: &Vector3<f64>, d1: &Vector3<f64>, o2: &Vector3<f64>, d2: &Vector3<f64>) -> Option<(f64, f64)> {
     let w = o1 - o2;
     let (a, b, c) = (d1.dot(d1), d1.dot(d2), d2.dot(d2));
     let (d, e) = (d1.dot(&w), d2.dot(&w));
@@ -456,7 +451,7 @@ fn closest_approach(
     if s <= 0.0 || t <= 0.0 {
         return None;
     }
-    Some((0.5 * ((o1 + s * d1) + (o2 + t * d2)), s, t))
+    Some((s, t))
 }
 
 /// A pair rectified and matched once, with its parallax samples: the first half of
@@ -658,6 +653,10 @@ fn same_rig(a: &[f64], b: &[f64]) -> bool {
 /// [`TriangulatedPair::vertical_parallax`]. Pairs aimed at the sky or at featureless sand give
 /// few or poor samples of their own; the rig's lowest, best-textured views decide for them.
 pub fn triangulate_pairs(pairs: &[StereoPair], config: &TriangulateConfig) -> Result<Vec<TriangulatedPair>> {
+    // Only a correction needs the rig's fit, and so every pair's match held at once.
+    if config.vertical_parallax != ParallaxMode::Correct {
+        return pairs.iter().map(|p| triangulate_pair(p, config)).collect();
+    }
     let mut matched = Vec::with_capacity(pairs.len());
     for p in pairs {
         matched.push(match_pair(p, config)?);
@@ -776,7 +775,8 @@ mod tests {
         let (q, range) = epipolar_midpoint(&o1, &d1, &o2, &d2_skew).unwrap();
         assert!((range - 400.0).abs() < 0.4, "range {range} m");
         assert!((q - p).norm() < 0.25, "{q:?}: the 0.4 m between the rays, halved");
-        let (plain, s, _) = closest_approach(&o1, &d1, &o2, &d2_skew).unwrap();
+        let (s, t) = closest_approach(&o1, &d1, &o2, &d2_skew).unwrap();
+        let plain = 0.5 * ((o1 + s * d1) + (o2 + t * d2_skew));
         assert!(s < 100.0 && plain.z < 100.0, "the plain closest approach at {s} m");
         let (q, range) = epipolar_midpoint(&o1, &d1, &o2, &d2).unwrap();
         assert!((q - p).norm() < 1e-6 && (range - 400.0).abs() < 1e-6);

@@ -6,8 +6,9 @@
 //! `cargo run --release -p roverloc --example mapping_poses -- DATASET [OUT] [attitude|true]`
 //! (`attitude`: only the attitude figures; `true`: only the true poses, with the stage's default
 //! configuration). Environment: `MIN_NCC=x` sets the dense matches' correlation floor,
-//! `MAX_SITES=n` the number of sites mapped, `MAX_PAIRS=n` the pairs per site (lowest first), `PARALLAX=correct` takes the
-//! vertical parallax out; each pair's parallax estimate is printed.
+//! `MAX_SITES=n` the number of sites mapped, `MAX_PAIRS=n` the pairs per site (lowest first),
+//! `PARALLAX=off|estimate|correct` what is done with the vertical parallax (the stage's default
+//! otherwise); each pair's parallax estimate is printed, with what was taken out.
 #![allow(clippy::print_stdout, clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -112,8 +113,13 @@ fn main() -> anyhow::Result<()> {
     if let Some(v) = std::env::var("MAX_PAIRS").ok().and_then(|v| v.parse().ok()) {
         config.max_pairs_per_site = Some(v);
     }
-    if std::env::var("PARALLAX").is_ok_and(|v| v == "correct") {
-        config.site.triangulate.vertical_parallax = mapping::stereo::ParallaxMode::Correct;
+    if let Ok(v) = std::env::var("PARALLAX") {
+        use mapping::stereo::ParallaxMode;
+        config.site.triangulate.vertical_parallax = match v.as_str() {
+            "off" => ParallaxMode::Off,
+            "estimate" => ParallaxMode::Estimate,
+            _ => ParallaxMode::Correct,
+        };
     }
     let mut no_lsm = config.clone();
     no_lsm.site.triangulate.dense.lsm = None;
