@@ -201,6 +201,15 @@ pub struct OrbitalMatch {
     pub z: f64,
     /// What chance reaches over the search: `√(2 ln N)` for `N` shifts searched, in σ.
     pub z_chance: f64,
+    /// Covariance of `shift_px` from the correlation noise alone, pixels²: `noise_ncc² / ncc ·
+    /// K⁻¹`, `K` the negative Hessian of the correlation at the peak (per pixel², from its 3 × 3
+    /// neighbourhood). The measured correlation is `ncc · A(δ) + n(δ)`, `A` the signal's
+    /// autocorrelation and `n` the noise, of variance `noise_ncc²`; the peak moves by
+    /// `K⁻¹ ∇n`, and `∇n` has the covariance `noise_ncc² · K / ncc`. `None` where the peak is not
+    /// a maximum in every direction. The noise at wrong shifts carries the images' own spatial
+    /// correlation, so no count of independent pixels is assumed; errors the template and the
+    /// orbital image share (illumination, the template's geometry) are not in it.
+    pub shift_cov_px2: Option<[[f64; 2]; 2]>,
 }
 
 /// The template's high-passed cells with data: `(i, j, value − mean)` and Σ(value − mean)².
@@ -405,8 +414,15 @@ pub fn register(
         (Some(m), Some(p)) if m - 2.0 * c0 + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * c0 + p)).clamp(-0.5, 0.5),
         _ => 0.0,
     };
-    let sx = para(fine_at(bx - 1, by), fine_at(bx + 1, by));
-    let sy = para(fine_at(bx, by - 1), fine_at(bx, by + 1));
+    let (xm, xp, ym, yp) = (fine_at(bx - 1, by), fine_at(bx + 1, by), fine_at(bx, by - 1), fine_at(bx, by + 1));
+    let sx = para(xm, xp);
+    let sy = para(ym, yp);
+    let shift_cov_px2 = peak_covariance(
+        c0,
+        noise,
+        [xm, xp, ym, yp],
+        [fine_at(bx - 1, by - 1), fine_at(bx + 1, by - 1), fine_at(bx - 1, by + 1), fine_at(bx + 1, by + 1)],
+    );
     Ok(OrbitalMatch {
         shift_px: [(centre_px[0] + bx) as f64 + sx, (centre_px[1] + by) as f64 + sy],
         ncc: c0,
@@ -415,7 +431,26 @@ pub fn register(
         noise_ncc: noise,
         z,
         z_chance,
+        shift_cov_px2,
     })
+}
+
+/// The covariance of a correlation peak's position (see [`OrbitalMatch::shift_cov_px2`]) from
+/// the peak `c0`, the noise, the four edge neighbours `[x−1, x+1, y−1, y+1]` and the four corners
+/// `[(−1,−1), (+1,−1), (−1,+1), (+1,+1)]`.
+fn peak_covariance(c0: f64, noise: f64, edges: [Option<f64>; 4], corners: [Option<f64>; 4]) -> Option<[[f64; 2]; 2]> {
+    let [xm, xp, ym, yp] = edges.map(|v| v.unwrap_or(f64::NAN));
+    let [mm, pm, mp, pp] = corners.map(|v| v.unwrap_or(f64::NAN));
+    // K = −Hessian.
+    let kxx = 2.0 * c0 - xm - xp;
+    let kyy = 2.0 * c0 - ym - yp;
+    let kxy = -(pp - pm - mp + mm) / 4.0;
+    let det = kxx * kyy - kxy * kxy;
+    if !(det.is_finite() && det > 0.0 && kxx > 0.0 && c0 > 0.0 && noise.is_finite()) {
+        return None;
+    }
+    let f = noise * noise / c0 / det;
+    Some([[f * kyy, -f * kxy], [-f * kxy, f * kxx]])
 }
 
 #[cfg(test)]
@@ -484,6 +519,49 @@ mod tests {
             assert!((m.shift_px[0] - truth[0]).abs() < 0.2, "{:?} vs {truth:?}", m.shift_px);
             assert!((m.shift_px[1] - truth[1]).abs() < 0.2, "{:?} vs {truth:?}", m.shift_px);
             assert!(m.ncc > 0.9 && m.ncc > cfg.min_peak_ratio * m.second_ncc, "{m:?}");
+        }
+    }
+
+    #[test]
+    fn the_peaks_stated_covariance_is_the_scatter_of_noisy_registrations() {
+        let (cols, rows) = (300, 300);
+        let img = texture(cols, rows, 11);
+        let cfg = RegistrationConfig::default();
+        let prep = PreparedOrbital::new(cols, rows, &img, &cfg).expect("prepared");
+        // Whole-pixel true shifts, so that the parabola's interpolation error is not measured.
+        let truth = [20.0, -15.0];
+        let clean = template_of(&img, cols, 120, 130, 60, truth);
+        let mut state = 99u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (mut err2, mut pred2, mut ncc) = ([0.0; 2], [0.0; 2], 0.0);
+        let trials = 60;
+        for _ in 0..trials {
+            let mut t = clean.clone();
+            for v in t.data.iter_mut().filter(|v| v.is_finite()) {
+                let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+                *v += 0.8 * g;
+            }
+            let m = register(&t, &prep, [18, -13], 6).expect("registered");
+            let c = m.shift_cov_px2.expect("a peak with a covariance");
+            for a in 0..2 {
+                err2[a] += (m.shift_px[a] - truth[a]).powi(2) / trials as f64;
+                pred2[a] += c[a][a] / trials as f64;
+            }
+            ncc += m.ncc / trials as f64;
+        }
+        // The noise makes a weak peak, as an orbital fix's is (correlation 0.15–0.4).
+        assert!(ncc > 0.1 && ncc < 0.6, "mean peak correlation {ncc}");
+        for a in 0..2 {
+            let ratio = (err2[a] / pred2[a]).sqrt();
+            assert!(
+                ratio > 0.6 && ratio < 1.6,
+                "axis {a}: RMS error {} px against σ {} px",
+                err2[a].sqrt(),
+                pred2[a].sqrt()
+            );
         }
     }
 

@@ -26,7 +26,7 @@ fn main() -> Result<()> {
     )?;
     for f in &r.fixes {
         println!(
-            "site {:2} {}: correction E {:+7.2} N {:+7.2} m (search ±{:.0} m) ncc {:.3} next {:.3} z {:.1} (chance {:.1}) support {} error {:.2} m",
+            "site {:2} {}: correction E {:+7.2} N {:+7.2} m (search ±{:.0} m) ncc {:.3} next {:.3} z {:.1} (chance {:.1}) support {} peak σ {:.3} m σ {:.3} m error {:.2} m",
             f.site,
             f.image,
             f.correction_m[0],
@@ -37,8 +37,21 @@ fn main() -> Result<()> {
             f.z,
             f.z_chance,
             f.support,
+            f.peak_sigma_m.unwrap_or(f64::NAN),
+            f.sigma_m,
             f.error_m.unwrap_or(f64::NAN)
         );
+    }
+    // Each fix's error vector (east, north) in the stated map frame, and their mean.
+    let errs: Vec<[f64; 2]> = r.fixes.iter().filter_map(|f| f.error_en_m).collect();
+    for (f, e) in r.fixes.iter().zip(&errs) {
+        println!("site {:2}: error E {:+.3} N {:+.3} m", f.site, e[0], e[1]);
+    }
+    if !errs.is_empty() {
+        let n = errs.len() as f64;
+        let mean = [errs.iter().map(|e| e[0]).sum::<f64>() / n, errs.iter().map(|e| e[1]).sum::<f64>() / n];
+        let sd = |a: usize| (errs.iter().map(|e| (e[a] - mean[a]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        println!("mean error E {:+.3} N {:+.3} m; scatter about it E {:.3} N {:.3} m", mean[0], mean[1], sd(0), sd(1));
     }
     for e in &r.failures {
         println!("no fix: {e}");
@@ -51,5 +64,6 @@ fn main() -> Result<()> {
         r.inside_95pct,
         r.seconds
     );
+    println!("common error {:?} m, inside 95 % about it: {:?}", r.error_mean_en_m, r.inside_95pct_about_mean);
     Ok(())
 }

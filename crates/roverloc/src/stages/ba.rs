@@ -59,11 +59,13 @@
 //! - **Stations.** A site's station is the onboard site origin moved by the correction of the
 //!   site's first block: `p = t_ba · t_onboard⁻¹ · p_onboard`, its covariance
 //!   `J Σ Jᵀ`, `J = [−[p]ₓ  I]`, scaled by the adjustment's a-posteriori variance factor when
-//!   that exceeds one. Its vertical variance adds `(σ_tilt · s)²`, `s` the path driven to the
-//!   place: the levelling error is the accelerometers' bias, one and the same in rover axes at
-//!   every levelling, so every drive's height is off by the same pitch times its path — an error
-//!   the network cannot see (nothing but the chain measures heights) and the independent priors
-//!   above do not correlate (a consider parameter, `docs/notes/bundle.md`).
+//!   that exceeds one. The levelling's common error enters as a consider parameter: the
+//!   accelerometers' bias is one and the same in rover axes at every levelling, so every place's
+//!   tilt prior is off by the same roll and pitch, which the independent priors above do not
+//!   correlate. Each adjustment is repeated with every levelling turned by σ_tilt about rover x
+//!   and about rover y, and the stations' shifts `δ` add `Σ δ δᵀ` to their covariance
+//!   ([`tilt_consider`]): along the chain that is about `(σ_tilt · s)²` in height, `s` the path
+//!   driven, and less where an orbital DTM's heights hold the places (`docs/notes/bundle.md`).
 //!
 //! # Conventions
 //! Pixels in the JPL convention (sample, line), positions in the S frame in metres, rotations in
@@ -207,6 +209,9 @@ pub struct BundleScore {
     pub integrated_s: f64,
     /// Wall time of all incremental steps, seconds.
     pub incremental_s: f64,
+    /// Wall time of the levelling's consider sensitivity (both adjustments repeated twice),
+    /// seconds.
+    pub consider_s: f64,
 }
 
 /// What the stage produced.
@@ -415,6 +420,7 @@ impl Default for MotionNoise {
 }
 
 /// The assembled network.
+#[derive(Clone)]
 struct Net {
     blocks: Vec<Block>,
     /// Per network image: its block.
@@ -1149,16 +1155,16 @@ fn object_rms(net: &Net, tracks: &[usize], poses: &[Isometry3<f64>]) -> Option<f
     (n > 0).then(|| (s / n as f64).sqrt())
 }
 
-/// A station from a block's adjusted pose and covariance (see the module docs); `tilt_sigma` is
-/// the levelling's σ, whose common part (the accelerometers' bias) adds `(tilt_sigma · s)²` to the
-/// vertical variance, `s` the path driven to the block.
+/// A station from a block's adjusted pose and covariance (see the module docs), scaled by the
+/// variance factor `vf` when that exceeds one, plus `consider` (unscaled): the covariance of what
+/// the adjustment took as known (the levelling's common error, [`tilt_consider`]).
 fn station(
     block: &Block,
     site_origin_onboard: &Vector3<f64>,
     adjusted: &SVector<f64, 6>,
     cov: &Matrix6<f64>,
     vf: f64,
-    tilt_sigma: f64,
+    consider: &Matrix3<f64>,
 ) -> Station {
     let t_ba: Pose<S, Rover> = vector_pose(adjusted);
     let corr = iso_of(&t_ba) * block.onboard.inverse();
@@ -1166,9 +1172,70 @@ fn station(
     let mut j = nalgebra::Matrix3x6::<f64>::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-p.cross_matrix()));
     j.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
-    let mut c = j * cov * j.transpose() * vf.max(1.0);
-    c[(2, 2)] += (tilt_sigma * block.pose_cov.distance_m).powi(2);
+    let c = j * cov * j.transpose() * vf.max(1.0) + consider;
     Station { site: block.site, position_s_m: p, covariance_m2: (c + c.transpose()) * 0.5 }
+}
+
+/// The prior chain with every levelling's tilt turned by `bias` (a rotation vector in rover
+/// axes): the datum's and each later place's absolute tilt prior. Sun headings, whose tilt is
+/// loose, are left as they are.
+fn tilt_biased(chain: &PriorChain, bias: &Vector3<f64>) -> PriorChain {
+    let turn = |mean: &mut SVector<f64, 6>| {
+        let iso = iso_of(&vector_pose::<S, Rover>(mean));
+        let r = iso.rotation * nalgebra::UnitQuaternion::from_scaled_axis(*bias);
+        *mean = pose_vector(&pose_of(&Isometry3::from_parts(iso.translation, r)));
+    };
+    let tight = |c: &Matrix6<f64>| c[(0, 0)] < (0.5 * LOOSE_RAD).powi(2);
+    let mut out = chain.clone();
+    if let Some((_, m, c)) = out.first.as_mut()
+        && tight(c)
+    {
+        turn(m);
+    }
+    for (_, m, c) in &mut out.heading {
+        if tight(c) {
+            turn(m);
+        }
+    }
+    out
+}
+
+/// The levelling's common error as a consider parameter. The accelerometers' bias is one and the
+/// same in rover axes at every levelling, so every place's tilt prior is off by the same roll and
+/// pitch — an error the independent priors do not correlate and that only heights from outside
+/// the chain (an orbital DTM) can see. For each tilt axis (rover x, then y) the adjustment
+/// `adjust_with` is repeated on the chain with every levelling turned by `sigma_rad` about it;
+/// each station's shift `δ` is a column of the consider sensitivity, and `Σ δ δᵀ` over the two
+/// axes its covariance. Returns that covariance per site of `nominal`; a site the repeated
+/// adjustment did not give keeps `(σ · s)²` in its vertical (`s` the path driven to it).
+fn tilt_consider(
+    net: &Net,
+    sigma_rad: f64,
+    nominal: &[Station],
+    adjust_with: impl Fn(&Net) -> Result<Vec<Station>>,
+) -> Result<BTreeMap<u32, Matrix3<f64>>> {
+    let mut out: BTreeMap<u32, Matrix3<f64>> = BTreeMap::new();
+    if sigma_rad > 0.0 {
+        for axis in [Vector3::x(), Vector3::y()] {
+            let mut biased = net.clone();
+            biased.priors = tilt_biased(&net.priors, &(axis * sigma_rad));
+            let moved = adjust_with(&biased)?;
+            for s in nominal {
+                let Some(m) = moved.iter().find(|m| m.site == s.site) else { continue };
+                let d = m.position_s_m - s.position_s_m;
+                *out.entry(s.site).or_insert_with(Matrix3::zeros) += d * d.transpose();
+            }
+        }
+    }
+    for s in nominal {
+        out.entry(s.site).or_insert_with(|| {
+            let path = net.blocks.iter().find(|b| b.site == s.site).map_or(0.0, |b| b.pose_cov.distance_m);
+            let mut c = Matrix3::zeros();
+            c[(2, 2)] = (sigma_rad * path).powi(2);
+            c
+        });
+    }
+    Ok(out)
 }
 
 fn site_blocks(net: &Net) -> BTreeMap<u32, usize> {
@@ -1850,6 +1917,42 @@ pub fn run_with_fixes(
 
     let site_origin = |site: u32| onboard.sites.get(&site).map(|s| s.t_s_site.translation());
     let sites = site_blocks(&net);
+    // Each site's station at the given block poses, without covariance.
+    let stations_at = |pose: &dyn Fn(usize) -> Option<SVector<f64, 6>>| -> Vec<Station> {
+        let (c6, c3) = (Matrix6::zeros(), Matrix3::zeros());
+        sites
+            .iter()
+            .filter_map(|(&site, &b)| Some(station(&net.blocks[b], &site_origin(site)?, &pose(b)?, &c6, 1.0, &c3)))
+            .collect()
+    };
+    // The levelling's common error, considered: the integrated adjustment repeated from its
+    // solution on the chain with every levelling turned.
+    let nb = net.blocks.len();
+    let t4 = std::time::Instant::now();
+    let integrated_consider =
+        tilt_consider(&net, noise.tilt_sigma_rad, &stations_at(&|b| sol.cameras.get(b).copied()), |biased| {
+            let start = Start { blocks: sol.cameras[..nb].to_vec(), maps: sol.cameras[nb..].to_vec() };
+            let mut points = start.points(biased);
+            for (k, &t) in which.iter().enumerate() {
+                if let (Some(p), Some(q)) = (points.get_mut(t), sol.points.get(k)) {
+                    *p = *q;
+                }
+            }
+            let built = integrated_window(biased, &start, points).build()?;
+            let moved = solve(&built.problem, &solver_config()).context("bundle adjustment, levelling considered")?;
+            Ok(stations_at(&|b| moved.cameras.get(b).copied()))
+        })?;
+    let incremental_consider = tilt_consider(
+        &net,
+        noise.tilt_sigma_rad,
+        &stations_at(&|b| inc.latest.get(b).copied().flatten().map(|l| l.0)),
+        |biased| {
+            let moved = incremental(biased)?;
+            Ok(stations_at(&|b| moved.latest.get(b).copied().flatten().map(|l| l.0)))
+        },
+    )?;
+    let consider_s = t4.elapsed().as_secs_f64();
+    let zero3 = Matrix3::zeros();
     let integrated_stations: Vec<Station> = sites
         .iter()
         .filter_map(|(&site, &b)| {
@@ -1859,7 +1962,7 @@ pub fn run_with_fixes(
                 &sol.cameras[b],
                 &adj.covariance.cameras[b],
                 vf,
-                noise.tilt_sigma_rad,
+                integrated_consider.get(&site).unwrap_or(&zero3),
             ))
         })
         .collect();
@@ -1897,7 +2000,14 @@ pub fn run_with_fixes(
         .iter()
         .filter_map(|(&site, &b)| {
             let (v, c, f) = latest[b]?;
-            Some(station(&net.blocks[b], &site_origin(site)?, &v, &c, f, noise.tilt_sigma_rad))
+            Some(station(
+                &net.blocks[b],
+                &site_origin(site)?,
+                &v,
+                &c,
+                f,
+                incremental_consider.get(&site).unwrap_or(&zero3),
+            ))
         })
         .collect();
 
@@ -1942,6 +2052,7 @@ pub fn run_with_fixes(
         tiepoints_s,
         integrated_s,
         incremental_s,
+        consider_s,
     };
     Ok(BaStage {
         integrated: scored_int.map(|s| s.0),
@@ -1988,7 +2099,8 @@ mod tests {
         );
         let v = pose_vector(&pose_of(&adjusted));
         let cov = Matrix6::from_diagonal(&SVector::<f64, 6>::new(0.0, 0.0, 1e-4, 0.01, 0.01, 0.01));
-        let s = station(&b, &origin, &v, &cov, 0.5, 0.0);
+        let zero = Matrix3::zeros();
+        let s = station(&b, &origin, &v, &cov, 0.5, &zero);
         assert!((s.position_s_m - Vector3::new(10.0, 1.0, 0.0)).norm() < 1e-9, "{}", s.position_s_m);
         // Heading σ of 0.01 rad at 10.05 m from the S origin adds (0.01 · |p|)² across the lever
         // arm: p = (10, 1, 0), so δp = δθ_z × p = δθ_z (−1, 10, 0).
@@ -1998,13 +2110,114 @@ mod tests {
         assert!((s.covariance_m2[(1, 1)] - expect_yy).abs() < 1e-12);
         assert!((s.covariance_m2[(2, 2)] - 0.01).abs() < 1e-12);
         // A variance factor above one scales the covariance; below one it does not.
-        let s2 = station(&b, &origin, &v, &cov, 4.0, 0.0);
+        let s2 = station(&b, &origin, &v, &cov, 4.0, &zero);
         assert!((s2.covariance_m2[(2, 2)] - 0.04).abs() < 1e-12);
-        // The levelling's common error adds (σ_tilt · path)² to the vertical only, unscaled: 1 mrad
-        // over the block's 10 m of path is 0.01 m, 1e-4 m².
-        let s3 = station(&b, &origin, &v, &cov, 4.0, 1e-3);
+        // A consider covariance is added unscaled.
+        let consider = Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 1e-4));
+        let s3 = station(&b, &origin, &v, &cov, 4.0, &consider);
         assert!((s3.covariance_m2[(2, 2)] - 0.04 - 1e-4).abs() < 1e-12);
         assert!((s3.covariance_m2[(0, 0)] - s2.covariance_m2[(0, 0)]).abs() < 1e-15);
+    }
+
+    fn net_of(blocks: Vec<Block>, priors: PriorChain) -> Net {
+        Net {
+            blocks,
+            image_block: Vec::new(),
+            sensors: Vec::new(),
+            image_in_block: Vec::new(),
+            floor_px: Vec::new(),
+            partner: Vec::new(),
+            size_px: Vec::new(),
+            tracks: Vec::new(),
+            points: Vec::new(),
+            ties: BTreeMap::new(),
+            maps: Vec::new(),
+            landmarks: Vec::new(),
+            fixes: Vec::new(),
+            priors,
+        }
+    }
+
+    /// A chain of a datum heading east, a levelled place 100 m east and a sun heading there.
+    fn east_chain() -> (Vec<Block>, PriorChain) {
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let at = |x: f64| Isometry3::from_parts(Translation3::new(0.0, x, 0.0), yaw);
+        let mut b0 = block_at(at(0.0));
+        b0.site = 0;
+        b0.pose_cov.distance_m = 0.0;
+        let mut b1 = block_at(at(100.0));
+        b1.pose_cov.distance_m = 100.0;
+        let tilt = |st: f64| {
+            Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+                st * st,
+                st * st,
+                LOOSE_RAD.powi(2),
+                LOOSE_M.powi(2),
+                LOOSE_M.powi(2),
+                LOOSE_M.powi(2),
+            ]))
+        };
+        let mut sun = tilt(LOOSE_RAD);
+        sun[(2, 2)] = 1e-4;
+        let chain = PriorChain {
+            first: Some((0, pose_vector(&pose_of(&b0.onboard)), tilt(1e-3))),
+            relative: Vec::new(),
+            heading: vec![
+                (1, pose_vector(&pose_of(&b1.onboard)), tilt(1e-3)),
+                (1, pose_vector(&pose_of(&b1.onboard)), sun),
+            ],
+        };
+        (vec![b0, b1], chain)
+    }
+
+    #[test]
+    fn a_levelling_bias_turns_every_levelling_in_rover_axes_and_no_sun_heading() {
+        let (_, chain) = east_chain();
+        // A pitch of 2 mrad about rover y: the rover's forward axis (east here) dips or rises by
+        // 2 mrad in every levelling.
+        let biased = tilt_biased(&chain, &Vector3::new(0.0, 2e-3, 0.0));
+        let forward = |v: &SVector<f64, 6>| iso_of(&vector_pose::<S, Rover>(v)).rotation * Vector3::x();
+        let (first, first_b) = (chain.first.as_ref().unwrap(), biased.first.as_ref().unwrap());
+        for (a, b) in [(&first.1, &first_b.1), (&chain.heading[0].1, &biased.heading[0].1)] {
+            let (fa, fb) = (forward(a), forward(b));
+            assert!((fa.z - fb.z).abs() > 1.99e-3 && (fa.z - fb.z).abs() < 2.01e-3, "{fa} → {fb}");
+            // The heading stays: the forward axis stays in the east–up plane (S is north-east-down).
+            assert!(fb.x.abs() < 1e-12, "{fb}");
+            assert!((a.fixed_rows::<3>(3) - b.fixed_rows::<3>(3)).norm() < 1e-12, "the position is not moved");
+        }
+        assert_eq!(chain.heading[1].1, biased.heading[1].1, "the sun heading's loose tilt is not a levelling");
+    }
+
+    #[test]
+    fn the_levellings_common_error_adds_the_outer_products_of_the_shifts() {
+        let (blocks, chain) = east_chain();
+        let net = net_of(blocks, chain.clone());
+        let nominal = [
+            Station { site: 0, position_s_m: Vector3::zeros(), covariance_m2: Matrix3::zeros() },
+            Station { site: 1, position_s_m: Vector3::new(0.0, 100.0, 0.0), covariance_m2: Matrix3::zeros() },
+        ];
+        // A stand-in adjustment: site 1 moves up by its path times the biased levelling's change
+        // of its forward axis' slope; site 0 is the datum and stays; nothing else is returned.
+        let forward = |v: &SVector<f64, 6>| iso_of(&vector_pose::<S, Rover>(v)).rotation * Vector3::x();
+        let c = tilt_consider(&net, 1e-3, &nominal, |biased: &Net| {
+            let dz = forward(&biased.priors.heading[0].1).z - forward(&chain.heading[0].1).z;
+            Ok(vec![
+                Station { site: 0, position_s_m: Vector3::zeros(), covariance_m2: Matrix3::zeros() },
+                Station {
+                    site: 1,
+                    position_s_m: Vector3::new(0.0, 100.0, 100.0 * dz),
+                    covariance_m2: Matrix3::zeros(),
+                },
+            ])
+        })
+        .unwrap();
+        // A roll moves nothing; a pitch of 1 mrad moves site 1 by 0.1 m in height: 0.01 m².
+        assert!(c[&0].norm() < 1e-18);
+        assert!((c[&1][(2, 2)] - 0.01).abs() < 1e-6, "{}", c[&1]);
+        assert!(c[&1][(0, 0)].abs() < 1e-18 && c[&1][(1, 1)].abs() < 1e-18);
+        // A site the repeated adjustment does not give keeps (σ · path)² in its vertical.
+        let c = tilt_consider(&net, 1e-3, &nominal, |_: &Net| Ok(Vec::new())).unwrap();
+        assert!((c[&1][(2, 2)] - 0.01).abs() < 1e-12 && c[&0][(2, 2)] == 0.0);
     }
 
     #[test]

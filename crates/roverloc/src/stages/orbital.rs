@@ -19,7 +19,8 @@
 //!    no fix and is named.
 //!
 //! A fix is the rover's horizontal position in the orbital image's map frame (its stated
-//! georeference), with σ [`FIX_SIGMA_PX`] orbital pixels per axis. The bundle adjustment takes
+//! georeference), with σ per axis the peak's own (from the correlation's noise and curvature)
+//! and [`FIX_FLOOR_PX`] in quadrature. The bundle adjustment takes
 //! each fix as an observation of its place's block in the map frame, whose translation is
 //! adjusted (the tie's error is common to all fixes), so the fixes measure the path between
 //! sites and leave the datum to the lander.
@@ -56,8 +57,19 @@ pub const TEMPLATE_HALF_M: [f64; 2] = [20.0, 30.0];
 pub const DTM_CELL_M: f64 = 0.25;
 /// Target cell of the orthophoto before it is averaged into orbital pixels, metres.
 pub const ORTHO_CELL_M: f64 = 0.1;
-/// 1-σ of a fix per axis, orbital pixels.
-pub const FIX_SIGMA_PX: f64 = 0.5;
+/// 1-σ per axis, orbital pixels, of what a fix's peak does not see and that differs from site to
+/// site: the template's geometry (the prior's tilt and heading, the DTM it is projected on) and
+/// its illumination against the orbital image's (rocks' shadows at the panorama's time of day
+/// against the orbital image's). It is added in quadrature to the peak's own σ
+/// ([`mapping::orbital::OrbitalMatch::shift_cov_px2`]). The part all fixes share (a shadow
+/// offset of the same sign everywhere) is the map frame's translation, which the adjustment
+/// takes up. Measured on gusev-1km seed 101 and quick 20040104: the fixes' scatter about their
+/// common error is 0.05–0.09 m per axis at 0.5 m pixels, their peaks' σ 0.02–0.10 m
+/// (`docs/notes/bundle.md`, seventeenth session).
+pub const FIX_FLOOR_PX: f64 = 0.15;
+/// 1-σ per axis of a fix whose peak gives no covariance (not a maximum in every direction),
+/// orbital pixels.
+pub const FIX_SIGMA_NO_PEAK_PX: f64 = 0.5;
 /// Images wider than this are averaged 2 × 2 (repeatedly) before matching: heights on
 /// [`DTM_CELL_M`] cells and orthophoto cells of [`ORTHO_CELL_M`] need no finer pixels, and the
 /// dense matching is the stage's cost.
@@ -96,11 +108,18 @@ pub struct OrbitalFix {
     pub z_chance: f64,
     /// Orbital pixels of the template with data.
     pub support: usize,
+    /// 1-σ per axis (√ of half the trace) of the peak's position from the correlation noise alone
+    /// (`mapping::orbital::OrbitalMatch::shift_cov_px2`), metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_sigma_m: Option<f64>,
     /// Half-size of the template that gave the fix, metres.
     pub template_half_m: f64,
     /// Horizontal distance from the true position in the stated map frame, metres (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error_m: Option<f64>,
+    /// That error, east and north, metres (truth only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_en_m: Option<[f64; 2]>,
     /// The orbital DTM the height is on, if one covers the site ([`height_fix`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dtm: Option<String>,
@@ -141,6 +160,14 @@ pub struct OrbitalReport {
     /// Share of the fixes whose error lies inside their 95 % circle (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub inside_95pct: Option<f64>,
+    /// The fixes' mean error, east and north, metres: the part they share, which the adjustment's
+    /// map frame takes up (truth only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error_mean_en_m: Option<[f64; 2]>,
+    /// Share of the fixes whose error about that mean lies inside their 95 % circle, which is what
+    /// their σ states (truth only, two fixes or more).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inside_95pct_about_mean: Option<f64>,
     /// The orbital DTM the heights are on, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtm: Option<String>,
@@ -444,12 +471,12 @@ fn score_height(fix: &OrbitalFix, t_s_rover_true: Option<Vector3<f64>>, truth: &
 /// A fix's error against truth: the true rover position in the stated map frame is its true
 /// position east and north of the true lander (the map's origin in the simulator) plus the
 /// georeference's true error.
-fn score_fix(fix: &OrbitalFix, t_s_rover_true: Option<Vector3<f64>>, truth: &Truth) -> Option<f64> {
+fn score_fix(fix: &OrbitalFix, t_s_rover_true: Option<Vector3<f64>>, truth: &Truth) -> Option<[f64; 2]> {
     let s = truth.summary.as_ref()?;
     let p = t_s_rover_true?;
     let tie = s.orbital_georeference_error_en_m;
     let (e, n) = (p.y + tie[0], p.x + tie[1]);
-    Some((fix.map_en_m[0] - e).hypot(fix.map_en_m[1] - n))
+    Some([fix.map_en_m[0] - e, fix.map_en_m[1] - n])
 }
 
 /// Registers every site's panorama against the finest orbital image, on the poses of `prior`;
@@ -589,7 +616,9 @@ pub fn run(
                     image,
                     orbital_image: orbital.id.clone(),
                     map_en_m,
-                    sigma_m: FIX_SIGMA_PX * g.gsd_m,
+                    sigma_m: m.shift_cov_px2.map_or(FIX_SIGMA_NO_PEAK_PX, |c| {
+                        (0.5 * (c[0][0] + c[1][1]) + FIX_FLOOR_PX * FIX_FLOOR_PX).sqrt()
+                    }) * g.gsd_m,
                     correction_m,
                     search_m,
                     ncc: m.ncc,
@@ -597,8 +626,10 @@ pub fn run(
                     z: m.z,
                     z_chance: m.z_chance,
                     support: m.support,
+                    peak_sigma_m: m.shift_cov_px2.map(|c| (0.5 * (c[0][0] + c[1][1])).sqrt() * g.gsd_m),
                     template_half_m: half_m,
                     error_m: None,
+                    error_en_m: None,
                     dtm: height.map(|(rec, _)| rec.id.clone()),
                     height_m: height.map(|(_, hf)| hf.0),
                     height_sigma_m: height.map(|(_, hf)| hf.1),
@@ -620,7 +651,8 @@ pub fn run(
             Ok((mut fix, rover)) => {
                 last = Some((fix.correction_m, cov_at(&fix.image), rover));
                 if let Some(t) = truth {
-                    fix.error_m = score_fix(&fix, true_pose(&fix.image), t);
+                    fix.error_en_m = score_fix(&fix, true_pose(&fix.image), t);
+                    fix.error_m = fix.error_en_m.map(|e| e[0].hypot(e[1]));
                     fix.height_error_m = score_height(&fix, true_pose(&fix.image), t);
                 }
                 report.fixes.push(fix);
@@ -634,6 +666,19 @@ pub fn run(
         report.error_m_rms = Some((errors.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
         // A 2-D Gaussian of σ per axis: 95 % inside 2.448 σ.
         report.inside_95pct = Some(errors.iter().filter(|e| e.0 <= 2.448 * e.1).count() as f64 / n);
+    }
+    let vectors: Vec<([f64; 2], f64)> = report.fixes.iter().filter_map(|f| Some((f.error_en_m?, f.sigma_m))).collect();
+    if !vectors.is_empty() {
+        let n = vectors.len() as f64;
+        let mean = [0, 1].map(|a| vectors.iter().map(|v| v.0[a]).sum::<f64>() / n);
+        report.error_mean_en_m = Some(mean);
+        if vectors.len() >= 2 {
+            // About an estimated mean, each error's variance shrinks by (n − 1) / n.
+            let shrink = ((n - 1.0) / n).sqrt();
+            let inside =
+                vectors.iter().filter(|(e, s)| (e[0] - mean[0]).hypot(e[1] - mean[1]) <= 2.448 * s * shrink).count();
+            report.inside_95pct_about_mean = Some(inside as f64 / n);
+        }
     }
     report.dtm = dtm_orb.as_ref().map(|(rec, _)| rec.id.clone());
     let heights: Vec<(f64, f64)> =
