@@ -70,9 +70,10 @@
 //! # Conventions
 //! Pixels in the JPL convention (sample, line), positions in the S frame in metres, rotations in
 //! radians. `image_rms_px_*` are unweighted pixel RMS over the active observations;
-//! `object_rms_m_*` is the RMS spread of the tie points triangulated independently from the
-//! stereo pairs of different blocks (the paper's object-space discrepancy), before (onboard
-//! poses) and after the integrated adjustment. Truth is read only in [`score_stations`].
+//! `object_rms_m_*` is the RMS spread of the tie points triangulated independently from each
+//! stereo pair that sees them (the paper's object-space discrepancy: adjacent pairs of a
+//! panorama, and pairs of different places), before (the prior's poses and recorded pointing)
+//! and after the integrated adjustment and each pair's pointing refinement. Truth is read only in [`score_stations`].
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -134,9 +135,10 @@ pub struct BundleScore {
     pub image_rms_px_before: f64,
     /// Pixel RMS after the integrated adjustment (active observations).
     pub image_rms_px_after: f64,
-    /// Object-space spread of tie points between blocks at the onboard poses, metres.
+    /// Object-space spread of tie points between the stereo pairs that see them, at the prior's
+    /// poses, metres.
     pub object_rms_m_before: Option<f64>,
-    /// The same after the integrated adjustment, metres.
+    /// The same after the integrated adjustment and the pointing refinement, metres.
     pub object_rms_m_after: Option<f64>,
     /// LM iterations of the integrated adjustment.
     pub iterations: usize,
@@ -1120,24 +1122,20 @@ fn landmark_map_rms(adj: &Adjusted) -> Option<f64> {
     (n > 0).then(|| (s / n as f64).sqrt())
 }
 
-/// Object-space spread: per track, the points triangulated from each block's own stereo pair,
-/// their RMS distance to the track's mean.
-fn object_rms(net: &Net, tracks: &[usize], poses: &[Isometry3<f64>]) -> Option<f64> {
+/// Object-space spread: per track, the point triangulated from each stereo pair that sees it in
+/// both eyes (`models_s`: every network image's model in S), their RMS distance to the track's
+/// mean. Tracks seen by fewer than two pairs do not count; `None` when no track is.
+fn object_rms(net: &Net, tracks: &[usize], models_s: &[CameraModel]) -> Option<f64> {
     let (mut n, mut s) = (0usize, 0.0);
     for &t in tracks {
-        let mut per_block: BTreeMap<usize, Vec<&TrackObs>> = BTreeMap::new();
-        for o in &net.tracks[t] {
-            per_block.entry(net.image_block[o.0]).or_default().push(o);
-        }
+        let obs = &net.tracks[t];
         let mut xs = Vec::new();
-        for (b, os) in per_block {
-            if os.len() < 2 || os[0].0 == os[1].0 {
-                continue;
-            }
-            let ma = net.sensors[os[0].0].transformed(&poses[b]);
-            let mb = net.sensors[os[1].0].transformed(&poses[b]);
-            if let Some(x) =
-                triangulate(&ma, &Point2::new(os[0].1[0], os[0].1[1]), &mb, &Point2::new(os[1].1[0], os[1].1[1]))
+        for (k, a) in obs.iter().enumerate() {
+            // Each pair once, from its lower-numbered eye.
+            let Some(pb) = net.partner.get(a.0).copied().flatten().filter(|&pb| pb > a.0) else { continue };
+            let Some(b) = obs[k + 1..].iter().chain(&obs[..k]).find(|o| o.0 == pb) else { continue };
+            let (Some(ma), Some(mb)) = (models_s.get(a.0), models_s.get(b.0)) else { continue };
+            if let Some(x) = triangulate(ma, &Point2::new(a.1[0], a.1[1]), mb, &Point2::new(b.1[0], b.1[1]))
                 && (x - ma.centre()).norm() < MAX_POINT_RANGE_M
             {
                 xs.push(x);
@@ -1972,6 +1970,16 @@ pub fn run_with_fixes(
     let t3 = std::time::Instant::now();
     let pointing = refine_pointing(&net, &after_poses);
     let pointing_s = t3.elapsed().as_secs_f64();
+    // Every network image's model in S at the prior, and after the adjustment and refinement.
+    let models_before: Vec<CameraModel> =
+        net.sensors.iter().zip(&net.image_block).map(|(m, &b)| m.transformed(&before_poses[b])).collect();
+    let models_after: Vec<CameraModel> = net
+        .sensors
+        .iter()
+        .zip(&net.image_in_block)
+        .zip(&pointing.poses)
+        .map(|((m, (_, t_block_image)), pose)| m.transformed(&(pose * t_block_image.inverse())))
+        .collect();
     let integrated_image_poses = net
         .image_in_block
         .iter()
@@ -2017,8 +2025,8 @@ pub fn run_with_fixes(
         prior: if noise.visual_odometry.is_some() { "visual_odometry" } else { "onboard" }.to_string(),
         image_rms_px_before,
         image_rms_px_after,
-        object_rms_m_before: object_rms(&net, &which, &before_poses),
-        object_rms_m_after: object_rms(&net, &which, &after_poses),
+        object_rms_m_before: object_rms(&net, &which, &models_before),
+        object_rms_m_after: object_rms(&net, &which, &models_after),
         iterations: sol.summary.iterations,
         outliers_rejected: sol.summary.outliers_rejected,
         inside_95pct: scored_int.as_ref().and_then(|s| s.1),
@@ -2218,6 +2226,46 @@ mod tests {
         // A site the repeated adjustment does not give keeps (σ · path)² in its vertical.
         let c = tilt_consider(&net, 1e-3, &nominal, |_: &Net| Ok(Vec::new())).unwrap();
         assert!((c[&1][(2, 2)] - 0.01).abs() < 1e-12 && c[&0][(2, 2)] == 0.0);
+    }
+
+    #[test]
+    fn the_object_space_spread_is_that_of_each_stereo_pairs_own_point() {
+        use camera::Cahv;
+        // Two stereo pairs (images 0–1 and 2–3), 0.3 m baselines, looking along +x; a fifth image
+        // without its partner. One point 10 m ahead seen in all five.
+        let r = Matrix3::from_columns(&[Vector3::y(), Vector3::z(), Vector3::x()]);
+        let cam = |x: f64, y: f64| {
+            CameraModel::Cahv(
+                Cahv::from_optical_frame(Vector3::new(x, y, 0.0), &r, 300.0, 300.0, Point2::new(128.0, 128.0)).unwrap(),
+            )
+        };
+        let models = vec![cam(0.0, -0.15), cam(0.0, 0.15), cam(1.0, 0.35), cam(1.0, 0.65), cam(0.5, 0.0)];
+        let point = Vector3::new(10.0, 0.4, 0.3);
+        let track: Vec<TrackObs> = models
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let px = m.project(&point).unwrap();
+                (i, [px.x, px.y], 0.2)
+            })
+            .collect();
+        let (blocks, chain) = east_chain();
+        let mut net = net_of(blocks, chain);
+        net.tracks = vec![track];
+        net.partner = vec![Some(1), Some(0), Some(3), Some(2), None];
+        net.image_block = vec![0; 5];
+        let exact = object_rms(&net, &[0], &models).unwrap();
+        assert!(exact < 1e-6, "exact models: {exact} m");
+        // The second pair 0.1 m off sideways: its point moves 0.1 m, each 0.05 m from the mean.
+        let mut moved = models.clone();
+        for m in &mut moved[2..4] {
+            *m = m.transformed(&Isometry3::translation(0.0, 0.1, 0.0));
+        }
+        let spread = object_rms(&net, &[0], &moved).unwrap();
+        assert!((spread - 0.05).abs() < 1e-4, "{spread} m");
+        // One pair alone gives nothing to compare.
+        net.partner = vec![Some(1), Some(0), None, None, None];
+        assert_eq!(object_rms(&net, &[0], &models), None);
     }
 
     #[test]
