@@ -91,6 +91,32 @@ impl Plane {
         let (x, y) = (usize::try_from(x).ok()?, usize::try_from(y).ok()?);
         (x < self.cols && y < self.rows).then(|| self.data[y * self.cols + x]).filter(|v| v.is_finite())
     }
+
+    /// Bicubic (Keys, a = −½) at `(x, y)` in pixels; `None` where one of the 4 × 4 taps has no data.
+    fn bicubic(&self, x: f64, y: f64) -> Option<f64> {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let w = |t: f64| {
+            let (t1, t2) = (1.0 + t, 1.0 - t);
+            [
+                ((-0.5 * t1 + 2.5) * t1 - 4.0) * t1 + 2.0,
+                (1.5 * t - 2.5) * t * t + 1.0,
+                (1.5 * t2 - 2.5) * t2 * t2 + 1.0,
+                ((-0.5 * (2.0 - t) + 2.5) * (2.0 - t) - 4.0) * (2.0 - t) + 2.0,
+            ]
+        };
+        let (wx, wy) = (w(fx), w(fy));
+        let (xi, yi) = (x0 as i64, y0 as i64);
+        let mut v = 0.0;
+        for (b, wyb) in wy.iter().enumerate() {
+            let mut row = 0.0;
+            for (a, wxa) in wx.iter().enumerate() {
+                row += wxa * self.at(xi + a as i64 - 1, yi + b as i64 - 1)?;
+            }
+            v += wyb * row;
+        }
+        Some(v)
+    }
 }
 
 /// The orbital image prepared once for many registrations: high-passed, and its coarse version.
@@ -241,6 +267,59 @@ fn ncc(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i64) -> Opt
     let n = cells.len() as f64;
     let va = saa - sa * sa / n;
     (va > 1e-12 && vb > 1e-12).then(|| sab / (va * vb).sqrt())
+}
+
+/// [`ncc`] with the template's origin at the subpixel position `(x0, y0)` (the image sampled
+/// bicubically).
+fn ncc_sub(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: f64, y0: f64) -> Option<f64> {
+    let (mut sa, mut saa, mut sab) = (0.0, 0.0, 0.0);
+    for &(i, j, b) in cells {
+        let a = img.bicubic(x0 + i as f64, y0 + j as f64)?;
+        sa += a;
+        saa += a * a;
+        sab += a * b;
+    }
+    let n = cells.len() as f64;
+    let va = saa - sa * sa / n;
+    (va > 1e-12 && vb > 1e-12).then(|| sab / (va * vb).sqrt())
+}
+
+/// Step of the subpixel refinement's grid, pixels.
+const SUBPIXEL_STEP_PX: f64 = 0.1;
+
+/// The subpixel peak about the whole-pixel peak `(x0, y0)` (an origin): the correlation on a
+/// [`SUBPIXEL_STEP_PX`] grid within ±0.6 px, its maximum, then a parabola through that maximum
+/// and its grid neighbours in each axis. A parabola through whole-pixel samples pulls the peak
+/// toward the nearest pixel by up to a tenth of a pixel on a peak a pixel or two wide (the
+/// "pixel locking" of correlation peaks); on the finer grid the pull is a hundredth of that.
+/// `None` where the orbital image has no data under part of the template.
+fn subpixel_peak(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i64) -> Option<[f64; 2]> {
+    let k = (0.6 / SUBPIXEL_STEP_PX).round() as i64;
+    let w = (2 * k + 1) as usize;
+    let at = |a: i64, b: i64| {
+        ncc_sub(img, cells, vb, x0 as f64 + a as f64 * SUBPIXEL_STEP_PX, y0 as f64 + b as f64 * SUBPIXEL_STEP_PX)
+    };
+    let grid: Vec<Option<f64>> = (0..w * w).map(|q| at((q % w) as i64 - k, (q / w) as i64 - k)).collect();
+    let (mut best, mut bi) = (f64::NEG_INFINITY, None);
+    for (q, c) in grid.iter().enumerate() {
+        if let Some(c) = *c
+            && c > best
+        {
+            (best, bi) = (c, Some(q));
+        }
+    }
+    let q = bi?;
+    let (ia, ib) = ((q % w) as i64, (q / w) as i64);
+    let get = |a: i64, b: i64| -> Option<f64> {
+        if a < 0 || b < 0 || a >= w as i64 || b >= w as i64 { None } else { grid[b as usize * w + a as usize] }
+    };
+    let para = |m: Option<f64>, p: Option<f64>| match (m, p) {
+        (Some(m), Some(p)) if m - 2.0 * best + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * best + p)).clamp(-0.5, 0.5),
+        _ => 0.0,
+    };
+    let sx = para(get(ia - 1, ib), get(ia + 1, ib));
+    let sy = para(get(ia, ib - 1), get(ia, ib + 1));
+    Some([((ia - k) as f64 + sx) * SUBPIXEL_STEP_PX, ((ib - k) as f64 + sy) * SUBPIXEL_STEP_PX])
 }
 
 /// The peaks of a score grid (local maxima over 3 × 3), best first.
@@ -409,14 +488,17 @@ pub fn register(
     if bx.abs() >= s || by.abs() >= s {
         return Err(MappingError::NoMatch { what: "orbital registration: peak on the search's edge".into() });
     }
-    // Subpixel: a parabola through the peak and its neighbours in each axis.
+    // The whole-pixel peak's parabola, where the subpixel grid below has no data.
     let para = |m: Option<f64>, p: Option<f64>| match (m, p) {
         (Some(m), Some(p)) if m - 2.0 * c0 + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * c0 + p)).clamp(-0.5, 0.5),
         _ => 0.0,
     };
     let (xm, xp, ym, yp) = (fine_at(bx - 1, by), fine_at(bx + 1, by), fine_at(bx, by - 1), fine_at(bx, by + 1));
-    let sx = para(xm, xp);
-    let sy = para(ym, yp);
+    // Subpixel: on a finer grid of the bicubically sampled image, else a parabola through the
+    // whole-pixel peak and its neighbours in each axis.
+    let (ox, oy) = origin(bx, by);
+    let [sx, sy] =
+        subpixel_peak(&orbital.fine, &fine_cells, vb, ox, oy).unwrap_or_else(|| [para(xm, xp), para(ym, yp)]);
     let shift_cov_px2 = peak_covariance(
         c0,
         noise,
@@ -506,7 +588,7 @@ mod tests {
     }
 
     #[test]
-    fn a_shifted_partial_template_is_found_to_a_fifth_of_a_pixel_by_wide_and_narrow_searches() {
+    fn a_shifted_partial_template_is_found_to_a_thirtieth_of_a_pixel_by_wide_and_narrow_searches() {
         let (cols, rows) = (400, 400);
         let img = texture(cols, rows, 7);
         let cfg = RegistrationConfig::default();
@@ -516,8 +598,10 @@ mod tests {
         // Wide (coarse then fine) from zero, and narrow about a prediction 3 px off.
         for (centre, search) in [([0, 0], 90), ([34, -50], 10)] {
             let m = register(&t, &prep, centre, search).expect("registered");
-            assert!((m.shift_px[0] - truth[0]).abs() < 0.2, "{:?} vs {truth:?}", m.shift_px);
-            assert!((m.shift_px[1] - truth[1]).abs() < 0.2, "{:?} vs {truth:?}", m.shift_px);
+            // A parabola through the whole-pixel correlations errs by 0.05 px here; the subpixel
+            // grid by 0.01 px.
+            assert!((m.shift_px[0] - truth[0]).abs() < 0.03, "{:?} vs {truth:?}", m.shift_px);
+            assert!((m.shift_px[1] - truth[1]).abs() < 0.03, "{:?} vs {truth:?}", m.shift_px);
             assert!(m.ncc > 0.9 && m.ncc > cfg.min_peak_ratio * m.second_ncc, "{m:?}");
         }
     }

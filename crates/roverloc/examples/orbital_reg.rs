@@ -14,9 +14,25 @@ fn main() -> Result<()> {
     let ds = Dataset::load(std::path::Path::new(&dir))?;
     let truth = ds.load_truth()?.context("the dataset has no truth")?;
     let mut prior = roverloc::stages::onboard::run(&ds, Some(&truth))?.solution;
-    if std::env::var("PRIOR").is_ok_and(|v| v == "vo") {
+    if std::env::var("PRIOR").is_ok_and(|v| v == "vo" || v == "vo-true-rotation") {
         let run = roverloc::stages::vo::run(&ds)?;
         prior = roverloc::stages::vo::solution(&ds, &prior, &run.steps);
+    }
+    // Diagnostics: `PRIOR=truth` puts every image at its true pose; `PRIOR=true-rotation` keeps
+    // the prior's positions with the true rotations.
+    let mode = std::env::var("PRIOR").unwrap_or_default();
+    if mode == "truth" || mode.ends_with("true-rotation") {
+        for tp in &truth.image_poses {
+            if let Some(p) = prior.image_poses.get_mut(&tp.image) {
+                let t = tp.t_s_rover.to_isometry();
+                let iso = if mode == "truth" {
+                    t
+                } else {
+                    nalgebra::Isometry3::from_parts(p.t_s_rover.iso.translation, t.rotation)
+                };
+                p.t_s_rover = mars_frames::pose::Pose::from_isometry(iso);
+            }
+        }
     }
     let r = roverloc::stages::orbital::run(
         &ds,

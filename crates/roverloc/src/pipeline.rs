@@ -199,7 +199,18 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         orbital = result.ok();
         timings.insert("orbital".to_string(), dt);
     }
-    let fixes: &[crate::stages::orbital::OrbitalFix] = orbital.as_ref().map_or(&[], |o| o.fixes.as_slice());
+    let fixes: Vec<crate::stages::orbital::OrbitalFix> = orbital.as_ref().map_or_else(Vec::new, |o| o.fixes.clone());
+    // The places registered again on the integrated adjustment's poses, inside the bundle
+    // adjustment (`ba::run_registered`); the report keeps that registration.
+    let again: std::cell::RefCell<Option<(crate::stages::orbital::OrbitalReport, f64)>> = std::cell::RefCell::new(None);
+    let reregister = |moved: &onboard_sapp::OnboardSolution| -> Result<Vec<crate::stages::orbital::OrbitalFix>> {
+        let t = Instant::now();
+        let mut r = crate::stages::orbital::run(&ds, moved, truth.as_ref(), Some(out_dir))?;
+        r.poses = "integrated adjustment".to_string();
+        let fixes = r.fixes.clone();
+        *again.borrow_mut() = Some((r, t.elapsed().as_secs_f64()));
+        Ok(fixes)
+    };
 
     // Bundle adjustment of the image network, incremental and integrated.
     let (mut bundle, mut bundle_error) = (None, None);
@@ -215,14 +226,24 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         let mut fell_back = None;
         // Both priors are built on the relevelled onboard solution (above).
         let onboard_noise = crate::stages::ba::MotionNoise::default().relevelled();
+        let rr: Option<crate::stages::ba::Reregister<'_>> = Some(&reregister);
         let result = match &vo_prior {
-            Some((solution, noise)) => crate::stages::ba::run_with_fixes(&ds, solution, noise, truth.as_ref(), fixes)
-                .or_else(|e| {
+            Some((solution, noise)) => {
+                crate::stages::ba::run_registered(&ds, solution, noise, truth.as_ref(), &fixes, rr).or_else(|e| {
                     fell_back = Some(format!("{e:#}"));
-                    crate::stages::ba::run_with_fixes(&ds, onboard, &onboard_noise, truth.as_ref(), fixes)
-                }),
-            None => crate::stages::ba::run_with_fixes(&ds, onboard, &onboard_noise, truth.as_ref(), fixes),
+                    crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), &fixes, rr)
+                })
+            }
+            None => crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), &fixes, rr),
         };
+        if let Some((r, dt)) = again.borrow_mut().take() {
+            if let Some(t) = timings.get_mut("orbital") {
+                *t += dt;
+            }
+            if result.as_ref().is_ok_and(|ba| ba.bundle.reregistered_fixes.is_some()) {
+                orbital = Some(r);
+            }
+        }
         pb.finish_and_clear();
         let dt = t3.elapsed().as_secs_f64();
         let why = fell_back.map_or(String::new(), |e| {

@@ -211,6 +211,12 @@ pub struct BundleScore {
     pub integrated_s: f64,
     /// Wall time of all incremental steps, seconds.
     pub incremental_s: f64,
+    /// Orbital fixes of the repeated registration on the integrated adjustment's poses, which
+    /// the reported adjustments used (`None`: not repeated).
+    pub reregistered_fixes: Option<usize>,
+    /// Why the repeated registration's fixes were not used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reregistration_warning: Option<String>,
     /// Wall time of the levelling's consider sensitivity (both adjustments repeated twice),
     /// seconds.
     pub consider_s: f64,
@@ -450,6 +456,47 @@ struct Net {
     fixes: Vec<PlaceFix>,
     /// The priors of the blocks.
     priors: PriorChain,
+    /// Map frames of the landmarks (the first of `maps`); the fixes' frames follow.
+    landmark_maps: usize,
+}
+
+impl Net {
+    /// The network with its orbital fixes replaced by `orbital`.
+    fn with_fixes(&self, ds: &Dataset, orbital: &[OrbitalFix]) -> Result<Net> {
+        let mut net = self.clone();
+        net.maps.truncate(self.landmark_maps);
+        let index: BTreeMap<&str, usize> =
+            self.image_in_block.iter().enumerate().map(|(k, (id, _))| (id.as_str(), k)).collect();
+        net.fixes = orbital_fixes(ds, &index, &net.image_block, &net.blocks, orbital, &mut net.maps)?;
+        Ok(net)
+    }
+
+    /// `prior` moved onto the block poses `cameras` (the first `blocks.len()` of an adjustment's
+    /// cameras): every network image at its block's adjusted pose carried by its pose within the
+    /// block, and every sample of the path moved with the correction of the place it drives to
+    /// (the last place once past it).
+    fn moved_prior(&self, prior: &OnboardSolution, cameras: &[SVector<f64, 6>]) -> OnboardSolution {
+        let corr: Vec<Isometry3<f64>> = self
+            .blocks
+            .iter()
+            .zip(cameras)
+            .map(|(b, c)| iso_of(&vector_pose::<S, Rover>(c)) * b.onboard.inverse())
+            .collect();
+        let mut out = prior.clone();
+        for ((id, t_block_image), &b) in self.image_in_block.iter().zip(&self.image_block) {
+            if let (Some(p), Some(c)) = (out.image_poses.get_mut(id), cameras.get(b)) {
+                p.t_s_rover = pose_of(&(iso_of(&vector_pose::<S, Rover>(c)) * t_block_image));
+            }
+        }
+        for smp in &mut out.samples {
+            let b =
+                self.blocks.iter().position(|b| b.t_last >= smp.tdb_s).unwrap_or(self.blocks.len().saturating_sub(1));
+            if let Some(c) = corr.get(b) {
+                smp.pose.t_s_rover = pose_of(&(c * smp.pose.t_s_rover.iso));
+            }
+        }
+        out
+    }
 }
 
 fn iso_of(p: &Pose<S, Rover>) -> Isometry3<f64> {
@@ -629,9 +676,11 @@ fn assemble(
     }
     let first = blocks.first().map(|b| b.onboard.translation.vector);
     let (mut maps, landmarks) = landmark_tracks(ds, &index, first, &models_s, &floor_px)?;
+    let landmark_maps = maps.len();
     let fixes = orbital_fixes(ds, &index, &image_block, &blocks, orbital, &mut maps)?;
     let priors = prior_chain(&blocks, onboard, noise);
     Ok(Net {
+        landmark_maps,
         blocks,
         image_block,
         sensors,
@@ -1886,23 +1935,65 @@ pub fn run_with_fixes(
     truth: Option<&Truth>,
     orbital: &[OrbitalFix],
 ) -> Result<BaStage> {
+    run_registered(ds, prior, noise, truth, orbital, None)
+}
+
+/// Registers the places on the orbital map anew (`stages::orbital::run`) on the poses of the
+/// given solution; returns the new fixes.
+pub type Reregister<'a> = &'a dyn Fn(&OnboardSolution) -> Result<Vec<OrbitalFix>>;
+
+/// [`run_with_fixes`]; with `reregister`, the places are registered again on the integrated
+/// adjustment's poses and both adjustments repeated with those fixes. A fix is made on an
+/// orthophoto projected through the place's pose, and the prior's heading error (0.8° RMS on
+/// gusev-1km's onboard solution) turns the orthophoto about the rover, which moves the peak by
+/// up to 0.1 m; the adjusted poses turn it far less. Where the new registration fails or gives no
+/// fix, the first fixes stay and a warning says so.
+pub fn run_registered(
+    ds: &Dataset,
+    prior: &OnboardSolution,
+    noise: &MotionNoise,
+    truth: Option<&Truth>,
+    orbital: &[OrbitalFix],
+    reregister: Option<Reregister<'_>>,
+) -> Result<BaStage> {
     let onboard = prior;
     let t0 = std::time::Instant::now();
-    let net = assemble(ds, onboard, noise, &NetworkConfig::default(), orbital)?;
+    let mut net = assemble(ds, onboard, noise, &NetworkConfig::default(), orbital)?;
     let tiepoints_s = t0.elapsed().as_secs_f64();
 
     // The incremental adjustment first: the integrated one starts from its solution, as
     // operations would, rather than from the prior, whose errors at places no orbital fix holds
     // can leave the whole-network adjustment in a false minimum near the prior (gusev-1km seed
     // 303: sites 7–12 7 m off from the prior, 2.6 m from the incremental solution).
-    let t2 = std::time::Instant::now();
-    let inc = incremental(&net)?;
-    let incremental_s = t2.elapsed().as_secs_f64();
-
-    let t1 = std::time::Instant::now();
-    let start = Start::incremental(&net, &inc.latest, &inc.maps);
-    let adj = adjust(integrated_window(&net, &start, start.points(&net)).build()?)?;
-    let integrated_s = t1.elapsed().as_secs_f64();
+    let both = |net: &Net| -> Result<(Incremental, Adjusted, f64, f64)> {
+        let t2 = std::time::Instant::now();
+        let inc = incremental(net)?;
+        let incremental_s = t2.elapsed().as_secs_f64();
+        let t1 = std::time::Instant::now();
+        let start = Start::incremental(net, &inc.latest, &inc.maps);
+        let adj = adjust(integrated_window(net, &start, start.points(net)).build()?)?;
+        Ok((inc, adj, incremental_s, t1.elapsed().as_secs_f64()))
+    };
+    let (mut inc, mut adj, mut incremental_s, mut integrated_s) = both(&net)?;
+    let (mut reregistered, mut reregistered_warning) = (None, None);
+    if let Some(register) = reregister.filter(|_| !net.fixes.is_empty()) {
+        let moved = net.moved_prior(prior, &adj.solution.cameras[..net.blocks.len()]);
+        match register(&moved).and_then(|fixes| {
+            if fixes.is_empty() {
+                bail!("no place registered");
+            }
+            let again = net.with_fixes(ds, &fixes)?;
+            let solved = both(&again)?;
+            Ok((again, solved, fixes.len()))
+        }) {
+            Ok((again, solved, n)) => {
+                net = again;
+                (inc, adj, incremental_s, integrated_s) = solved;
+                reregistered = Some(n);
+            }
+            Err(e) => reregistered_warning = Some(format!("{e:#}")),
+        }
+    }
     let which = adj.which.clone();
     let sol = &adj.solution;
     let before_poses: Vec<Isometry3<f64>> = net.blocks.iter().map(|b| b.onboard).collect();
@@ -2061,6 +2152,8 @@ pub fn run_with_fixes(
         integrated_s,
         incremental_s,
         consider_s,
+        reregistered_fixes: reregistered,
+        reregistration_warning: reregistered_warning,
     };
     Ok(BaStage {
         integrated: scored_int.map(|s| s.0),
@@ -2143,6 +2236,7 @@ mod tests {
             landmarks: Vec::new(),
             fixes: Vec::new(),
             priors,
+            landmark_maps: 0,
         }
     }
 

@@ -145,6 +145,9 @@ pub struct OrbitalFix {
 pub struct OrbitalReport {
     /// The orbital image registered against.
     pub orbital_image: String,
+    /// The poses the orthophotos were projected through: `prior` (the solution the bundle
+    /// adjustment starts from) or `integrated adjustment` (registered again on its poses).
+    pub poses: String,
     /// Its ground sample distance, metres.
     pub gsd_m: f64,
     /// Sites with a panorama tried.
@@ -532,6 +535,7 @@ pub fn run(
     };
     let mut report = OrbitalReport {
         orbital_image: orbital.id.clone(),
+        poses: "prior".to_string(),
         gsd_m: g.gsd_m,
         sites_tried: sites.len(),
         ..Default::default()
