@@ -2363,6 +2363,66 @@ mod tests {
     }
 
     #[test]
+    fn the_prior_moved_onto_adjusted_poses_carries_its_images_and_path_with_each_place() {
+        let (mut blocks, chain) = east_chain();
+        blocks[0].t_first = 0.0;
+        blocks[0].t_last = 10.0;
+        blocks[1].t_first = 100.0;
+        blocks[1].t_last = 110.0;
+        let mut net = net_of(blocks, chain);
+        // One image per place, the second 0.5 m forward of its place's origin.
+        let ahead = Isometry3::translation(0.5, 0.0, 0.0);
+        net.image_in_block = vec![("a".into(), Isometry3::identity()), ("b".into(), ahead)];
+        net.image_block = vec![0, 1];
+        let pose_cov = net.blocks[0].pose_cov;
+        let with = |iso: Isometry3<f64>| PoseWithCov { t_s_rover: pose_of(&iso), ..pose_cov };
+        let prior = OnboardSolution {
+            samples: [5.0, 50.0, 200.0]
+                .iter()
+                .map(|&t| onboard_sapp::SampleEstimate {
+                    tdb_s: t,
+                    drive_index: 0,
+                    pose: with(Isometry3::translation(0.0, t / 2.0, 0.0)),
+                })
+                .collect(),
+            image_poses: [
+                ("a".to_string(), with(net.blocks[0].onboard)),
+                ("b".to_string(), with(net.blocks[1].onboard * ahead)),
+            ]
+            .into_iter()
+            .collect(),
+            sites: BTreeMap::new(),
+            attitude_fixes: Vec::new(),
+            warnings: Vec::new(),
+        };
+        // The adjustment leaves place 0 and moves place 1 by 2 m north and turns it 0.01 rad.
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.01);
+        let moved1 = Isometry3::from_parts(Translation3::new(2.0, 0.0, 0.0), UnitQuaternion::identity())
+            * net.blocks[1].onboard
+            * Isometry3::from_parts(Translation3::identity(), turn);
+        let cameras = [pose_vector(&pose_of(&net.blocks[0].onboard)), pose_vector(&pose_of(&moved1))];
+        let m = net.moved_prior(&prior, &cameras);
+        let close = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+            ((a.inverse() * b).to_homogeneous() - nalgebra::Matrix4::identity()).norm() < 1e-9
+        };
+        assert!(close(&m.image_poses["a"].t_s_rover.iso, &net.blocks[0].onboard));
+        assert!(
+            close(&m.image_poses["b"].t_s_rover.iso, &(moved1 * ahead)),
+            "the image keeps its pose within its place"
+        );
+        // The samples before place 0's last image stay; those driving to place 1, and past it,
+        // move with place 1's correction.
+        let corr = moved1 * net.blocks[1].onboard.inverse();
+        assert!(close(&m.samples[0].pose.t_s_rover.iso, &prior.samples[0].pose.t_s_rover.iso));
+        for k in [1, 2] {
+            assert!(
+                close(&m.samples[k].pose.t_s_rover.iso, &(corr * prior.samples[k].pose.t_s_rover.iso)),
+                "sample {k}"
+            );
+        }
+    }
+
+    #[test]
     fn the_95_percent_ellipsoid_counts_errors_by_their_mahalanobis_distance() {
         let cov = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.01));
         let truth = [
