@@ -68,15 +68,21 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     let lm = fixes.iter().find(|f| f["method"] == "orbital_landmarks").unwrap_or_else(|| panic!("{}", report["radio"]));
     assert!(lm["heading_error_deg"].as_f64().unwrap().abs() < 1.0, "{lm}");
     // Every site's panorama registered on the orbital image (4 of 4 on this seed and on seeds 7
-    // and 11), each fix within 0.93 m of the truth — 3.72 σ of its stated 0.25 m per axis, the
-    // 99.9 % circle — and every fix in the adjustment. The search of the first site spans the
-    // georeference's 100 m σ and the lander's together, so a wrong peak would be metres off.
+    // and 11) and every fix in the adjustment. The fixes share an error (the orbital image's
+    // shadows against the panoramas' shading: 0.12–0.17 m east on these seeds), which the
+    // adjustment's map frame takes up: under one orbital pixel (0.5 m). About it, each fix within
+    // 3.72 σ of its stated σ (the 99.9 % circle; 0.6–1.4 σ on these seeds). The search of the
+    // first site spans the georeference's 100 m σ and the lander's together, so a wrong peak
+    // would be metres off.
     let orb = &report["orbital"];
     let orb_fixes = orb["fixes"].as_array().unwrap_or_else(|| panic!("orbital section: {orb}"));
     assert!(orb_fixes.len() >= 3, "sites fixed on the orbital map: {orb}");
+    let common: Vec<f64> = orb["error_mean_en_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!(common[0].hypot(common[1]) < 0.5, "the fixes' common error {common:?} m");
     for f in orb_fixes {
-        let (e, s) = (f["error_m"].as_f64().unwrap(), f["sigma_m"].as_f64().unwrap());
-        assert!(e < 3.72 * s, "orbital fix of site {}: {e} m off (σ {s} m)", f["site"]);
+        let e: Vec<f64> = f["error_en_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let (e, s) = ((e[0] - common[0]).hypot(e[1] - common[1]), f["sigma_m"].as_f64().unwrap());
+        assert!(e < 3.72 * s, "orbital fix of site {}: {e} m off the common error (σ {s} m)", f["site"]);
         // quick's orbital DTM gives every fixed site its height: its error against the true up
         // and the datum's true offset inside 3.9 σ (two-sided 10⁻⁴).
         let (h, sh) = (f["height_error_m"].as_f64(), f["height_sigma_m"].as_f64());
@@ -85,6 +91,16 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     }
     assert_eq!(orb["dtm"].as_str(), Some("dtm"), "the heights' DTM: {orb}");
     assert_eq!(b["orbital_fixes"].as_u64(), Some(orb_fixes.len() as u64));
+    // The fixes reported and adjusted are those registered again on the integrated adjustment's
+    // poses.
+    assert_eq!(orb["poses"], "integrated adjustment", "{orb}");
+    assert_eq!(b["reregistered_fixes"].as_u64(), Some(orb_fixes.len() as u64));
+    // The paper's object-space discrepancy between the stereo pairs that see a tie (0.21 m on
+    // this seed: the range noise of 256² Navcams at 5–20 m).
+    for k in ["object_rms_m_before", "object_rms_m_after"] {
+        let v = b[k].as_f64().unwrap_or_else(|| panic!("{k}: {b}"));
+        assert!(v > 0.0 && v < 1.0, "{k} {v} m");
+    }
     assert!(run.join("orbital/site_0000.png").is_file(), "the registration's quick-look");
     // The maps are built on the adjusted poses. Their DTM within 5 m of the rover against the
     // truth terrain: 2.1 cm on this seed (2.6 cm on the onboard poses, 1.8 cm on the true ones);
