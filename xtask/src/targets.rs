@@ -178,6 +178,14 @@ pub fn evaluate(r: &Value) -> Vec<Row> {
             "",
         ));
     }
+    if let Some(n) = r.pointer("/bundle/nees_mean").and_then(Value::as_f64) {
+        rows.push(row(
+            "bundle: mean NEES of the integrated stations",
+            format!("{n:.2}"),
+            Status::Info,
+            "eᵀC⁻¹e: 3 for a right 3-D covariance, less where it is too large",
+        ));
+    }
 
     radio(r, &mut rows);
     orbital(r, &mut rows);
@@ -254,8 +262,16 @@ fn orbital(r: &Value, rows: &mut Vec<Row>) {
     let fixes = o.get("fixes").and_then(Value::as_array).map_or(0, Vec::len);
     let tried = o.get("sites_tried").and_then(Value::as_u64).unwrap_or(0);
     let err = num(o, "error_m_rms").map_or("unscored".to_string(), |e| format!("error RMS {:.2} m", e));
-    let inside =
+    let mut inside =
         num(o, "inside_95pct").map_or(String::new(), |x| format!(", {:.0} % inside their 95 % circle", 100.0 * x));
+    if let Some(m) = o.get("error_mean_en_m").and_then(Value::as_array)
+        && let [Some(e), Some(n)] = [m.first().and_then(Value::as_f64), m.get(1).and_then(Value::as_f64)]
+    {
+        inside += &format!("; common error E {e:+.2} N {n:+.2} m (the map frame's)");
+        if let Some(x) = num(o, "inside_95pct_about_mean") {
+            inside += &format!(", {:.0} % inside about it", 100.0 * x);
+        }
+    }
     rows.push(row(
         "orbital: sites fixed on the orbital map",
         format!("{fixes} of {tried}"),
