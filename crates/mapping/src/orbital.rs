@@ -587,12 +587,17 @@ mod tests {
         OrbitalTemplate { sample0: s0, line0: l0, cols: n, rows: n, data }
     }
 
+    /// A square textured image of side `n`, the default options and the image prepared.
+    fn prepared(n: usize, seed: u64) -> (usize, Vec<f64>, RegistrationConfig, PreparedOrbital) {
+        let img = texture(n, n, seed);
+        let cfg = RegistrationConfig::default();
+        let prep = PreparedOrbital::new(n, n, &img, &cfg).expect("prepared");
+        (n, img, cfg, prep)
+    }
+
     #[test]
     fn a_shifted_partial_template_is_found_to_a_thirtieth_of_a_pixel_by_wide_and_narrow_searches() {
-        let (cols, rows) = (400, 400);
-        let img = texture(cols, rows, 7);
-        let cfg = RegistrationConfig::default();
-        let prep = PreparedOrbital::new(cols, rows, &img, &cfg).expect("prepared");
+        let (cols, img, cfg, prep) = prepared(400, 7);
         let truth = [37.3, -52.6];
         let t = template_of(&img, cols, 150, 180, 60, truth);
         // Wide (coarse then fine) from zero, and narrow about a prediction 3 px off.
@@ -608,10 +613,7 @@ mod tests {
 
     #[test]
     fn the_peaks_stated_covariance_is_the_scatter_of_noisy_registrations() {
-        let (cols, rows) = (300, 300);
-        let img = texture(cols, rows, 11);
-        let cfg = RegistrationConfig::default();
-        let prep = PreparedOrbital::new(cols, rows, &img, &cfg).expect("prepared");
+        let (cols, img, _, prep) = prepared(300, 11);
         // Whole-pixel true shifts, so that the parabola's interpolation error is not measured.
         let truth = [20.0, -15.0];
         let clean = template_of(&img, cols, 120, 130, 60, truth);
@@ -651,10 +653,7 @@ mod tests {
 
     #[test]
     fn a_featureless_or_out_of_range_template_gives_an_error_not_a_fix() {
-        let (cols, rows) = (200, 200);
-        let img = texture(cols, rows, 3);
-        let cfg = RegistrationConfig::default();
-        let prep = PreparedOrbital::new(cols, rows, &img, &cfg).expect("prepared");
+        let (cols, img, cfg, prep) = prepared(200, 3);
         // A flat template has no texture to correlate.
         let flat = OrbitalTemplate { sample0: 50, line0: 50, cols: 40, rows: 40, data: vec![0.4; 1600] };
         assert!(register(&flat, &prep, [0, 0], 10).is_err());

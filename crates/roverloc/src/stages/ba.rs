@@ -1015,15 +1015,7 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         let levelled_here =
             noise.relevelled && next.is_some_and(|d| (b.onboard.translation.vector - d.p0).norm() <= PARKED_M);
         let st = if levelled_here { noise.tilt_sigma_rad } else { b.pose_cov.tilt_sigma_rad }.max(PRIOR_FLOOR_RAD);
-        let c = Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
-            st * st,
-            st * st,
-            LOOSE_RAD.powi(2),
-            LOOSE_M.powi(2),
-            LOOSE_M.powi(2),
-            LOOSE_M.powi(2),
-        ]));
-        chain.heading.push((k, pose_vector(&pose_of(&b.onboard)), c));
+        chain.heading.push((k, pose_vector(&pose_of(&b.onboard)), tilt_prior_cov(st)));
     }
     // Sun headings of the drives after the first, on the block parked at the drive's start.
     for d in &drives {
@@ -1047,6 +1039,18 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         chain.heading.push((k, pose_vector(&pose_of(&mean_pose)), c));
     }
     chain
+}
+
+/// The covariance of a levelling's absolute prior: roll and pitch of σ `st`, nothing else.
+fn tilt_prior_cov(st: f64) -> Matrix6<f64> {
+    Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
+        st * st,
+        st * st,
+        LOOSE_RAD.powi(2),
+        LOOSE_M.powi(2),
+        LOOSE_M.powi(2),
+        LOOSE_M.powi(2),
+    ]))
 }
 
 /// A track's initial point: from two images of one block (a stereo pair) if any, else from the
@@ -2249,16 +2253,7 @@ mod tests {
         b0.pose_cov.distance_m = 0.0;
         let mut b1 = block_at(at(100.0));
         b1.pose_cov.distance_m = 100.0;
-        let tilt = |st: f64| {
-            Matrix6::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
-                st * st,
-                st * st,
-                LOOSE_RAD.powi(2),
-                LOOSE_M.powi(2),
-                LOOSE_M.powi(2),
-                LOOSE_M.powi(2),
-            ]))
-        };
+        let tilt = tilt_prior_cov;
         let mut sun = tilt(LOOSE_RAD);
         sun[(2, 2)] = 1e-4;
         let chain = PriorChain {
