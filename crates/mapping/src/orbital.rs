@@ -255,11 +255,13 @@ fn cells(t: &[f64], cols: usize) -> (Vec<(i64, i64, f64)>, f64) {
     (c, vb)
 }
 
-/// NCC of the template cells at origin `(x0, y0)` of `img`; `None` where a cell falls on no data.
-fn ncc(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i64) -> Option<f64> {
+/// NCC of the template cells against the image values `at(i, j)` under cell `(i, j)`; `None`
+/// where a cell falls on no data.
+#[inline]
+fn ncc_of(cells: &[(i64, i64, f64)], vb: f64, at: impl Fn(i64, i64) -> Option<f64>) -> Option<f64> {
     let (mut sa, mut saa, mut sab) = (0.0, 0.0, 0.0);
     for &(i, j, b) in cells {
-        let a = img.at(x0 + i, y0 + j)?;
+        let a = at(i, j)?;
         sa += a;
         saa += a * a;
         sab += a * b;
@@ -269,19 +271,15 @@ fn ncc(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i64) -> Opt
     (va > 1e-12 && vb > 1e-12).then(|| sab / (va * vb).sqrt())
 }
 
+/// NCC of the template cells at origin `(x0, y0)` of `img`; `None` where a cell falls on no data.
+fn ncc(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i64) -> Option<f64> {
+    ncc_of(cells, vb, |i, j| img.at(x0 + i, y0 + j))
+}
+
 /// [`ncc`] with the template's origin at the subpixel position `(x0, y0)` (the image sampled
 /// bicubically).
 fn ncc_sub(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: f64, y0: f64) -> Option<f64> {
-    let (mut sa, mut saa, mut sab) = (0.0, 0.0, 0.0);
-    for &(i, j, b) in cells {
-        let a = img.bicubic(x0 + i as f64, y0 + j as f64)?;
-        sa += a;
-        saa += a * a;
-        sab += a * b;
-    }
-    let n = cells.len() as f64;
-    let va = saa - sa * sa / n;
-    (va > 1e-12 && vb > 1e-12).then(|| sab / (va * vb).sqrt())
+    ncc_of(cells, vb, |i, j| img.bicubic(x0 + i as f64, y0 + j as f64))
 }
 
 /// Step of the subpixel refinement's grid, pixels.
