@@ -203,12 +203,19 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
     // The places registered again on the integrated adjustment's poses, inside the bundle
     // adjustment (`ba::run_registered`); the report keeps that registration.
     let again: std::cell::RefCell<Option<(crate::stages::orbital::OrbitalReport, f64)>> = std::cell::RefCell::new(None);
+    // Per site the adjustment keeps the fix of the two whose peak correlates better; the second
+    // registration's quick-looks go to `reregistered/orbital/`.
+    let first = orbital.clone();
     let reregister = |moved: &onboard_sapp::OnboardSolution| -> Result<Vec<crate::stages::orbital::OrbitalFix>> {
         let t = Instant::now();
-        let mut r = crate::stages::orbital::run(&ds, moved, truth.as_ref(), Some(out_dir))?;
+        let mut r = crate::stages::orbital::run(&ds, moved, truth.as_ref(), Some(&out_dir.join("reregistered")))?;
         r.poses = "integrated adjustment".to_string();
-        let fixes = r.fixes.clone();
-        *again.borrow_mut() = Some((r, t.elapsed().as_secs_f64()));
+        for f in &mut r.fixes {
+            f.poses.clone_from(&r.poses);
+        }
+        let merged = first.as_ref().map_or_else(|| r.clone(), |f| f.merged_by_correlation(&r));
+        let fixes = merged.fixes.clone();
+        *again.borrow_mut() = Some((merged, t.elapsed().as_secs_f64()));
         Ok(fixes)
     };
 

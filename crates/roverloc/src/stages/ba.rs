@@ -211,8 +211,8 @@ pub struct BundleScore {
     pub integrated_s: f64,
     /// Wall time of all incremental steps, seconds.
     pub incremental_s: f64,
-    /// Orbital fixes of the repeated registration on the integrated adjustment's poses, which
-    /// the reported adjustments used (`None`: not repeated).
+    /// Orbital fixes the reported adjustments used after the registration was repeated on the
+    /// integrated adjustment's poses (`None`: not repeated).
     pub reregistered_fixes: Option<usize>,
     /// Why the repeated registration's fixes were not used.
     #[serde(skip_serializing_if = "Option::is_none")]

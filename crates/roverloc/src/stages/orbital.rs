@@ -114,6 +114,9 @@ pub struct OrbitalFix {
     pub peak_sigma_m: Option<f64>,
     /// Half-size of the template that gave the fix, metres.
     pub template_half_m: f64,
+    /// The poses its orthophoto was projected through (see [`OrbitalReport::poses`]).
+    #[serde(default)]
+    pub poses: String,
     /// Horizontal distance from the true position in the stated map frame, metres (truth only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error_m: Option<f64>,
@@ -146,7 +149,9 @@ pub struct OrbitalReport {
     /// The orbital image registered against.
     pub orbital_image: String,
     /// The poses the orthophotos were projected through: `prior` (the solution the bundle
-    /// adjustment starts from) or `integrated adjustment` (registered again on its poses).
+    /// adjustment starts from), `integrated adjustment` (registered again on its poses), or
+    /// `prior or integrated adjustment` (per site the fix whose peak correlates better,
+    /// [`OrbitalReport::merged_by_correlation`]; each fix's `poses` says which).
     pub poses: String,
     /// Its ground sample distance, metres.
     pub gsd_m: f64,
@@ -182,6 +187,76 @@ pub struct OrbitalReport {
     pub height_inside_95pct: Option<f64>,
     /// Seconds.
     pub seconds: f64,
+}
+
+impl OrbitalReport {
+    /// The figures against truth over the fixes (the fixes' own errors must be scored).
+    fn score(&mut self) {
+        for k in [
+            &mut self.error_m_rms,
+            &mut self.inside_95pct,
+            &mut self.height_error_m_rms,
+            &mut self.height_inside_95pct,
+            &mut self.inside_95pct_about_mean,
+        ] {
+            *k = None;
+        }
+        self.error_mean_en_m = None;
+        let errors: Vec<(f64, f64)> = self.fixes.iter().filter_map(|f| f.error_m.map(|e| (e, f.sigma_m))).collect();
+        if !errors.is_empty() {
+            let n = errors.len() as f64;
+            self.error_m_rms = Some((errors.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
+            // A 2-D Gaussian of σ per axis: 95 % inside 2.448 σ.
+            self.inside_95pct = Some(errors.iter().filter(|e| e.0 <= 2.448 * e.1).count() as f64 / n);
+        }
+        let vectors: Vec<([f64; 2], f64)> =
+            self.fixes.iter().filter_map(|f| Some((f.error_en_m?, f.sigma_m))).collect();
+        if !vectors.is_empty() {
+            let n = vectors.len() as f64;
+            let mean = [0, 1].map(|a| vectors.iter().map(|v| v.0[a]).sum::<f64>() / n);
+            self.error_mean_en_m = Some(mean);
+            if vectors.len() >= 2 {
+                // About an estimated mean, each error's variance shrinks by (n − 1) / n.
+                let shrink = ((n - 1.0) / n).sqrt();
+                let inside = vectors
+                    .iter()
+                    .filter(|(e, s)| (e[0] - mean[0]).hypot(e[1] - mean[1]) <= 2.448 * s * shrink)
+                    .count();
+                self.inside_95pct_about_mean = Some(inside as f64 / n);
+            }
+        }
+        let heights: Vec<(f64, f64)> =
+            self.fixes.iter().filter_map(|f| Some((f.height_error_m?, f.height_sigma_m?))).collect();
+        if !heights.is_empty() {
+            let n = heights.len() as f64;
+            self.height_error_m_rms = Some((heights.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
+            self.height_inside_95pct = Some(heights.iter().filter(|e| e.0.abs() <= 1.96 * e.1).count() as f64 / n);
+        }
+    }
+
+    /// Per site, the fix of `self` (the first registration) or of `again` (a registration on
+    /// other poses) whose peak correlates better: the template that fits the orbital image
+    /// better was projected through the better poses. Sites fixed by one of them only keep that
+    /// fix. The result keeps `again`'s failures of sites without a fix in either.
+    #[must_use]
+    pub fn merged_by_correlation(&self, again: &OrbitalReport) -> OrbitalReport {
+        let mut out = again.clone();
+        out.poses = format!("{} or {}", self.poses, again.poses);
+        let mut fixes: BTreeMap<u32, OrbitalFix> = self.fixes.iter().map(|f| (f.site, f.clone())).collect();
+        for f in &again.fixes {
+            match fixes.get(&f.site) {
+                Some(old) if old.ncc >= f.ncc => {}
+                _ => {
+                    fixes.insert(f.site, f.clone());
+                }
+            }
+        }
+        out.fixes = fixes.into_values().collect();
+        out.failures.retain(|e| !out.fixes.iter().any(|f| e.starts_with(&format!("site {}:", f.site))));
+        out.seconds += self.seconds;
+        out.score();
+        out
+    }
 }
 
 /// The orbital image to register against: the finest one.
@@ -632,6 +707,7 @@ pub fn run(
                     support: m.support,
                     peak_sigma_m: m.shift_cov_px2.map(|c| (0.5 * (c[0][0] + c[1][1])).sqrt() * g.gsd_m),
                     template_half_m: half_m,
+                    poses: "prior".to_string(),
                     error_m: None,
                     error_en_m: None,
                     dtm: height.map(|(rec, _)| rec.id.clone()),
@@ -664,34 +740,8 @@ pub fn run(
             Err(e) => report.failures.push(format!("site {site}: {e:#}")),
         }
     }
-    let errors: Vec<(f64, f64)> = report.fixes.iter().filter_map(|f| f.error_m.map(|e| (e, f.sigma_m))).collect();
-    if !errors.is_empty() {
-        let n = errors.len() as f64;
-        report.error_m_rms = Some((errors.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
-        // A 2-D Gaussian of σ per axis: 95 % inside 2.448 σ.
-        report.inside_95pct = Some(errors.iter().filter(|e| e.0 <= 2.448 * e.1).count() as f64 / n);
-    }
-    let vectors: Vec<([f64; 2], f64)> = report.fixes.iter().filter_map(|f| Some((f.error_en_m?, f.sigma_m))).collect();
-    if !vectors.is_empty() {
-        let n = vectors.len() as f64;
-        let mean = [0, 1].map(|a| vectors.iter().map(|v| v.0[a]).sum::<f64>() / n);
-        report.error_mean_en_m = Some(mean);
-        if vectors.len() >= 2 {
-            // About an estimated mean, each error's variance shrinks by (n − 1) / n.
-            let shrink = ((n - 1.0) / n).sqrt();
-            let inside =
-                vectors.iter().filter(|(e, s)| (e[0] - mean[0]).hypot(e[1] - mean[1]) <= 2.448 * s * shrink).count();
-            report.inside_95pct_about_mean = Some(inside as f64 / n);
-        }
-    }
     report.dtm = dtm_orb.as_ref().map(|(rec, _)| rec.id.clone());
-    let heights: Vec<(f64, f64)> =
-        report.fixes.iter().filter_map(|f| Some((f.height_error_m?, f.height_sigma_m?))).collect();
-    if !heights.is_empty() {
-        let n = heights.len() as f64;
-        report.height_error_m_rms = Some((heights.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt());
-        report.height_inside_95pct = Some(heights.iter().filter(|e| e.0.abs() <= 1.96 * e.1).count() as f64 / n);
-    }
+    report.score();
     report.seconds = t0.elapsed().as_secs_f64();
     Ok(report)
 }
@@ -724,6 +774,70 @@ mod tests {
             min_points_per_bin: 1,
         };
         build_dtm(&points, (n0, e0), "S frame", &dc).unwrap()
+    }
+
+    fn fix(site: u32, ncc: f64, error_en_m: [f64; 2], poses: &str) -> OrbitalFix {
+        OrbitalFix {
+            site,
+            image: format!("nav_{site}"),
+            orbital_image: "ortho".into(),
+            map_en_m: [0.0; 2],
+            sigma_m: 0.1,
+            correction_m: [0.0; 2],
+            search_m: 10.0,
+            ncc,
+            second_ncc: 0.05,
+            z: 10.0,
+            z_chance: 4.0,
+            support: 1000,
+            peak_sigma_m: Some(0.05),
+            template_half_m: 20.0,
+            poses: poses.into(),
+            error_m: Some(error_en_m[0].hypot(error_en_m[1])),
+            error_en_m: Some(error_en_m),
+            dtm: None,
+            height_m: None,
+            height_sigma_m: None,
+            datum_sigma_m: None,
+            height_posts: None,
+            height_error_m: None,
+        }
+    }
+
+    #[test]
+    fn two_registrations_merge_per_site_by_the_better_peak_and_are_scored_again() {
+        let first = OrbitalReport {
+            poses: "prior".into(),
+            fixes: vec![
+                fix(0, 0.30, [0.1, 0.0], "prior"),
+                fix(1, 0.20, [0.4, 0.0], "prior"),
+                fix(2, 0.25, [0.0, 0.1], "prior"),
+            ],
+            seconds: 1.0,
+            ..OrbitalReport::default()
+        };
+        let mut again = OrbitalReport {
+            poses: "integrated adjustment".into(),
+            fixes: vec![
+                fix(0, 0.28, [0.3, 0.0], "integrated adjustment"),
+                fix(1, 0.26, [0.1, 0.0], "integrated adjustment"),
+            ],
+            failures: vec!["site 2: peak not distinct".into(), "site 3: no panorama pair".into()],
+            seconds: 2.0,
+            ..OrbitalReport::default()
+        };
+        again.score();
+        let m = first.merged_by_correlation(&again);
+        let from: Vec<(u32, &str)> = m.fixes.iter().map(|f| (f.site, f.poses.as_str())).collect();
+        // Site 0: the prior's peak is higher; site 1: the second's; site 2 only the prior fixed.
+        assert_eq!(from, [(0, "prior"), (1, "integrated adjustment"), (2, "prior")]);
+        assert_eq!(m.poses, "prior or integrated adjustment");
+        assert_eq!(m.failures, ["site 3: no panorama pair"], "site 2 has a fix now");
+        let mean = m.error_mean_en_m.unwrap();
+        assert!((mean[0] - 0.2 / 3.0).abs() < 1e-12 && (mean[1] - 0.1 / 3.0).abs() < 1e-12, "{mean:?}");
+        let rms = ((0.01 + 0.01 + 0.01) / 3.0f64).sqrt();
+        assert!((m.error_m_rms.unwrap() - rms).abs() < 1e-12);
+        assert!((m.seconds - 3.0).abs() < 1e-12);
     }
 
     #[test]

@@ -91,10 +91,14 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     }
     assert_eq!(orb["dtm"].as_str(), Some("dtm"), "the heights' DTM: {orb}");
     assert_eq!(b["orbital_fixes"].as_u64(), Some(orb_fixes.len() as u64));
-    // The fixes reported and adjusted are those registered again on the integrated adjustment's
-    // poses.
-    assert_eq!(orb["poses"], "integrated adjustment", "{orb}");
+    // The places were registered again on the integrated adjustment's poses, and per site the
+    // better-correlated fix of the two was adjusted and is reported.
+    assert_eq!(orb["poses"], "prior or integrated adjustment", "{orb}");
+    for f in orb_fixes {
+        assert!(f["poses"] == "prior" || f["poses"] == "integrated adjustment", "{f}");
+    }
     assert_eq!(b["reregistered_fixes"].as_u64(), Some(orb_fixes.len() as u64));
+    assert!(run.join("reregistered/orbital/site_0000.png").is_file(), "the second registration's quick-look");
     // The paper's object-space discrepancy between the stereo pairs that see a tie (0.21 m on
     // this seed: the range noise of 256² Navcams at 5–20 m).
     for k in ["object_rms_m_before", "object_rms_m_after"] {
