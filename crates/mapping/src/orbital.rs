@@ -282,6 +282,15 @@ fn ncc_sub(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: f64, y0: f64) ->
     ncc_of(cells, vb, |i, j| img.bicubic(x0 + i as f64, y0 + j as f64))
 }
 
+/// The vertex of the parabola through `(−1, m)`, `(0, c)`, `(+1, p)`, within ±½; 0 where a
+/// neighbour is missing or the three are not a maximum.
+fn parabola_offset(m: Option<f64>, c: f64, p: Option<f64>) -> f64 {
+    match (m, p) {
+        (Some(m), Some(p)) if m - 2.0 * c + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * c + p)).clamp(-0.5, 0.5),
+        _ => 0.0,
+    }
+}
+
 /// Step of the subpixel refinement's grid, pixels.
 const SUBPIXEL_STEP_PX: f64 = 0.1;
 
@@ -311,12 +320,8 @@ fn subpixel_peak(img: &Plane, cells: &[(i64, i64, f64)], vb: f64, x0: i64, y0: i
     let get = |a: i64, b: i64| -> Option<f64> {
         if a < 0 || b < 0 || a >= w as i64 || b >= w as i64 { None } else { grid[b as usize * w + a as usize] }
     };
-    let para = |m: Option<f64>, p: Option<f64>| match (m, p) {
-        (Some(m), Some(p)) if m - 2.0 * best + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * best + p)).clamp(-0.5, 0.5),
-        _ => 0.0,
-    };
-    let sx = para(get(ia - 1, ib), get(ia + 1, ib));
-    let sy = para(get(ia, ib - 1), get(ia, ib + 1));
+    let sx = parabola_offset(get(ia - 1, ib), best, get(ia + 1, ib));
+    let sy = parabola_offset(get(ia, ib - 1), best, get(ia, ib + 1));
     Some([((ia - k) as f64 + sx) * SUBPIXEL_STEP_PX, ((ib - k) as f64 + sy) * SUBPIXEL_STEP_PX])
 }
 
@@ -486,17 +491,12 @@ pub fn register(
     if bx.abs() >= s || by.abs() >= s {
         return Err(MappingError::NoMatch { what: "orbital registration: peak on the search's edge".into() });
     }
-    // The whole-pixel peak's parabola, where the subpixel grid below has no data.
-    let para = |m: Option<f64>, p: Option<f64>| match (m, p) {
-        (Some(m), Some(p)) if m - 2.0 * c0 + p < 0.0 => (0.5 * (m - p) / (m - 2.0 * c0 + p)).clamp(-0.5, 0.5),
-        _ => 0.0,
-    };
     let (xm, xp, ym, yp) = (fine_at(bx - 1, by), fine_at(bx + 1, by), fine_at(bx, by - 1), fine_at(bx, by + 1));
     // Subpixel: on a finer grid of the bicubically sampled image, else a parabola through the
     // whole-pixel peak and its neighbours in each axis.
     let (ox, oy) = origin(bx, by);
-    let [sx, sy] =
-        subpixel_peak(&orbital.fine, &fine_cells, vb, ox, oy).unwrap_or_else(|| [para(xm, xp), para(ym, yp)]);
+    let [sx, sy] = subpixel_peak(&orbital.fine, &fine_cells, vb, ox, oy)
+        .unwrap_or_else(|| [parabola_offset(xm, c0, xp), parabola_offset(ym, c0, yp)]);
     let shift_cov_px2 = peak_covariance(
         c0,
         noise,

@@ -199,13 +199,13 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         orbital = result.ok();
         timings.insert("orbital".to_string(), dt);
     }
-    let fixes: Vec<crate::stages::orbital::OrbitalFix> = orbital.as_ref().map_or_else(Vec::new, |o| o.fixes.clone());
     // The places registered again on the integrated adjustment's poses, inside the bundle
-    // adjustment (`ba::run_registered`); the report keeps that registration.
+    // adjustment (`ba::run_registered`); the report keeps the fixes it adjusted.
     let again: std::cell::RefCell<Option<(crate::stages::orbital::OrbitalReport, f64)>> = std::cell::RefCell::new(None);
     // Per site the adjustment keeps the fix of the two whose peak correlates better; the second
     // registration's quick-looks go to `reregistered/orbital/`.
     let first = orbital.clone();
+    let fixes: &[crate::stages::orbital::OrbitalFix] = first.as_ref().map_or(&[], |o| o.fixes.as_slice());
     let reregister = |moved: &onboard_sapp::OnboardSolution| -> Result<Vec<crate::stages::orbital::OrbitalFix>> {
         let t = Instant::now();
         let mut r = crate::stages::orbital::run(&ds, moved, truth.as_ref(), Some(&out_dir.join("reregistered")))?;
@@ -236,12 +236,12 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         let rr: Option<crate::stages::ba::Reregister<'_>> = Some(&reregister);
         let result = match &vo_prior {
             Some((solution, noise)) => {
-                crate::stages::ba::run_registered(&ds, solution, noise, truth.as_ref(), &fixes, rr).or_else(|e| {
+                crate::stages::ba::run_registered(&ds, solution, noise, truth.as_ref(), fixes, rr).or_else(|e| {
                     fell_back = Some(format!("{e:#}"));
-                    crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), &fixes, rr)
+                    crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), fixes, rr)
                 })
             }
-            None => crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), &fixes, rr),
+            None => crate::stages::ba::run_registered(&ds, onboard, &onboard_noise, truth.as_ref(), fixes, rr),
         };
         if let Some((r, dt)) = again.borrow_mut().take() {
             if let Some(t) = timings.get_mut("orbital") {

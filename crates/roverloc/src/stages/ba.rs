@@ -476,16 +476,13 @@ impl Net {
     /// block, and every sample of the path moved with the correction of the place it drives to
     /// (the last place once past it).
     fn moved_prior(&self, prior: &OnboardSolution, cameras: &[SVector<f64, 6>]) -> OnboardSolution {
-        let corr: Vec<Isometry3<f64>> = self
-            .blocks
-            .iter()
-            .zip(cameras)
-            .map(|(b, c)| iso_of(&vector_pose::<S, Rover>(c)) * b.onboard.inverse())
-            .collect();
+        let adjusted: Vec<Isometry3<f64>> = cameras.iter().map(|c| iso_of(&vector_pose::<S, Rover>(c))).collect();
+        let corr: Vec<Isometry3<f64>> =
+            self.blocks.iter().zip(&adjusted).map(|(b, a)| a * b.onboard.inverse()).collect();
         let mut out = prior.clone();
         for ((id, t_block_image), &b) in self.image_in_block.iter().zip(&self.image_block) {
-            if let (Some(p), Some(c)) = (out.image_poses.get_mut(id), cameras.get(b)) {
-                p.t_s_rover = pose_of(&(iso_of(&vector_pose::<S, Rover>(c)) * t_block_image));
+            if let (Some(p), Some(a)) = (out.image_poses.get_mut(id), adjusted.get(b)) {
+                p.t_s_rover = pose_of(&(a * t_block_image));
             }
         }
         for smp in &mut out.samples {
@@ -2025,7 +2022,8 @@ pub fn run_registered(
     let integrated_consider =
         tilt_consider(&net, noise.tilt_sigma_rad, &stations_at(&|b| sol.cameras.get(b).copied()), |biased| {
             let start = Start { blocks: sol.cameras[..nb].to_vec(), maps: sol.cameras[nb..].to_vec() };
-            let mut points = start.points(biased);
+            // Only the adjusted tracks enter the problem: the others keep the network's start.
+            let mut points = biased.points.clone();
             for (k, &t) in which.iter().enumerate() {
                 if let (Some(p), Some(q)) = (points.get_mut(t), sol.points.get(k)) {
                     *p = *q;
