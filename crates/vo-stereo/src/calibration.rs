@@ -76,6 +76,36 @@ impl DisparityOffset {
     pub fn at(&self, uv: [f64; 2]) -> f64 {
         self.offset_px + self.slope_px[0] * uv[0] + self.slope_px[1] * uv[1]
     }
+
+    /// The across-image term `δ_u` alone, with its variance: the one term that a range-dependent
+    /// error of the points cannot pass for. On ground seen by a forward camera the range follows
+    /// the image row and is even in `u` about the centre column, so such an error projects onto
+    /// `δ₀` and `δ_v` but not onto the odd `δ_u u` (docs/notes/vo.md, "The stereo pair's
+    /// focal-length difference applied").
+    pub fn across_only(&self) -> Self {
+        let mut c = Matrix3::zeros();
+        c[(1, 1)] = self.covariance[(1, 1)];
+        Self { offset_px: 0.0, slope_px: [self.slope_px[0], 0.0], sigma_px: 0.0, covariance: c, ..*self }
+    }
+}
+
+/// `pairs` as the stereo pairs would have given them with `offset` added to every right pixel's
+/// x: each point moved by `s δ(u, v)` along its triangulation's sensitivity
+/// ([`PointPair::prev_d_disparity`], linear in the offset, which is hundredths of a pixel) and
+/// the right pixels kept for the pixel refinement moved by `δ(u, v)`.
+pub fn with_disparity_offset(pairs: &[PointPair], offset: &DisparityOffset) -> Vec<PointPair> {
+    pairs
+        .iter()
+        .map(|p| {
+            let (dp, dn) = (offset.at(p.prev_right_uv), offset.at(p.next_right_uv));
+            let pixels = p.pixels.map(|mut px| {
+                px.prev[1].x += dp;
+                px.next[1].x += dn;
+                px
+            });
+            PointPair { prev: p.prev + p.prev_d_disparity * dp, next: p.next + p.next_d_disparity * dn, pixels, ..*p }
+        })
+        .collect()
 }
 
 impl Default for CalibrationConfig {
@@ -218,6 +248,7 @@ pub fn estimate_disparity_offset(
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::PairPixels;
     use nalgebra::{Isometry3, Point3, UnitQuaternion};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -254,20 +285,37 @@ mod tests {
         (p, cov, s, uv)
     }
 
-    /// Steps of 0.5 m forward with a little yaw through a field of points 1–5 m ahead, triangulated
-    /// through a calibration whose disparity is 0.12 px off at the centre, 0.05 px more per
-    /// half-width across and 0.08 px less down, with 0.2 px noise: each term comes back within
-    /// 3σ of its own σ, and the centre's σ is well under the offset.
-    #[test]
-    fn a_disparity_offset_is_recovered_from_the_misfit_of_rigid_steps() {
-        let (f, b, bias, sigma) = (220.0, 0.1, [0.12, 0.05, -0.08], 0.2);
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
+    fn motion_config() -> crate::MotionConfig {
+        crate::MotionConfig {
+            ransac_iterations: 200,
+            inlier_chi2: 16.27,
+            min_inliers: 8,
+            max_rotation_sigma_rad: 0.05,
+            max_translation_sigma_m: 0.1,
+            seed: 1,
+        }
+    }
+
+    /// 30 steps of 0.5 m along `(cos a, 0, sin a)` (`a` = `down_deg`: 0 along the optical axis,
+    /// 45 as the Hazcam, looking 45° down, sees the rover drive) with a little sideways motion and
+    /// turn, through a field of points 1–5 m ahead, triangulated through a calibration whose
+    /// disparity is off by the plane `bias`, with `sigma` px of noise: each step's point pairs,
+    /// Eq. 3's motion from them, and the true motion.
+    #[allow(clippy::type_complexity)]
+    fn biased_steps(
+        bias: [f64; 3],
+        sigma: f64,
+        seed: u64,
+        down_deg: f64,
+    ) -> (Vec<Vec<PointPair>>, Vec<MotionEstimate>, Vec<Isometry3<f64>>) {
+        let (sa, ca) = down_deg.to_radians().sin_cos();
+        let (f, b) = (220.0, 0.1);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
-        let mut steps_pairs = Vec::new();
-        let mut motions = Vec::new();
+        let (mut steps_pairs, mut motions, mut truths) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..30 {
             let motion = Isometry3::from_parts(
-                Vector3::new(0.5, 0.02 * (k as f64).sin(), 0.0).into(),
+                Vector3::new(0.5 * ca, 0.02 * (k as f64).sin(), 0.5 * sa).into(),
                 UnitQuaternion::from_euler_angles(0.0, 0.0, 0.02 * (k as f64 * 0.7).cos()),
             );
             let mut pairs = Vec::new();
@@ -298,21 +346,20 @@ mod tests {
                     pixels: None,
                 });
             }
-            let est = crate::motion::estimate_motion(
-                &pairs,
-                &crate::MotionConfig {
-                    ransac_iterations: 200,
-                    inlier_chi2: 16.27,
-                    min_inliers: 8,
-                    max_rotation_sigma_rad: 0.05,
-                    max_translation_sigma_m: 0.1,
-                    seed: 1,
-                },
-            )
-            .unwrap();
+            motions.push(crate::motion::estimate_motion(&pairs, &motion_config()).unwrap());
             steps_pairs.push(pairs);
-            motions.push(est);
+            truths.push(motion);
         }
+        (steps_pairs, motions, truths)
+    }
+
+    /// Steps through a calibration whose disparity is 0.12 px off at the centre, 0.05 px more per
+    /// half-width across and 0.08 px less down, with 0.2 px noise: each term comes back within
+    /// 3σ of its own σ, and the centre's σ is well under the offset.
+    #[test]
+    fn a_disparity_offset_is_recovered_from_the_misfit_of_rigid_steps() {
+        let bias = [0.12, 0.05, -0.08];
+        let (steps_pairs, motions, _) = biased_steps(bias, 0.2, 5, 0.0);
         let steps: Vec<(&[PointPair], &MotionEstimate)> =
             steps_pairs.iter().map(Vec::as_slice).zip(motions.iter()).collect();
         let d = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap();
@@ -323,6 +370,84 @@ mod tests {
         }
         assert!(d.sigma_px < 0.03, "{d:?}");
         assert_eq!(d.steps, 30);
+    }
+
+    /// The mean and standard error of the steps' rotation errors per axis (rad).
+    fn rotation_bias(motions: &[MotionEstimate], truths: &[Isometry3<f64>]) -> [(f64, f64); 3] {
+        let e: Vec<Vector3<f64>> = motions
+            .iter()
+            .zip(truths)
+            .map(|(m, t)| (m.t_prev_next.rotation * t.rotation.inverse()).scaled_axis())
+            .collect();
+        let n = e.len() as f64;
+        [0, 1, 2].map(|k| {
+            let mean = e.iter().map(|v| v[k]).sum::<f64>() / n;
+            let sd = (e.iter().map(|v| (v[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            (mean, sd / n.sqrt())
+        })
+    }
+
+    /// A focal-length difference of the eyes alone (0.1 px per half-width across) scales each
+    /// point's range by a factor that grows across the image, so the steps' displacements grow
+    /// across it too: seen by a camera looking 45° down on the drive, Eq. 3 turns every motion
+    /// the same way, by more than 5 standard errors about some axis. Estimated from the steps,
+    /// its `δ_u` taken out of the points ([`DisparityOffset::across_only`],
+    /// [`with_disparity_offset`]) and the motions solved again, the mean rotation error about
+    /// every axis is within 3σ of zero, σ the standard error of the mean together with what the
+    /// estimate's own σ leaves (the bias is proportional to the offset left: `|before| σ_δ / δ`).
+    #[test]
+    fn taking_the_across_term_out_of_the_points_removes_the_steps_rotation_bias() {
+        let (steps_pairs, motions, truths) = biased_steps([0.0, 0.1, 0.0], 0.1, 9, 45.0);
+        let before = rotation_bias(&motions, &truths);
+        assert!(before.iter().any(|(m, se)| m.abs() > 5.0 * se), "no rotation bias to remove: {before:?}");
+        let steps: Vec<(&[PointPair], &MotionEstimate)> =
+            steps_pairs.iter().map(Vec::as_slice).zip(motions.iter()).collect();
+        let d = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap().across_only();
+        assert_eq!((d.offset_px, d.slope_px[1]), (0.0, 0.0));
+        assert!((d.slope_px[0] + 0.1).abs() < 3.0 * d.covariance[(1, 1)].sqrt(), "{d:?}");
+        let again: Vec<MotionEstimate> = steps_pairs
+            .iter()
+            .map(|p| crate::motion::estimate_motion(&with_disparity_offset(p, &d), &motion_config()).unwrap())
+            .collect();
+        let after = rotation_bias(&again, &truths);
+        eprintln!("rotation bias (mean, standard error; rad) {before:?} → {after:?}; {d:?}");
+        let rel = d.covariance[(1, 1)].sqrt() / 0.1;
+        for k in 0..3 {
+            let sigma = after[k].1.hypot(before[k].0.abs() * rel);
+            assert!(after[k].0.abs() < 3.0 * sigma, "axis {k}: bias left {:?} (σ {sigma})", after[k]);
+        }
+        assert!(after[0].0.abs() < 0.2 * before[0].0.abs(), "{before:?} → {after:?}");
+    }
+
+    /// The points move by their sensitivity times the offset at their right pixel, and the
+    /// right pixels by the offset.
+    #[test]
+    fn an_offset_moves_points_along_their_sensitivity_and_right_pixels_along_x() {
+        let px = PairPixels {
+            prev: [nalgebra::Point2::new(10.0, 20.0), nalgebra::Point2::new(5.0, 20.0)],
+            prev_cov: [nalgebra::Matrix2::identity(); 2],
+            next: [nalgebra::Point2::new(12.0, 30.0), nalgebra::Point2::new(6.0, 30.0)],
+            next_cov: [nalgebra::Matrix2::identity(); 2],
+        };
+        let p = PointPair {
+            prev: Vector3::new(2.0, 0.0, 0.5),
+            prev_cov: Matrix3::identity(),
+            next: Vector3::new(1.5, 0.0, 0.5),
+            next_cov: Matrix3::identity(),
+            prev_d_disparity: Vector3::new(0.2, 0.01, 0.03),
+            next_d_disparity: Vector3::new(0.1, 0.0, 0.02),
+            prev_right_uv: [0.5, -0.2],
+            next_right_uv: [-0.25, 0.4],
+            pixels: Some(px),
+        };
+        let d = DisparityOffset { offset_px: 0.1, slope_px: [0.2, -0.4], ..DisparityOffset::zero() };
+        let q = with_disparity_offset(&[p], &d)[0];
+        let (dp, dn) = (0.1 + 0.2 * 0.5 + 0.4 * 0.2, 0.1 - 0.2 * 0.25 - 0.4 * 0.4);
+        assert!((q.prev - (p.prev + p.prev_d_disparity * dp)).norm() < 1e-15);
+        assert!((q.next - (p.next + p.next_d_disparity * dn)).norm() < 1e-15);
+        let (qp, pp) = (q.pixels.unwrap(), p.pixels.unwrap());
+        assert!((qp.prev[1].x - (pp.prev[1].x + dp)).abs() < 1e-12 && qp.prev[1].y == pp.prev[1].y);
+        assert!((qp.next[1].x - (pp.next[1].x + dn)).abs() < 1e-12 && qp.next[0] == pp.next[0]);
     }
 
     #[test]

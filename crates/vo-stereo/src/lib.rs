@@ -32,15 +32,17 @@ pub mod refine;
 pub mod slip;
 pub mod step;
 pub mod stereo;
+#[cfg(test)]
+mod test_rig;
 
-pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_offset};
+pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_offset, with_disparity_offset};
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
 pub use refine::{PairPixels, StepModels, refine_in_pixels};
 pub use slip::{ChainStep, Slip, SlipConfig, compensated_odometry};
 pub use step::{
-    MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, select_points, stereo_points, track, vo_step,
-    vo_step_traced,
+    MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, motion_from_pairs, select_points, stereo_points, track,
+    vo_step, vo_step_traced,
 };
 pub use stereo::{StereoConfig, StereoPoint};
 
@@ -111,6 +113,10 @@ pub struct VoConfig {
     /// removes the bias that weights from the measured disparities put in it. Off by default: on
     /// rendered traverses the tracking's own bias then shows more (`docs/notes/vo.md`).
     pub refine_in_pixels: bool,
+    /// Track by least-squares matching of a view synthesized through the local surface at the
+    /// later pyramid level that matches the earlier image's resolution, instead of the earlier
+    /// image's patch under an affine pre-warp (`step::synthesized_match`).
+    pub view_synthesis: bool,
 }
 
 impl VoConfig {
@@ -154,6 +160,7 @@ impl VoConfig {
             coarse_radius_px: 6,
             max_prior_chi2: 40.0,
             refine_in_pixels: false,
+            view_synthesis: true,
         }
     }
 }

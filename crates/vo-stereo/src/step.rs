@@ -9,7 +9,7 @@ use tiepoints::{Template, least_squares_match};
 
 use crate::features::{FeatureConfig, detect};
 use crate::motion::{MotionEstimate, PointPair, estimate_motion};
-use crate::pyramid::{Pyramid, to_level};
+use crate::pyramid::{Pyramid, from_level, to_level};
 use crate::refine::{PairPixels, StepModels, refine_in_pixels};
 use crate::stereo::{StereoPoint, match_and_triangulate};
 use crate::{VoConfig, VoError};
@@ -241,6 +241,99 @@ fn coarse_to_fine(
     Some((peak.position, peak.ncc))
 }
 
+/// The local surface a template is synthesized on: the plane through the stereo point, level in
+/// the earlier rover frame (the ground) or facing the earlier left camera (a rock's face).
+struct Surface<'a> {
+    point: &'a StereoPoint,
+    level_plane: bool,
+}
+
+/// The earlier left pixel seen at the later left image's level-0 pixel `x` through `surface`
+/// under the motion `t_prev_next`: the later ray, moved into the earlier rover frame, cut by the
+/// plane, projected into the earlier left model.
+fn view_map(
+    prev_left: &CameraModel,
+    next_left: &CameraModel,
+    t_prev_next: &Isometry3<f64>,
+    surface: &Surface<'_>,
+    normal: &nalgebra::Vector3<f64>,
+    x: &Point2<f64>,
+) -> Option<Point2<f64>> {
+    let r = next_left.unproject(x).ok()?;
+    let origin = t_prev_next * Point3::from(r.origin);
+    let dir = t_prev_next.rotation * r.direction;
+    let den = normal.dot(&dir);
+    if den.abs() < 1e-6 {
+        return None;
+    }
+    let s = normal.dot(&(surface.point.position - origin.coords)) / den;
+    if !(s.is_finite() && s > 0.0) {
+        return None;
+    }
+    prev_left.project(&(origin.coords + s * dir)).ok()
+}
+
+/// Least-squares matching of a view synthesized from the earlier left image (Li et al.'s affine
+/// tracking, with the template resampled through the local surface instead of an affine
+/// pre-warp): at the later pyramid level where the earlier image's pixels appear at about their
+/// own size (the geometric mean of the predicted affine's scales), a `(2r + 1)²` patch of the
+/// later geometry round the prediction `pred` is filled from the earlier left image through
+/// [`view_map`], and matched into that level of the later image from the correlation peak
+/// `start` under an affine correction. The perspective change across the template — which an
+/// affine map drops, and which on near ground the step magnifies 4–8× along the rows — is then in
+/// the template, and the later image is prefiltered to the earlier one's resolution. Returns the
+/// match at level 0 (position and covariance scaled from the level).
+#[allow(clippy::too_many_arguments)]
+fn synthesized_match(
+    prev: &StereoPair<'_>,
+    next: &StereoPair<'_>,
+    prior: &MotionPrior,
+    surface: &Surface<'_>,
+    pred: &Point2<f64>,
+    start: &Point2<f64>,
+    a: &Matrix2<f64>,
+    pyr_next: &Pyramid,
+    lsm_cfg: &tiepoints::LsmConfig,
+) -> Option<tiepoints::LsmMatch> {
+    let scale = a.determinant().abs().sqrt();
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    let level = (scale.log2().round().max(0.0) as usize).min(pyr_next.len().saturating_sub(1));
+    let normal = if surface.level_plane {
+        nalgebra::Vector3::z()
+    } else {
+        let ray = prev.left_model.unproject(&surface.point.left_px).ok()?;
+        ray.direction
+    };
+    let r = lsm_cfg.template_radius_px as isize;
+    let margin = 2;
+    let side = (2 * (r + margin) + 1) as usize;
+    let c_l = to_level(pred, level);
+    let mut data = Vec::with_capacity(side * side);
+    for j in -(r + margin)..=(r + margin) {
+        for i in -(r + margin)..=(r + margin) {
+            let x0 = from_level(&Point2::new(c_l.x + i as f64, c_l.y + j as f64), level);
+            let e = view_map(prev.left_model, next.left_model, &prior.t_prev_next, surface, &normal, &x0)?;
+            data.push(prev.left.sample(e.x, e.y, Interpolation::Bicubic)? as f32);
+        }
+    }
+    let template = GrayImage::from_vec(side, side, data).ok()?;
+    let centre = Point2::new((r + margin) as f64, (r + margin) as f64);
+    // The synthesized patch's centre is `pred` in the later image; the search found `start`.
+    let start_l = to_level(start, level);
+    let m =
+        least_squares_match(&template, &centre, pyr_next.level(level), &start_l, &Matrix2::identity(), lsm_cfg).ok()?;
+    let k = f64::from(1u32 << level);
+    Some(tiepoints::LsmMatch {
+        position: from_level(&m.position, level),
+        covariance_px2: m.covariance_px2 * (k * k),
+        sigma_px: m.sigma_px * k,
+        affine: m.affine,
+        ..m
+    })
+}
+
 /// Where the tracking of a step's stereo points lost them, by stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TrackStats {
@@ -279,6 +372,9 @@ pub fn track(
     let pyr_prev = Pyramid::new(prev.left, cfg.pyramid_levels, min_side);
     let pyr_next = Pyramid::new(next.left, cfg.pyramid_levels, min_side);
     let lsm_cfg = cfg.stereo.lsm();
+    // The later image's pyramid for matching synthesized views, down to templates' size.
+    let pyr_synth =
+        if cfg.view_synthesis { Pyramid::new(next.left, 6, 4 * half + 8) } else { Pyramid::new(next.left, 1, 1) };
     for p in points {
         let Some((pred, cov2, affines)) = predict(p, prev.left_model, next.left_model, prior) else {
             st.not_predicted += 1;
@@ -290,13 +386,14 @@ pub fn track(
         }
         let best = affines
             .iter()
-            .flatten()
-            .filter_map(|a| {
-                coarse_to_fine(&pyr_prev, &pyr_next, &p.left_px, &pred, &cov2, a, half, cfg)
-                    .map(|(start, score)| (start, score, *a))
+            .enumerate()
+            .filter_map(|(k, a)| a.map(|a| (k, a)))
+            .filter_map(|(k, a)| {
+                coarse_to_fine(&pyr_prev, &pyr_next, &p.left_px, &pred, &cov2, &a, half, cfg)
+                    .map(|(start, score)| (start, score, a, k == 1))
             })
             .max_by(|x, y| x.1.total_cmp(&y.1));
-        let Some((start, score, a)) = best else {
+        let Some((start, score, a, level_plane)) = best else {
             st.off_image += 1;
             continue;
         };
@@ -304,7 +401,13 @@ pub fn track(
             st.weak_correlation += 1;
             continue;
         }
-        let Ok(m) = least_squares_match(prev.left, &p.left_px, next.left, &start, &a, &lsm_cfg) else {
+        let m = if cfg.view_synthesis {
+            let surface = Surface { point: p, level_plane };
+            synthesized_match(prev, next, prior, &surface, &pred, &start, &a, &pyr_synth, &lsm_cfg)
+        } else {
+            least_squares_match(prev.left, &p.left_px, next.left, &start, &a, &lsm_cfg).ok()
+        };
+        let Some(m) = m else {
             st.lsm_failed += 1;
             continue;
         };
@@ -335,6 +438,35 @@ pub fn track(
         });
     }
     (pairs, st)
+}
+
+/// The motion of a step from its tracked point pairs: Eq. 3's robust maximum-likelihood
+/// estimate, refined in pixels where `cfg.refine_in_pixels` asks, and checked against the
+/// odometry `prior`.
+///
+/// # Errors
+/// [`VoError::TooFewInliers`] / [`VoError::PoorGeometry`] from the motion estimate;
+/// [`VoError::InconsistentWithOdometry`] when the motion lies beyond the prior's
+/// `max_prior_chi2`.
+pub fn motion_from_pairs(
+    pairs: &[PointPair],
+    models: &StepModels<'_>,
+    prior: &MotionPrior,
+    cfg: &VoConfig,
+) -> Result<MotionEstimate, VoError> {
+    let motion = estimate_motion(pairs, &cfg.motion)?;
+    let motion = if cfg.refine_in_pixels { refine_in_pixels(pairs, models, &motion, &cfg.motion)? } else { motion };
+    // Agreement with the odometry: the difference in the prior's tangent space, Mahalanobis² with
+    // the summed covariances.
+    let d_rot = (motion.t_prev_next.rotation * prior.t_prev_next.rotation.inverse()).scaled_axis();
+    let d_tr = motion.t_prev_next.translation.vector - prior.t_prev_next.translation.vector;
+    let d = nalgebra::Vector6::new(d_rot.x, d_rot.y, d_rot.z, d_tr.x, d_tr.y, d_tr.z);
+    let chi2 =
+        (motion.covariance + prior.covariance).try_inverse().map_or(f64::INFINITY, |w| (d.transpose() * w * d)[0]);
+    if chi2.is_nan() || chi2 > cfg.max_prior_chi2 {
+        return Err(VoError::InconsistentWithOdometry { chi2 });
+    }
+    Ok(motion)
 }
 
 /// `px` in half-widths from the centre of `image` (JPL pixels: the centre is at `(w − 1) / 2`),
@@ -394,29 +526,118 @@ pub fn vo_step_traced(
     if pairs.len() < needed {
         return (Err(VoError::TooFewFeatures { stage: "tracking", found: pairs.len(), needed }), trace);
     }
-    let motion = match estimate_motion(&pairs, &cfg.motion) {
+    let models = StepModels { prev: [prev.left_model, prev.right_model], next: [next.left_model, next.right_model] };
+    let motion = match motion_from_pairs(&pairs, &models, prior, cfg) {
         Ok(m) => m,
         Err(e) => return (Err(e), trace),
     };
-    let motion = if cfg.refine_in_pixels {
-        let models =
-            StepModels { prev: [prev.left_model, prev.right_model], next: [next.left_model, next.right_model] };
-        match refine_in_pixels(&pairs, &models, &motion, &cfg.motion) {
-            Ok(m) => m,
-            Err(e) => return (Err(e), trace),
-        }
-    } else {
-        motion
-    };
-    // Agreement with the odometry: the difference in the prior's tangent space, Mahalanobis² with
-    // the summed covariances.
-    let d_rot = (motion.t_prev_next.rotation * prior.t_prev_next.rotation.inverse()).scaled_axis();
-    let d_tr = motion.t_prev_next.translation.vector - prior.t_prev_next.translation.vector;
-    let d = nalgebra::Vector6::new(d_rot.x, d_rot.y, d_rot.z, d_tr.x, d_tr.y, d_tr.z);
-    let chi2 =
-        (motion.covariance + prior.covariance).try_inverse().map_or(f64::INFINITY, |w| (d.transpose() * w * d)[0]);
-    if chi2.is_nan() || chi2 > cfg.max_prior_chi2 {
-        return (Err(VoError::InconsistentWithOdometry { chi2 }), trace);
-    }
     (Ok(VoStep { motion, features, stereo_points: points.len(), tracked: pairs.len(), pairs }), trace)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::test_rig::hazcams;
+    use nalgebra::{Matrix3, Vector3};
+
+    /// Grey value of a band-limited texture on the ground (rover-frame x, y in metres):
+    /// 40 sinusoids of 12–40 cm wavelength in several directions (the earlier view's pixel is 4 cm
+    /// long on the ground there).
+    fn texture(x: f64, y: f64) -> f64 {
+        let mut v = 0.5;
+        for k in 0..40 {
+            let k = f64::from(k);
+            let wavelength = 0.12 + 0.007 * k;
+            let a = k * 2.399;
+            let f = std::f64::consts::TAU / wavelength;
+            v += 0.02 * (f * (a.cos() * x + a.sin() * y) + 1.7 * k * k).sin();
+        }
+        v
+    }
+
+    /// The ground `z = 0.5` m (rover frame of the earlier pose, z down) seen by `model` on the
+    /// rover at `t_prev_rover`; each pixel the mean of 4 × 4 rays over its area.
+    fn render(model: &CameraModel, t_prev_rover: &Isometry3<f64>) -> GrayImage {
+        GrayImage::from_fn(256, 256, |i, j| {
+            let mut sum = 0.0;
+            for a in 0..4 {
+                for b in 0..4 {
+                    let px =
+                        Point2::new(i as f64 - 0.375 + 0.25 * f64::from(a), j as f64 - 0.375 + 0.25 * f64::from(b));
+                    let r = model.unproject(&px).unwrap();
+                    let o = t_prev_rover * Point3::from(r.origin);
+                    let d = t_prev_rover.rotation * r.direction;
+                    let s = (0.5 - o.z) / d.z;
+                    let g = o.coords + s * d;
+                    sum += if s > 0.0 { texture(g.x, g.y) } else { 0.0 };
+                }
+            }
+            (sum / 16.0) as f32
+        })
+    }
+
+    /// On near ground that a 0.75 m step forward magnifies 1.8–2.6× (geometric mean of the
+    /// scales; more along the rows), least-squares matching of the view synthesized through the
+    /// level plane finds the true later pixel of an earlier pixel within 0.1 px (later level-0
+    /// pixels) from a start 0.6 px off, and on average within half the error of the earlier
+    /// patch under the affine pre-warp (measured: 0.03–0.09 px against 0.14–0.43 px). What is
+    /// left is the pyramid's box filter against the synthesis's bicubic resampling of the earlier
+    /// pixels; the scene is an exact plane.
+    #[test]
+    fn a_synthesized_view_matches_magnified_near_ground_to_its_true_pixel() {
+        let (l, r) = hazcams();
+        let motion = Isometry3::translation(0.75, 0.0, 0.0);
+        let id = Isometry3::identity();
+        let (prev_l, prev_r) = (render(&l, &id), render(&r, &id));
+        let (next_l, next_r) = (render(&l, &motion), render(&r, &motion));
+        let prev = StereoPair { left: &prev_l, right: &prev_r, left_model: &l, right_model: &r };
+        let next = StereoPair { left: &next_l, right: &next_r, left_model: &l, right_model: &r };
+        let prior = MotionPrior { t_prev_next: motion, covariance: Matrix6::identity() * 1e-4 };
+        let pyramid = Pyramid::new(next.left, 6, 24);
+        let lsm = VoConfig::for_image_size(256).stereo.lsm();
+        let (mut worst, mut sum, mut sum_affine, mut n): (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
+        for (u, v) in
+            [(100.0, 60.0), (140.0, 66.0), (128.0, 72.0), (90.0, 70.0), (160.0, 64.0), (120.0, 80.0), (150.0, 84.0)]
+        {
+            let left_px = Point2::new(u, v);
+            let ray = l.unproject(&left_px).unwrap();
+            let position = ray.origin + (0.5 - ray.origin.z) / ray.direction.z * ray.direction;
+            let right_px = r.project(&position).unwrap();
+            let point = StereoPoint {
+                left_px,
+                right_px,
+                position,
+                covariance: Matrix3::identity() * 1e-6,
+                d_position_d_disparity: Vector3::zeros(),
+                pixel_covariance: [Matrix2::identity() * 0.02; 2],
+            };
+            let (pred, _, affines) = predict(&point, &l, &l, &prior).unwrap();
+            let a = affines[1].unwrap();
+            let truth = l.project(&(motion.inverse() * Point3::from(position)).coords).unwrap();
+            let start = truth + nalgebra::Vector2::new(0.4, -0.45);
+            let surface = Surface { point: &point, level_plane: true };
+            let m = synthesized_match(&prev, &next, &prior, &surface, &pred, &start, &a, &pyramid, &lsm).unwrap();
+            let err = (m.position - truth).norm();
+            let affine = least_squares_match(prev.left, &left_px, next.left, &start, &a, &lsm).unwrap();
+            let err_affine = (affine.position - truth).norm();
+            let scale = a.determinant().abs().sqrt();
+            eprintln!(
+                "({u}, {v}): magnification {scale:.2}, error {err:.4} px (σ {:.4}), affine pre-warp {err_affine:.4} px",
+                m.sigma_px
+            );
+            assert!(scale > 1.5, "({u}, {v}) is not magnified: {scale}");
+            worst = worst.max(err);
+            sum += err;
+            sum_affine += err_affine;
+            n += 1.0;
+        }
+        assert!(worst < 0.1, "worst error {worst} px");
+        assert!(
+            sum < 0.5 * sum_affine,
+            "mean error {} px against the affine pre-warp's {} px",
+            sum / n,
+            sum_affine / n
+        );
+    }
 }

@@ -35,8 +35,9 @@ use onboard_sapp::{OnboardSolution, PoseWithCov};
 use rayon::prelude::*;
 use serde::Serialize;
 use vo_stereo::{
-    CalibrationConfig, ChainStep, DisparityOffset, MotionEstimate, MotionPrior, PointPair, Slip, SlipConfig, StepTrace,
-    StereoPair, VoConfig, VoStep, compensated_odometry, estimate_disparity_offset, vo_step_traced,
+    CalibrationConfig, ChainStep, DisparityOffset, MotionEstimate, MotionPrior, PointPair, Slip, SlipConfig,
+    StepModels, StepTrace, StereoPair, VoConfig, VoStep, compensated_odometry, estimate_disparity_offset,
+    motion_from_pairs, vo_step_traced, with_disparity_offset,
 };
 
 /// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres, VO pose with
@@ -104,7 +105,8 @@ pub struct VoReport {
     /// Failures by reason.
     pub failures: BTreeMap<String, usize>,
     /// The front Hazcams' disparity offset at the image's centre that would make the converged
-    /// steps rigid, pixels (absent when it could not be estimated; reported, not applied).
+    /// steps rigid, pixels (absent when it could not be estimated; reported, not applied: only
+    /// the change across the image is, `disparity_slope_applied_px`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_px: Option<f64>,
     /// Its 1-σ, pixels.
@@ -123,6 +125,10 @@ pub struct VoReport {
     /// Its true change per half-width across and down the image, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_slope_true_px: Option<[f64; 2]>,
+    /// The change per half-width across the image taken out of the steps' points before their
+    /// motions were solved again (the focal-length difference of the eyes), pixels, and its 1-σ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disparity_slope_applied_px: Option<[f64; 2]>,
 }
 
 /// The odometry motion between `t0` and `t1`.
@@ -149,16 +155,21 @@ fn read(ds: &Dataset, img: &ImageRecord) -> Result<GrayImage> {
 }
 
 /// What the VO stage found: its steps and the front Hazcam pair's disparity offset that would make
-/// them rigid (or why it could not be estimated), a check of the stereo calibration. It is
-/// reported, not applied: on quick it comes out larger than the calibration's true offset by a
-/// range-dependent error of VO's own points (docs/notes/vo.md), and refitting the steps with it
-/// made the chains drift more.
+/// them rigid (or why it could not be estimated), a check of the stereo calibration. Of the
+/// offset's three terms only the change across the image (`δ_u`, the eyes' focal-length
+/// difference) is taken out of the steps' points before their motions are solved again: the
+/// centre's offset and the change down the image come out larger than the calibration's true ones
+/// by a range-dependent error of VO's own points, which on ground seen by a forward camera cannot
+/// pass for `δ_u` (docs/notes/vo.md).
 #[derive(Debug, Clone)]
 pub struct VoRun {
     /// Every step, in time order.
     pub steps: Vec<StepResult>,
-    /// The disparity offset that would make the converged steps rigid.
+    /// The disparity offset that would make the first pass's converged steps rigid.
     pub disparity_offset: std::result::Result<DisparityOffset, String>,
+    /// The part of it taken out of the steps' points before their motions were solved again
+    /// (`None` when none was estimated).
+    pub applied_offset: Option<DisparityOffset>,
     /// The point pairs each step's motion came from, in the order of `steps` (empty where the
     /// step failed), for diagnostics.
     pub step_pairs: Vec<Vec<PointPair>>,
@@ -168,7 +179,8 @@ pub struct VoRun {
 pub const MIN_CALIBRATION_STEPS: usize = 10;
 
 /// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
-/// the converged steps' misfit ([`vo_stereo::calibration`]).
+/// the converged steps' misfit ([`vo_stereo::calibration`]) and solves the converged steps again
+/// with its change across the image taken out of their points.
 pub fn run(ds: &Dataset) -> Result<VoRun> {
     let m = &ds.manifest;
     let mut lefts: Vec<&ImageRecord> = m
@@ -197,7 +209,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // Runs of consecutive steps in parallel (each step is independent of the others); within a
     // run, the later pair of a step is the earlier pair of the next, read once. The order of the
     // steps is kept, so the result does not depend on the number of threads.
-    type Done = (StepResult, Option<VoStep>);
+    type Done = (StepResult, Option<VoStep>, VoConfig);
     let runs: Vec<Vec<Done>> = plan
         .par_chunks(STEPS_PER_TASK)
         .map(|run| -> Result<Vec<Done>> {
@@ -224,7 +236,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
                     chain,
                     trace,
                 };
-                out.push((result, step.ok()));
+                out.push((result, step.ok(), cfg));
                 cache = Some((b.id.as_str(), bl, brr));
             }
             Ok(out)
@@ -232,11 +244,38 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         .collect::<Result<_>>()?;
     let done: Vec<Done> = runs.into_iter().flatten().collect();
     let converged: Vec<(&[PointPair], &MotionEstimate)> =
-        done.iter().filter_map(|(_, s)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
+        done.iter().filter_map(|(_, s, _)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
     let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
     let disparity_offset = estimate_disparity_offset(&converged, &calibration).map_err(|e| e.to_string());
-    let (steps, step_pairs) = done.into_iter().map(|(r, s)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
-    Ok(VoRun { steps, disparity_offset, step_pairs })
+    // Second pass: the converged steps re-solved with the stereo pair's focal-length
+    // difference taken out of their points (the estimate's `δ_u`, the one term of it free of the
+    // points' range-dependent errors, `DisparityOffset::across_only`). A step whose corrected
+    // pairs no longer give a motion keeps that failure and falls back to the odometry.
+    let applied = disparity_offset.as_ref().ok().map(DisparityOffset::across_only);
+    let mut done = done;
+    if let Some(offset) = &applied {
+        done.par_iter_mut().zip(&plan).for_each(|((result, step, cfg), &((a, ar), (b, br), prior, _))| {
+            let Some(s) = step.as_mut() else { return };
+            let pairs = with_disparity_offset(&s.pairs, offset);
+            let models =
+                StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
+            match motion_from_pairs(&pairs, &models, &prior, cfg) {
+                Ok(m) => {
+                    result.vo = Ok((m.t_prev_next, m.covariance));
+                    s.motion = m;
+                    s.pairs = pairs;
+                }
+                Err(e) => {
+                    result.vo = Err(e.to_string());
+                    result.tracked = 0;
+                    *step = None;
+                }
+            }
+        });
+    }
+    let done: Vec<Done> = done;
+    let (steps, step_pairs) = done.into_iter().map(|(r, s, _)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
+    Ok(VoRun { steps, disparity_offset, applied_offset: applied, step_pairs })
 }
 
 /// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
@@ -277,6 +316,10 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
         disparity_offset_true_px: None,
         disparity_offset_slope_true_px: None,
+        disparity_slope_applied_px: run
+            .applied_offset
+            .as_ref()
+            .map(|d| [d.slope_px[0], d.covariance[(1, 1)].max(0.0).sqrt()]),
     };
     let Some(truth) = truth else { return report };
     let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
@@ -789,7 +832,12 @@ mod tests {
             step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
         ];
         let truth = truth_along_x(&[("a", 0.0), ("b", 1.0), ("c", 1.5)]);
-        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
+        let run = VoRun {
+            steps,
+            disparity_offset: Err("not estimated in this test".into()),
+            applied_offset: None,
+            step_pairs: Vec::new(),
+        };
         let r = score(&run, Some(&truth));
         assert_eq!(r.steps, 2);
         assert!((r.convergence_rate - 0.5).abs() < 1e-12);
@@ -820,7 +868,12 @@ mod tests {
         ];
         let along: Vec<(&str, f64)> = ids.iter().enumerate().map(|(k, id)| (*id, 0.8 * k as f64)).collect();
         let truth = truth_along_x(&along);
-        let run = VoRun { steps, disparity_offset: Err("not estimated in this test".into()), step_pairs: Vec::new() };
+        let run = VoRun {
+            steps,
+            disparity_offset: Err("not estimated in this test".into()),
+            applied_offset: None,
+            step_pairs: Vec::new(),
+        };
         let r = score(&run, Some(&truth));
         assert_eq!(r.slip_compensated_steps, 1);
         assert!(r.chain_error_pct_of_distance.unwrap() < 1e-9, "{:?}", r.chain_error_pct_of_distance);
