@@ -9,7 +9,11 @@
 //! docs/notes/vo.md).
 //!
 //! Because the misfit depends on range and a rigid motion does not, `δ` is observable from the
-//! steps alone. The offset is allowed to vary across the right image as a plane,
+//! steps alone. (This module fits it to the steps' 3-D points, weighted by their covariances;
+//! those come from the measured disparities, which biases the fit by the points' own range error
+//! — about −0.12 px on rendered traverses. The pipeline therefore fits the same model to the
+//! pixels, [`crate::refine::disparity_offset_in_pixels`], and corrects the points by it with
+//! [`with_disparity_offset`].) The offset is allowed to vary across the right image as a plane,
 //! `δ(u, v) = δ₀ + δ_u u + δ_v v` (`u, v` in half-widths from the centre): a principal-point or
 //! yaw error is `δ₀`, a focal-length difference of the two eyes `δ_u`, a roll of one eye against
 //! the other `δ_v` — and on the ground `v` follows range, so a roll left out would pass for a
@@ -75,17 +79,6 @@ impl DisparityOffset {
     /// The offset at `uv` (half-widths from the centre), pixels.
     pub fn at(&self, uv: [f64; 2]) -> f64 {
         self.offset_px + self.slope_px[0] * uv[0] + self.slope_px[1] * uv[1]
-    }
-
-    /// The across-image term `δ_u` alone, with its variance: the one term that a range-dependent
-    /// error of the points cannot pass for. On ground seen by a forward camera the range follows
-    /// the image row and is even in `u` about the centre column, so such an error projects onto
-    /// `δ₀` and `δ_v` but not onto the odd `δ_u u` (docs/notes/vo.md, "The stereo pair's
-    /// focal-length difference applied").
-    pub fn across_only(&self) -> Self {
-        let mut c = Matrix3::zeros();
-        c[(1, 1)] = self.covariance[(1, 1)];
-        Self { offset_px: 0.0, slope_px: [self.slope_px[0], 0.0], sigma_px: 0.0, covariance: c, ..*self }
     }
 }
 
@@ -391,8 +384,7 @@ mod tests {
     /// point's range by a factor that grows across the image, so the steps' displacements grow
     /// across it too: seen by a camera looking 45° down on the drive, Eq. 3 turns every motion
     /// the same way, by more than 5 standard errors about some axis. Estimated from the steps,
-    /// its `δ_u` taken out of the points ([`DisparityOffset::across_only`],
-    /// [`with_disparity_offset`]) and the motions solved again, the mean rotation error about
+    /// taken out of the points ([`with_disparity_offset`]) and the motions solved again, the mean rotation error about
     /// every axis is within 3σ of zero, σ the standard error of the mean together with what the
     /// estimate's own σ leaves (the bias is proportional to the offset left: `|before| σ_δ / δ`).
     #[test]
@@ -402,8 +394,7 @@ mod tests {
         assert!(before.iter().any(|(m, se)| m.abs() > 5.0 * se), "no rotation bias to remove: {before:?}");
         let steps: Vec<(&[PointPair], &MotionEstimate)> =
             steps_pairs.iter().map(Vec::as_slice).zip(motions.iter()).collect();
-        let d = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap().across_only();
-        assert_eq!((d.offset_px, d.slope_px[1]), (0.0, 0.0));
+        let d = estimate_disparity_offset(&steps, &CalibrationConfig::default()).unwrap();
         assert!((d.slope_px[0] + 0.1).abs() < 3.0 * d.covariance[(1, 1)].sqrt(), "{d:?}");
         let again: Vec<MotionEstimate> = steps_pairs
             .iter()

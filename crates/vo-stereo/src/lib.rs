@@ -38,7 +38,7 @@ mod test_rig;
 pub use calibration::{CalibrationConfig, DisparityOffset, estimate_disparity_offset, with_disparity_offset};
 pub use features::{Feature, FeatureConfig, detect};
 pub use motion::{MotionConfig, MotionEstimate, PointPair, estimate_motion};
-pub use refine::{PairPixels, StepModels, refine_in_pixels};
+pub use refine::{PairPixels, PixelStep, StepModels, disparity_offset_in_pixels, refine_in_pixels};
 pub use slip::{ChainStep, Slip, SlipConfig, compensated_odometry};
 pub use step::{
     MotionPrior, StepTrace, StereoPair, TrackStats, VoStep, motion_from_pairs, select_points, stereo_points, track,

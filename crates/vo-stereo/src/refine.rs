@@ -55,6 +55,9 @@ struct PointFit {
     x: Vector3<f64>,
     pix: PairPixels,
     w: [[Matrix2<f64>; 2]; 2],
+    /// The right pixels in half-widths from the centre (earlier, later), where a disparity
+    /// offset plane is evaluated.
+    uv: [[f64; 2]; 2],
 }
 
 /// One observation: the residual (measured − predicted) and the Jacobians on the point and the
@@ -137,6 +140,28 @@ fn solve(
     Some((r, t, s, chi2))
 }
 
+/// The inliers of the motion `(r, t)` among `pairs` (its Mahalanobis test, `cfg.inlier_chi2`)
+/// that carry their pixels, each started from its two triangulations fused with their 3-D
+/// covariances.
+fn point_fits(pairs: &[PointPair], r: &Rotation3<f64>, t: &Vector3<f64>, cfg: &MotionConfig) -> Vec<PointFit> {
+    let inverse = |c: &Matrix2<f64>| c.try_inverse().filter(|w| w.iter().all(|v| v.is_finite()));
+    pairs
+        .iter()
+        .filter(|p| crate::motion::mahalanobis2(p, r, t) < cfg.inlier_chi2)
+        .filter_map(|p| {
+            let pix = p.pixels?;
+            let w = [
+                [inverse(&pix.prev_cov[0])?, inverse(&pix.prev_cov[1])?],
+                [inverse(&pix.next_cov[0])?, inverse(&pix.next_cov[1])?],
+            ];
+            let (wa, wb) =
+                (p.prev_cov.try_inverse()?, (r.matrix() * p.next_cov * r.matrix().transpose()).try_inverse()?);
+            let x = (wa + wb).try_inverse()? * (wa * p.prev + wb * (r * p.next + t));
+            Some(PointFit { x, pix, w, uv: [p.prev_right_uv, p.next_right_uv] })
+        })
+        .collect()
+}
+
 /// The step's motion refined from `start` (Eq. 3's estimate) by the reprojection error of every
 /// inlier's four pixels, the points estimated with it. The inliers are first those of `start` (its
 /// Mahalanobis test, `cfg.inlier_chi2`), then those whose eight residuals stay under
@@ -154,23 +179,7 @@ pub fn refine_in_pixels(
     let needed = cfg.min_inliers.max(3);
     let mut r = start.t_prev_next.rotation.to_rotation_matrix();
     let mut t = start.t_prev_next.translation.vector;
-    let inverse = |c: &Matrix2<f64>| c.try_inverse().filter(|w| w.iter().all(|v| v.is_finite()));
-    let mut points: Vec<PointFit> = pairs
-        .iter()
-        .filter(|p| crate::motion::mahalanobis2(p, &r, &t) < cfg.inlier_chi2)
-        .filter_map(|p| {
-            let pix = p.pixels?;
-            let w = [
-                [inverse(&pix.prev_cov[0])?, inverse(&pix.prev_cov[1])?],
-                [inverse(&pix.next_cov[0])?, inverse(&pix.next_cov[1])?],
-            ];
-            // Start from the pair's two triangulations fused with their 3-D covariances.
-            let (wa, wb) =
-                (p.prev_cov.try_inverse()?, (r.matrix() * p.next_cov * r.matrix().transpose()).try_inverse()?);
-            let x = (wa + wb).try_inverse()? * (wa * p.prev + wb * (r * p.next + t));
-            Some(PointFit { x, pix, w })
-        })
-        .collect();
+    let mut points = point_fits(pairs, &r, &t, cfg);
     const SINGULAR: &str = "singular normal matrix in the pixel refinement";
     let mut solved = None;
     // Solve, drop the points whose residuals fail their test at the solution, and solve again
@@ -197,6 +206,202 @@ pub fn refine_in_pixels(
     };
     let inliers = points.len();
     crate::motion::finish(&r, &t, &s, chi2, inliers, (5 * inliers).saturating_sub(6), cfg, SINGULAR)
+}
+
+/// One step for [`disparity_offset_in_pixels`]: its point pairs, the motion found from them and
+/// the camera models of its two pairs.
+#[derive(Debug, Clone, Copy)]
+pub struct PixelStep<'a> {
+    /// The tracked point pairs (with their pixels).
+    pub pairs: &'a [PointPair],
+    /// The step's motion (Eq. 3 or refined): the start, and its inliers the points used.
+    pub motion: &'a MotionEstimate,
+    /// The four camera models.
+    pub models: StepModels<'a>,
+}
+
+/// A step's share of the joint fit: its motion, points, and what the back-substitution needs.
+struct StepState<'a> {
+    models: StepModels<'a>,
+    points: Vec<PointFit>,
+    r: Rotation3<f64>,
+    t: Vector3<f64>,
+}
+
+/// A point eliminated from a step's normal equations: `H_pp⁻¹`, `H_pm`, `H_pδ`, `b_p`.
+type PointElim = (Matrix3<f64>, Matrix3x6<f64>, Matrix3<f64>, Vector3<f64>);
+
+/// A step's motion eliminated onto the offset: `H_mm⁻¹`, `H_mδ`, `g_m` and its points'.
+type StepElim = (Matrix6<f64>, nalgebra::Matrix6x3<f64>, SVector<f64, 6>, Vec<PointElim>);
+
+/// The right pixels' x offset by the plane `d` (`[δ₀, δ_u, δ_v]`) at `uv`: `d₀ + d_u u + d_v v`.
+fn plane(d: &Vector3<f64>, uv: [f64; 2]) -> f64 {
+    d[0] + d[1] * uv[0] + d[2] * uv[1]
+}
+
+/// A step's observations with the disparity offset `d` added to its right pixels (the measured
+/// right pixel plus the offset is what the recorded models predict), and each one's Jacobian on
+/// the offset (`−[1, u, v]` on the x residual of a right pixel).
+fn offset_observations(
+    p: &PointFit,
+    models: &StepModels<'_>,
+    r: &Rotation3<f64>,
+    t: &Vector3<f64>,
+    d: &Vector3<f64>,
+) -> Option<[(Obs, Matrix2x3<f64>); 4]> {
+    let obs = observations(p, models, r, t)?;
+    Some([0, 1, 2, 3].map(|k| {
+        let (mut e, jx, jm) = obs[k];
+        let mut jd = Matrix2x3::zeros();
+        if k % 2 == 1 {
+            let uv = p.uv[k / 2];
+            e.x += plane(d, uv);
+            jd[(0, 0)] = -1.0;
+            jd[(0, 1)] = -uv[0];
+            jd[(0, 2)] = -uv[1];
+        }
+        ((e, jx, jm), jd)
+    }))
+}
+
+/// The stereo pair's disparity offset `δ(u, v) = δ₀ + δ_u u + δ_v v` estimated with every step's
+/// motion and every inlier's point by the reprojection error of their pixels — the same fit as
+/// [`crate::calibration::estimate_disparity_offset`], but where the noise is homogeneous, so that
+/// the weights do not come from the measured disparities (the bias [`refine_in_pixels`] removes
+/// from a step reads, in a fit of 3-D points, as an offset that grows down the image). The points
+/// are eliminated per point and then the motions per step (nested Schur complements onto the
+/// three shared unknowns), so the cost is linear in the points. The inliers are each step's
+/// motion's, then those whose eight residuals stay under [`POINT_CHI2_5DOF`] at the joint
+/// solution (re-selected at most three times). The covariance is the inverse of the reduced
+/// normal matrix, scaled by the χ² per degree of freedom where that exceeds 1.
+///
+/// # Errors
+/// [`VoError::PoorGeometry`] when fewer than `calib.min_steps` steps keep `cfg.min_inliers`
+/// points, when the normal matrix is singular, or when the offset comes out beyond
+/// `calib.max_offset_px`.
+pub fn disparity_offset_in_pixels(
+    steps: &[PixelStep<'_>],
+    cfg: &MotionConfig,
+    calib: &crate::CalibrationConfig,
+) -> Result<crate::DisparityOffset, VoError> {
+    let poor = |reason: String| VoError::PoorGeometry { reason };
+    let needed = cfg.min_inliers.max(3);
+    let mut states: Vec<StepState<'_>> = steps
+        .iter()
+        .filter_map(|s| {
+            let r = s.motion.t_prev_next.rotation.to_rotation_matrix();
+            let t = s.motion.t_prev_next.translation.vector;
+            let points = point_fits(s.pairs, &r, &t, cfg);
+            (points.len() >= needed).then_some(StepState { models: s.models, points, r, t })
+        })
+        .collect();
+    if states.len() < calib.min_steps.max(1) {
+        return Err(poor(format!(
+            "{} steps with {needed} or more inliers carrying pixels, {} needed",
+            states.len(),
+            calib.min_steps
+        )));
+    }
+    let mut d = Vector3::zeros();
+    let singular = || poor("singular normal matrix in the pixel fit of the disparity offset".into());
+    let (mut a_dd, mut chi2) = (Matrix3::zeros(), 0.0);
+    for round in 0..4 {
+        for _ in 0..10 {
+            a_dd = Matrix3::zeros();
+            let mut b_d = Vector3::zeros();
+            chi2 = 0.0;
+            // Per step: the points eliminated, then the motion.
+            let mut backsub: Vec<StepElim> = Vec::with_capacity(states.len());
+            for st in &states {
+                let (mut hmm, mut hmd, mut hdd) = (Matrix6::zeros(), nalgebra::Matrix6x3::zeros(), Matrix3::zeros());
+                let (mut gm, mut gd) = (SVector::<f64, 6>::zeros(), Vector3::zeros());
+                let mut elim = Vec::with_capacity(st.points.len());
+                for p in &st.points {
+                    let obs = offset_observations(p, &st.models, &st.r, &st.t, &d).ok_or_else(singular)?;
+                    let (mut hpp, mut hpm, mut hpd, mut bp) =
+                        (Matrix3::zeros(), Matrix3x6::zeros(), Matrix3::zeros(), Vector3::zeros());
+                    for (k, ((e, jx, jm), jd)) in obs.iter().enumerate() {
+                        let w = weight(p, k);
+                        hpp += jx.transpose() * w * jx;
+                        hpm += jx.transpose() * w * jm;
+                        hpd += jx.transpose() * w * jd;
+                        bp += jx.transpose() * w * e;
+                        hmm += jm.transpose() * w * jm;
+                        hmd += jm.transpose() * w * jd;
+                        hdd += jd.transpose() * w * jd;
+                        gm += jm.transpose() * w * e;
+                        gd += jd.transpose() * w * e;
+                        chi2 += (e.transpose() * w * e)[0];
+                    }
+                    let hpp_inv = hpp.try_inverse().ok_or_else(singular)?;
+                    hmm -= hpm.transpose() * hpp_inv * hpm;
+                    hmd -= hpm.transpose() * hpp_inv * hpd;
+                    hdd -= hpd.transpose() * hpp_inv * hpd;
+                    gm -= hpm.transpose() * hpp_inv * bp;
+                    gd -= hpd.transpose() * hpp_inv * bp;
+                    elim.push((hpp_inv, hpm, hpd, bp));
+                }
+                let hmm_inv = hmm.try_inverse().ok_or_else(singular)?;
+                a_dd += hdd - hmd.transpose() * hmm_inv * hmd;
+                b_d += gd - hmd.transpose() * hmm_inv * gm;
+                backsub.push((hmm_inv, hmd, gm, elim));
+            }
+            let dd = a_dd.try_inverse().ok_or_else(singular)? * b_d;
+            if !dd.iter().all(|v| v.is_finite()) {
+                return Err(singular());
+            }
+            d += dd;
+            for (st, (hmm_inv, hmd, gm, elim)) in states.iter_mut().zip(&backsub) {
+                let dm = hmm_inv * (gm - hmd * dd);
+                for (p, (hpp_inv, hpm, hpd, bp)) in st.points.iter_mut().zip(elim) {
+                    p.x += hpp_inv * (bp - hpm * dm - hpd * dd);
+                }
+                st.r = Rotation3::new(Vector3::new(dm[0], dm[1], dm[2])) * st.r;
+                st.t += Vector3::new(dm[3], dm[4], dm[5]);
+            }
+            if dd.norm() < 1e-7 {
+                break;
+            }
+        }
+        if round == 3 {
+            break;
+        }
+        // Re-select each step's points by their residuals at the joint solution.
+        let mut changed = false;
+        for st in &mut states {
+            let before = st.points.len();
+            let (models, r, t) = (st.models, st.r, st.t);
+            st.points.retain(|p| {
+                offset_observations(p, &models, &r, &t, &d).is_some_and(|o| {
+                    (0..4).map(|k| (o[k].0.0.transpose() * weight(p, k) * o[k].0.0)[0]).sum::<f64>() < POINT_CHI2_5DOF
+                })
+            });
+            changed |= st.points.len() != before;
+        }
+        states.retain(|st| st.points.len() >= needed);
+        if states.len() < calib.min_steps.max(1) {
+            return Err(poor(format!("{} steps left after re-selecting the inliers", states.len())));
+        }
+        if !changed {
+            break;
+        }
+    }
+    let points: usize = states.iter().map(|s| s.points.len()).sum();
+    let dof = (5 * points).saturating_sub(6 * states.len() + 3).max(1);
+    let chi2_per_dof = chi2 / dof as f64;
+    let covariance = a_dd.try_inverse().ok_or_else(singular)? * chi2_per_dof.max(1.0);
+    if d.iter().any(|v| v.abs() > calib.max_offset_px) {
+        return Err(poor(format!("disparity offset {d:?} px beyond {} px", calib.max_offset_px)));
+    }
+    Ok(crate::DisparityOffset {
+        offset_px: d[0],
+        sigma_px: covariance[(0, 0)].max(0.0).sqrt(),
+        slope_px: [d[1], d[2]],
+        covariance,
+        steps: states.len(),
+        points,
+        chi2_per_dof,
+    })
 }
 
 #[cfg(test)]
@@ -231,6 +436,22 @@ mod tests {
         rng: &mut ChaCha8Rng,
         n: usize,
     ) -> Vec<PointPair> {
+        biased_step(models, motion, sigma, rng, n, &Vector3::zeros(), 0.0)
+    }
+
+    /// [`step`] through a calibration whose right pixels' x are off by the plane `bias`
+    /// (`[δ₀, δ_u, δ_v]`, the measured right pixel plus the plane is the recorded models'
+    /// prediction), the right pixels' `uv` kept, the points up to `relief_m` above the ground
+    /// (rocks).
+    fn biased_step(
+        models: &(CameraModel, CameraModel),
+        motion: &Isometry3<f64>,
+        sigma: f64,
+        rng: &mut ChaCha8Rng,
+        n: usize,
+        bias: &Vector3<f64>,
+        relief_m: f64,
+    ) -> Vec<PointPair> {
         let (l, r) = models;
         let c = Matrix2::identity() * sigma.max(0.01).powi(2);
         let mut g = || -> f64 { StandardNormal.sample(rng) };
@@ -238,13 +459,21 @@ mod tests {
         let mut tries = 0;
         while pairs.len() < n && tries < 100 * n {
             tries += 1;
-            let prev = Vector3::new(1.6 + 3.0 * (0.5 * g()).tanh().abs(), 2.0 * (0.5 * g()).tanh(), 0.5);
+            let prev = Vector3::new(
+                1.6 + 3.0 * (0.5 * g()).tanh().abs(),
+                2.0 * (0.5 * g()).tanh(),
+                0.5 - relief_m * (0.5 * g()).tanh().abs(),
+            );
             let next = motion.inverse_transform_point(&prev.into()).coords;
             let mut pix = Vec::new();
-            for (m, x) in [(l, prev), (r, prev), (l, next), (r, next)] {
+            let mut uv = Vec::new();
+            for (k, (m, x)) in [(l, prev), (r, prev), (l, next), (r, next)].into_iter().enumerate() {
                 match m.project(&x) {
                     Ok(p) if p.x > 5.0 && p.x < 250.0 && p.y > 5.0 && p.y < 250.0 => {
-                        pix.push(Point2::new(p.x + sigma * g(), p.y + sigma * g()));
+                        let w = [(p.x - 127.5) / 128.0, (p.y - 127.5) / 128.0];
+                        let off = if k % 2 == 1 { plane(bias, w) } else { 0.0 };
+                        pix.push(Point2::new(p.x - off + sigma * g(), p.y + sigma * g()));
+                        uv.push(w);
                     }
                     _ => break,
                 }
@@ -265,8 +494,8 @@ mod tests {
                 next_cov: b.1,
                 prev_d_disparity: a.2,
                 next_d_disparity: b.2,
-                prev_right_uv: [0.0; 2],
-                next_right_uv: [0.0; 2],
+                prev_right_uv: uv[1],
+                next_right_uv: uv[3],
                 pixels: Some(PairPixels {
                     prev: [pix[0], pix[1]],
                     prev_cov: [c, c],
@@ -324,6 +553,52 @@ mod tests {
         assert!(m3 < -6.0 * se3, "Eq. 3 bias {m3} m (standard error {se3})");
         assert!(mp.abs() < 3.0 * sep, "refined bias {mp} m (standard error {sep})");
         assert!(sdp < 1.1 * sd3, "scatter {sdp} vs {sd3}");
+    }
+
+    /// 80 steps of 0.75 m over ground with rocks up to 0.4 m high, through a calibration whose
+    /// disparity is 0.1 px off at the centre, 0.05 px more per half-width across and 0.08 px less
+    /// down, at 0.15 px of pixel noise: the fit in pixels recovers each term within 3σ of its
+    /// own σ (which is under 0.05 px), where the fit of the 3-D points (weights from the measured
+    /// disparities) fails or misses a term by more than 3σ.
+    #[test]
+    fn the_disparity_offset_in_pixels_is_free_of_the_weights_bias() {
+        let models = hazcams();
+        let bias = Vector3::new(0.1, 0.05, -0.08);
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
+        let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
+        let mut steps = Vec::new();
+        for k in 0..80 {
+            let truth = Isometry3::new(
+                Vector3::new(0.75, 0.05 * (f64::from(k) * 0.9).sin(), 0.0),
+                Vector3::new(0.0, 0.0, 0.03 * (f64::from(k) * 0.5).cos()),
+            );
+            let pairs = biased_step(&models, &truth, 0.15, &mut rng, 60, &bias, 0.4);
+            let Ok(m) = estimate_motion(&pairs, &cfg()) else { continue };
+            steps.push((pairs, m));
+        }
+        assert!(steps.len() >= 76, "{} steps", steps.len());
+        let calib = crate::CalibrationConfig::default();
+        let pixel_steps: Vec<PixelStep<'_>> =
+            steps.iter().map(|(p, m)| PixelStep { pairs: p, motion: m, models: sm }).collect();
+        let d = disparity_offset_in_pixels(&pixel_steps, &cfg(), &calib).unwrap();
+        let three_d: Vec<(&[PointPair], &MotionEstimate)> = steps.iter().map(|(p, m)| (p.as_slice(), m)).collect();
+        let terms = |d: &crate::DisparityOffset| [d.offset_px, d.slope_px[0], d.slope_px[1]];
+        let e = terms(&d);
+        eprintln!("pixels {e:?} (σ {:?}), true {bias:?}", d.covariance.diagonal().map(f64::sqrt));
+        for k in 0..3 {
+            let sigma = d.covariance[(k, k)].sqrt();
+            assert!(sigma < 0.05, "term {k}: σ {sigma}");
+            assert!((e[k] - bias[k]).abs() < 3.0 * sigma, "term {k}: {d:?}");
+        }
+        // Both fits give the offset to add to the measured right pixels: the plane `bias`.
+        match crate::estimate_disparity_offset(&three_d, &calib) {
+            Ok(d3) => {
+                let e3 = terms(&d3);
+                eprintln!("3-D points {e3:?} (σ {:?})", d3.covariance.diagonal().map(f64::sqrt));
+                assert!((0..3).any(|k| (e3[k] - bias[k]).abs() > 3.0 * d3.covariance[(k, k)].sqrt()), "{d3:?}");
+            }
+            Err(err) => eprintln!("3-D points: {err}"),
+        }
     }
 
     /// Without pixels there is nothing to refine: too few inliers, by name.

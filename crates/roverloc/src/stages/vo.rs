@@ -35,9 +35,9 @@ use onboard_sapp::{OnboardSolution, PoseWithCov};
 use rayon::prelude::*;
 use serde::Serialize;
 use vo_stereo::{
-    CalibrationConfig, ChainStep, DisparityOffset, MotionEstimate, MotionPrior, PointPair, Slip, SlipConfig,
-    StepModels, StepTrace, StereoPair, VoConfig, VoStep, compensated_odometry, estimate_disparity_offset,
-    motion_from_pairs, vo_step_traced, with_disparity_offset,
+    CalibrationConfig, ChainStep, DisparityOffset, MotionPrior, PixelStep, PointPair, Slip, SlipConfig, StepModels,
+    StepTrace, StereoPair, VoConfig, VoStep, compensated_odometry, disparity_offset_in_pixels, motion_from_pairs,
+    vo_step_traced, with_disparity_offset,
 };
 
 /// A chain of VO steps: (VO pose, odometry pose, true pose, true length in metres, VO pose with
@@ -105,8 +105,9 @@ pub struct VoReport {
     /// Failures by reason.
     pub failures: BTreeMap<String, usize>,
     /// The front Hazcams' disparity offset at the image's centre that would make the converged
-    /// steps rigid, pixels (absent when it could not be estimated; reported, not applied: only
-    /// the change across the image is, `disparity_slope_applied_px`).
+    /// steps rigid, estimated with their motions and points from the pixels
+    /// ([`vo_stereo::disparity_offset_in_pixels`]), pixels (absent when it could not be
+    /// estimated; `disparity_offset_applied` says whether the steps were corrected by it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_px: Option<f64>,
     /// Its 1-σ, pixels.
@@ -125,10 +126,11 @@ pub struct VoReport {
     /// Its true change per half-width across and down the image, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_slope_true_px: Option<[f64; 2]>,
-    /// The change per half-width across the image taken out of the steps' points before their
-    /// motions were solved again (the focal-length difference of the eyes), pixels, and its 1-σ.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub disparity_slope_applied_px: Option<[f64; 2]>,
+    /// Whether the estimated offset was taken out of the steps' points and their motions solved
+    /// again (it is when each term's σ is at most [`MAX_APPLIED_SIGMA_PX`]).
+    pub disparity_offset_applied: bool,
+    /// Converged steps whose corrected points gave no motion and which kept their first one.
+    pub disparity_offset_kept_uncorrected: usize,
 }
 
 /// The odometry motion between `t0` and `t1`.
@@ -155,21 +157,22 @@ fn read(ds: &Dataset, img: &ImageRecord) -> Result<GrayImage> {
 }
 
 /// What the VO stage found: its steps and the front Hazcam pair's disparity offset that would make
-/// them rigid (or why it could not be estimated), a check of the stereo calibration. Of the
-/// offset's three terms only the change across the image (`δ_u`, the eyes' focal-length
-/// difference) is taken out of the steps' points before their motions are solved again: the
-/// centre's offset and the change down the image come out larger than the calibration's true ones
-/// by a range-dependent error of VO's own points, which on ground seen by a forward camera cannot
-/// pass for `δ_u` (docs/notes/vo.md).
+/// them rigid (or why it could not be estimated), estimated from the first pass's converged
+/// steps in pixel space ([`vo_stereo::disparity_offset_in_pixels`]: a fit of the 3-D points,
+/// weighted by covariances from the measured disparities, reads their range bias as an offset of
+/// about −0.12 px, docs/notes/vo.md). Where it is determined well enough ([`worth_applying`]),
+/// it is taken out of the steps' points and their motions solved again.
 #[derive(Debug, Clone)]
 pub struct VoRun {
     /// Every step, in time order.
     pub steps: Vec<StepResult>,
-    /// The disparity offset that would make the first pass's converged steps rigid.
+    /// The disparity offset that would make the first pass's converged steps rigid (in pixels).
     pub disparity_offset: std::result::Result<DisparityOffset, String>,
-    /// The part of it taken out of the steps' points before their motions were solved again
-    /// (`None` when none was estimated).
+    /// The offset taken out of the steps' points before their motions were solved again (`None`
+    /// when none was estimated, or too loosely to correct anything: [`worth_applying`]).
     pub applied_offset: Option<DisparityOffset>,
+    /// Converged steps whose corrected points gave no motion, which kept their first one.
+    pub kept_uncorrected: usize,
     /// The point pairs each step's motion came from, in the order of `steps` (empty where the
     /// step failed), for diagnostics.
     pub step_pairs: Vec<Vec<PointPair>>,
@@ -178,9 +181,20 @@ pub struct VoRun {
 /// Fewest converged steps the disparity offset is estimated from: with fewer, none is.
 pub const MIN_CALIBRATION_STEPS: usize = 10;
 
+/// Largest 1-σ of each term of the disparity offset that is still taken out of the points:
+/// a real calibration leaves offsets of a few hundredths of a pixel, and a correction known no
+/// better than that would add as much error as it removes.
+pub const MAX_APPLIED_SIGMA_PX: f64 = 0.02;
+
+/// Whether the estimated offset is determined well enough to correct the steps with
+/// ([`MAX_APPLIED_SIGMA_PX`] on each of its three terms).
+pub fn worth_applying(d: &DisparityOffset) -> bool {
+    (0..3).all(|k| d.covariance[(k, k)].is_finite() && d.covariance[(k, k)].sqrt() <= MAX_APPLIED_SIGMA_PX)
+}
+
 /// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
-/// the converged steps' misfit ([`vo_stereo::calibration`]) and solves the converged steps again
-/// with its change across the image taken out of their points.
+/// the converged steps' misfit in pixels and solves the converged steps again with it taken out
+/// of their points.
 pub fn run(ds: &Dataset) -> Result<VoRun> {
     let m = &ds.manifest;
     let mut lefts: Vec<&ImageRecord> = m
@@ -243,39 +257,51 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         })
         .collect::<Result<_>>()?;
     let done: Vec<Done> = runs.into_iter().flatten().collect();
-    let converged: Vec<(&[PointPair], &MotionEstimate)> =
-        done.iter().filter_map(|(_, s, _)| s.as_ref().map(|s| (s.pairs.as_slice(), &s.motion))).collect();
     let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
-    let disparity_offset = estimate_disparity_offset(&converged, &calibration).map_err(|e| e.to_string());
-    // Second pass: the converged steps re-solved with the stereo pair's focal-length
-    // difference taken out of their points (the estimate's `δ_u`, the one term of it free of the
-    // points' range-dependent errors, `DisparityOffset::across_only`). A step whose corrected
-    // pairs no longer give a motion keeps that failure and falls back to the odometry.
-    let applied = disparity_offset.as_ref().ok().map(DisparityOffset::across_only);
+    let disparity_offset = match done.first() {
+        Some((_, _, cfg)) => {
+            let steps: Vec<PixelStep<'_>> = done
+                .iter()
+                .zip(&plan)
+                .filter_map(|((_, s, _), &((a, ar), (b, br), _, _))| {
+                    let s = s.as_ref()?;
+                    let models =
+                        StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
+                    Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models })
+                })
+                .collect();
+            disparity_offset_in_pixels(&steps, &cfg.motion, &calibration).map_err(|e| e.to_string())
+        }
+        None => Err("no VO steps".to_string()),
+    };
+    // Second pass: the converged steps solved again with the estimated offset taken out of their
+    // points, where the estimate is determined well enough to correct anything. A step whose
+    // corrected pairs no longer give a motion keeps its first one (which the correction would
+    // have changed by hundredths of a pixel's worth).
+    let applied = disparity_offset.as_ref().ok().filter(|d| worth_applying(d)).copied();
     let mut done = done;
+    let mut kept_uncorrected = 0;
     if let Some(offset) = &applied {
-        done.par_iter_mut().zip(&plan).for_each(|((result, step, cfg), &((a, ar), (b, br), prior, _))| {
-            let Some(s) = step.as_mut() else { return };
-            let pairs = with_disparity_offset(&s.pairs, offset);
-            let models =
-                StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
-            match motion_from_pairs(&pairs, &models, &prior, cfg) {
-                Ok(m) => {
-                    result.vo = Ok((m.t_prev_next, m.covariance));
-                    s.motion = m;
-                    s.pairs = pairs;
-                }
-                Err(e) => {
-                    result.vo = Err(e.to_string());
-                    result.tracked = 0;
-                    *step = None;
-                }
-            }
-        });
+        let kept: Vec<bool> = done
+            .par_iter_mut()
+            .zip(&plan)
+            .map(|((result, step, cfg), &((a, ar), (b, br), prior, _))| {
+                let Some(s) = step.as_mut() else { return false };
+                let pairs = with_disparity_offset(&s.pairs, offset);
+                let models =
+                    StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
+                let Ok(m) = motion_from_pairs(&pairs, &models, &prior, cfg) else { return true };
+                result.vo = Ok((m.t_prev_next, m.covariance));
+                s.motion = m;
+                s.pairs = pairs;
+                false
+            })
+            .collect();
+        kept_uncorrected = kept.iter().filter(|k| **k).count();
     }
     let done: Vec<Done> = done;
     let (steps, step_pairs) = done.into_iter().map(|(r, s, _)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
-    Ok(VoRun { steps, disparity_offset, applied_offset: applied, step_pairs })
+    Ok(VoRun { steps, disparity_offset, applied_offset: applied, kept_uncorrected, step_pairs })
 }
 
 /// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
@@ -316,10 +342,8 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
         disparity_offset_true_px: None,
         disparity_offset_slope_true_px: None,
-        disparity_slope_applied_px: run
-            .applied_offset
-            .as_ref()
-            .map(|d| [d.slope_px[0], d.covariance[(1, 1)].max(0.0).sqrt()]),
+        disparity_offset_applied: run.applied_offset.is_some(),
+        disparity_offset_kept_uncorrected: run.kept_uncorrected,
     };
     let Some(truth) = truth else { return report };
     let pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
@@ -836,6 +860,7 @@ mod tests {
             steps,
             disparity_offset: Err("not estimated in this test".into()),
             applied_offset: None,
+            kept_uncorrected: 0,
             step_pairs: Vec::new(),
         };
         let r = score(&run, Some(&truth));
@@ -872,6 +897,7 @@ mod tests {
             steps,
             disparity_offset: Err("not estimated in this test".into()),
             applied_offset: None,
+            kept_uncorrected: 0,
             step_pairs: Vec::new(),
         };
         let r = score(&run, Some(&truth));
