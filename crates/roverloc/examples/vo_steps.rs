@@ -96,6 +96,10 @@ fn main() -> Result<()> {
         c[2] *= t;
     }
     let (mut along, mut across, mut up, mut e_vo, mut e_true_rot) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (k, c) in &chains {
+        let e = (c[0].rotation * c[2].rotation.inverse()).scaled_axis() * 1000.0;
+        println!("chain {k}: attitude error at its end {:+.2} {:+.2} {:+.2} mrad (in the start frame)", e.x, e.y, e.z);
+    }
     for c in chains.values() {
         let e = c[0].translation.vector - c[2].translation.vector;
         let d = c[2].translation.vector;
