@@ -62,6 +62,13 @@ pub struct Seam {
     pub overlap_px: usize,
     /// The aligning shift (columns, rows), mosaic pixels.
     pub shift_px: (f64, f64),
+    /// The brightness step across the overlap before the views' gains: the ratio of the two
+    /// views' mean values over it, less 1.
+    #[serde(default)]
+    pub brightness_step_raw: f64,
+    /// The same after the gains ([`Mosaic::gains`]), as the blend sees it.
+    #[serde(default)]
+    pub brightness_step: f64,
 }
 
 /// A mosaic and its seams.
@@ -75,6 +82,8 @@ pub struct Mosaic {
     pub data: Vec<f32>,
     /// Every measured seam.
     pub seams: Vec<Seam>,
+    /// The gain each view's values were multiplied by before blending ([`gain_compensation`]).
+    pub gains: Vec<f64>,
 }
 
 impl Mosaic {
@@ -84,6 +93,15 @@ impl Mosaic {
             (self.seams.iter().map(|s| s.shift_px.0.powi(2) + s.shift_px.1.powi(2)).sum::<f64>()
                 / self.seams.len() as f64)
                 .sqrt()
+        })
+    }
+
+    /// RMS of the seams' brightness steps after (`compensated`) or before the gains (`None`
+    /// without seams).
+    pub fn brightness_step_rms(&self, compensated: bool) -> Option<f64> {
+        (!self.seams.is_empty()).then(|| {
+            let step = |s: &Seam| if compensated { s.brightness_step } else { s.brightness_step_raw };
+            (self.seams.iter().map(|s| step(s).powi(2)).sum::<f64>() / self.seams.len() as f64).sqrt()
         })
     }
 }
@@ -258,11 +276,16 @@ pub fn cylindrical_mosaic(
             out
         })
         .collect();
+    let gains = gain_compensation(&samples, views.len());
     let data: Vec<f32> = samples
         .iter()
         .map(|s| {
             let sw: f32 = s.iter().map(|x| x.2).sum();
-            if sw > 0.0 { s.iter().map(|x| x.1 * x.2).sum::<f32>() / sw } else { f32::NAN }
+            if sw > 0.0 {
+                s.iter().map(|x| x.1 * gains[usize::from(x.0)] as f32 * x.2).sum::<f32>() / sw
+            } else {
+                f32::NAN
+            }
         })
         .collect();
     // Seams: every pair of views that overlap, counted in one pass over the pixels.
@@ -292,10 +315,101 @@ pub fn cylindrical_mosaic(
         let m = ALIGN_MARGIN_PX;
         let bbox = [bbox[0].saturating_sub(m), bbox[1] + m, bbox[2].saturating_sub(m), bbox[3] + m];
         if let Some(shift) = align_within(&ia, &ib, width, height, bbox) {
-            seams.push(Seam { views: (a, b), overlap_px: overlap, shift_px: shift });
+            let (sa, sb) = ia
+                .iter()
+                .zip(&ib)
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .fold((0.0, 0.0), |(sa, sb), (x, y)| (sa + f64::from(*x), sb + f64::from(*y)));
+            let (raw, step) = if sa > 0.0 && sb > 0.0 {
+                (sa / sb - 1.0, (gains[a] * sa) / (gains[b] * sb) - 1.0)
+            } else {
+                (0.0, 0.0)
+            };
+            seams.push(Seam {
+                views: (a, b),
+                overlap_px: overlap,
+                shift_px: shift,
+                brightness_step_raw: raw,
+                brightness_step: step,
+            });
         }
     }
-    Ok(Mosaic { width, height, data, seams })
+    Ok(Mosaic { width, height, data, seams, gains })
+}
+
+/// σ of a view's gain about 1 in [`gain_compensation`]. Brown and Lowe take 0.1, for a camera
+/// whose exposure changes little across a panorama. A rover's auto-exposure sets each frame by its
+/// own brightest pixels, and a frame with sky in it is exposed for the sky: across the quick
+/// scenario's landing-site panorama the views' means over the same ground differ by up to 1.85×
+/// (`mosaic_brightness_step_raw` 0.85). With 0.1 the prior held a 10 % step at those seams; with 1
+/// it only anchors the panorama's overall level, which the overlaps cannot see.
+const GAIN_SIGMA: f64 = 1.0;
+
+/// σ of the mean intensity difference across an overlap, as a share of the mean intensity
+/// (Brown and Lowe's 10 grey levels of 255).
+const INTENSITY_SIGMA: f64 = 0.04;
+
+/// Per-view gains that bring overlapping views to the same brightness (Brown and Lowe 2007,
+/// "Automatic panoramic image stitching", §6): the gains `g` minimise
+/// `Σ_pairs N_ab (g_a Ī_ab − g_b Ī_ba)² / σ_N² + Σ_v N_v (g_v − 1)² / σ_g²`, with `N_ab` the pixels
+/// views `a` and `b` share, `Ī_ab` the mean of `a` over them and `N_v` the shared pixels of `v`
+/// ([`GAIN_SIGMA`], [`INTENSITY_SIGMA`] of the mean intensity). Each image's own exposure (an
+/// auto-exposure, a different part of the sky in the frame) otherwise shows as a step at its
+/// edges that feathering only softens. Views that share nothing keep a gain of 1; a singular
+/// system (never, with the prior) leaves every gain at 1.
+pub fn gain_compensation(samples: &[Vec<(u16, f32, f32)>], views: usize) -> Vec<f64> {
+    let mut pairs: std::collections::BTreeMap<(usize, usize), (f64, f64, f64)> = std::collections::BTreeMap::new();
+    let (mut sum, mut n) = (0.0, 0.0);
+    for s in samples {
+        for (i, x) in s.iter().enumerate() {
+            sum += f64::from(x.1);
+            n += 1.0;
+            for y in &s[i + 1..] {
+                let (a, b) = if x.0 < y.0 { (x, y) } else { (y, x) };
+                let e = pairs.entry((usize::from(a.0), usize::from(b.0))).or_insert((0.0, 0.0, 0.0));
+                e.0 += 1.0;
+                e.1 += f64::from(a.1);
+                e.2 += f64::from(b.1);
+            }
+        }
+    }
+    let mean = if n > 0.0 { sum / n } else { 0.0 };
+    if views == 0 || !(mean.is_finite() && mean > 0.0) {
+        return vec![1.0; views];
+    }
+    let (sn2, sg2) = ((INTENSITY_SIGMA * mean).powi(2), GAIN_SIGMA.powi(2));
+    let mut h = nalgebra::DMatrix::<f64>::zeros(views, views);
+    let mut rhs = nalgebra::DVector::<f64>::zeros(views);
+    for (&(a, b), &(count, sa, sb)) in &pairs {
+        if a >= views || b >= views {
+            continue;
+        }
+        let (ma, mb) = (sa / count, sb / count);
+        // Residual g_a m_a − g_b m_b, weight count / σ_N².
+        let w = count / sn2;
+        h[(a, a)] += w * ma * ma;
+        h[(b, b)] += w * mb * mb;
+        h[(a, b)] -= w * ma * mb;
+        h[(b, a)] -= w * ma * mb;
+        // The prior on each gain, weighted by the pixels it shares.
+        for v in [a, b] {
+            h[(v, v)] += count / sg2;
+            rhs[v] += count / sg2;
+        }
+    }
+    for v in 0..views {
+        if h[(v, v)] == 0.0 {
+            h[(v, v)] = 1.0;
+            rhs[v] = 1.0;
+        }
+    }
+    match h.cholesky() {
+        Some(c) => {
+            let g = c.solve(&rhs);
+            if g.iter().all(|x| x.is_finite() && *x > 0.0) { g.iter().copied().collect() } else { vec![1.0; views] }
+        }
+        None => vec![1.0; views],
+    }
 }
 
 /// The translation that aligns `b` to `a` over their common support (Lucas–Kanade with a
@@ -399,5 +513,29 @@ mod tests {
             (0..w * h).map(|k| (2.0 * f((k % w) as f64 - 0.4, (k / w) as f64 + 0.25) + 0.1) as f32).collect();
         let (dx, dy) = align(&a, &b, w, h).unwrap();
         assert!((dx - 0.4).abs() < 0.02 && (dy + 0.25).abs() < 0.02, "{dx} {dy}");
+    }
+
+    /// Three views in a row whose middle one was exposed brighter (by 25 %, and by 85 % as a frame
+    /// exposed for the sky): the gains take the step across each overlap to under 1 % (the prior
+    /// leaves `(σ_N / (σ_g m))²` of it), bring the panorama's level within 20 % of the views' own,
+    /// and a view that shares nothing keeps 1.
+    #[test]
+    fn gains_bring_a_brighter_view_to_its_neighbours() {
+        for bright in [1.25_f32, 1.85] {
+            let mut samples = Vec::new();
+            for k in 0..400 {
+                let v = 0.2 + 0.001 * f64::from(k % 97);
+                let v = v as f32;
+                samples.push(vec![(0u16, v, 1.0), (1u16, bright * v, 1.0)]);
+                samples.push(vec![(1u16, bright * v, 1.0), (2u16, v, 1.0)]);
+                samples.push(vec![(3u16, 2.0 * v, 1.0)]);
+            }
+            let g = gain_compensation(&samples, 4);
+            let step = |a: usize, b: usize| (g[b] * f64::from(bright) / g[a] - 1.0).abs();
+            assert!(step(0, 1) < 0.01 && step(2, 1) < 0.01, "{bright}: {g:?}");
+            let level = (g[0] + g[1] * f64::from(bright) + g[2]) / (2.0 + f64::from(bright));
+            assert!((level - 1.0).abs() < 0.2, "{bright}: level {level}, {g:?}");
+            assert!((g[3] - 1.0).abs() < 1e-12, "{g:?}");
+        }
     }
 }

@@ -28,6 +28,13 @@ pub struct MappingReport {
     /// Discrepancy across the seams of the panoramic mosaics, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mosaic_seam_px: Option<f64>,
+    /// Brightness step across the mosaics' seams after each view's gain: the RMS over the seams
+    /// of the ratio of the two views' mean values over their overlap, less 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mosaic_brightness_step: Option<f64>,
+    /// The same before the gains (what the images' own exposures left).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mosaic_brightness_step_raw: Option<f64>,
     /// Time to build the DTMs, seconds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtm_build_s: Option<f64>,

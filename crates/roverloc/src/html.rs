@@ -235,6 +235,8 @@ fn section(body: &mut String, id: &str, title: &str, missing: &str) {
 
 fn num(v: Option<&Value>, digits: usize) -> String {
     match v {
+        // Counts and indices (JSON integers) as integers; measurements to `digits`.
+        Some(Value::Number(n)) if n.is_i64() || n.is_u64() => n.to_string(),
         Some(Value::Number(n)) => n.as_f64().map_or_else(|| n.to_string(), |x| format!("{x:.digits$}")),
         Some(Value::Null) | None => "—".to_string(),
         Some(Value::String(s)) => esc(s),

@@ -537,7 +537,8 @@ pub fn run(
     }
     let (chosen, left_out) = choose_sites(sites, config.max_sites);
     if !left_out.is_empty() {
-        report.warnings.push(format!("sites {left_out:?} not mapped (at most {:?} sites)", config.max_sites));
+        let limit = config.max_sites.map_or_else(|| "no".to_string(), |n| n.to_string());
+        report.warnings.push(format!("sites {left_out:?} not mapped (the run maps at most {limit} of them)"));
     }
     let mast = MastHead::mer().ok();
     let dem = truth.and_then(|t| t.dem.as_ref());
@@ -590,15 +591,19 @@ pub fn run(
             continue;
         }
         let seam = maps.mosaic.as_ref().and_then(|m| m.seam_rms_px());
+        let brightness = maps.mosaic.as_ref().and_then(|m| m.brightness_step_rms(true));
+        let brightness_raw = maps.mosaic.as_ref().and_then(|m| m.brightness_step_rms(false));
         if let Some(m) = &maps.mosaic {
             let n = m.seams.len();
-            if let Some(s) = seam {
-                seams.push((s, n));
+            if let (Some(s), Some(b), Some(r)) = (seam, brightness, brightness_raw) {
+                seams.push((s, b, r, n));
             }
         }
         let mut site_report = MappingReport {
             sites: 1,
             mosaic_seam_px: seam,
+            mosaic_brightness_step: brightness,
+            mosaic_brightness_step_raw: brightness_raw,
             dtm_build_s: Some(maps.stats.match_s + maps.stats.grid_s),
             ..MappingReport::default()
         };
@@ -679,8 +684,14 @@ pub fn run(
                 .into(),
         );
     }
-    let (sq, n) = seams.iter().fold((0.0, 0usize), |(sq, n), &(s, k)| (sq + s * s * k as f64, n + k));
-    report.summary.mosaic_seam_px = (n > 0).then(|| (sq / n as f64).sqrt());
+    // RMS over every site's seams of each site's RMS, weighted by its seams.
+    let rms = |f: fn(&(f64, f64, f64, usize)) -> f64| {
+        let (sq, n) = seams.iter().fold((0.0, 0usize), |(sq, n), x| (sq + f(x).powi(2) * x.3 as f64, n + x.3));
+        (n > 0).then(|| (sq / n as f64).sqrt())
+    };
+    report.summary.mosaic_seam_px = rms(|x| x.0);
+    report.summary.mosaic_brightness_step = rms(|x| x.1);
+    report.summary.mosaic_brightness_step_raw = rms(|x| x.2);
     report.summary.sites = report.sites_mapped.len();
     report.summary.dtm_build_s = (!report.sites_mapped.is_empty()).then_some(build_s);
     if !ortho_offsets_all.is_empty() {

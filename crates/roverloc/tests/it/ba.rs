@@ -125,6 +125,12 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     assert!(ea < 1.1 * eb && eb > 0.3, "pointing error within the sites {eb} → {ea} mrad");
     let seam = report["mapping"]["mosaic_seam_px"].as_f64().unwrap();
     assert!(seam <= 0.5, "mosaic seams {seam} px");
+    // Each view's auto-exposure shows as a brightness step at the seams (0.78 RMS on this seed,
+    // a frame exposed for the sky beside one of ground); the gains take it to 0.002. Tolerance
+    // 1 %, a step the eye would not see.
+    let step = |k: &str| report["mapping"][k].as_f64().unwrap_or_else(|| panic!("{k}"));
+    let (raw, fitted) = (step("mosaic_brightness_step_raw"), step("mosaic_brightness_step"));
+    assert!(fitted < 0.01 && fitted < raw, "brightness step at the seams {raw} → {fitted}");
     // The incremental solution exists for the same stations.
     let n = |s: &str| report["localization"][s]["stations"].as_array().map_or(0, Vec::len);
     assert_eq!(n("ba_incremental"), n("ba_integrated"));
