@@ -277,10 +277,25 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 )
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
+            // Off a terminal (a log, CI) the bar is hidden: a line per stage and per tenth of it.
+            let plain = bar.is_hidden();
+            let started = std::time::Instant::now();
+            let mut last: (&'static str, usize) = ("", usize::MAX);
             let summary = sim::simulate(&s, &out, &mut |p: sim::Progress| {
                 bar.set_message(p.stage);
                 bar.set_length(p.total as u64);
                 bar.set_position(p.done as u64);
+                let tenth = (p.done * 10).checked_div(p.total).unwrap_or(0);
+                if plain && (p.stage != last.0 || tenth != last.1) {
+                    last = (p.stage, tenth);
+                    eprintln!(
+                        "roverloc: simulate: {} {}/{} ({:.0} s)",
+                        p.stage,
+                        p.done,
+                        p.total,
+                        started.elapsed().as_secs_f64()
+                    );
+                }
             })?;
             bar.finish_and_clear();
             eprintln!(
