@@ -329,7 +329,6 @@ fn synthesized_match(
         position: from_level(&m.position, level),
         covariance_px2: m.covariance_px2 * (k * k),
         sigma_px: m.sigma_px * k,
-        affine: m.affine,
         ..m
     })
 }
@@ -373,8 +372,7 @@ pub fn track(
     let pyr_next = Pyramid::new(next.left, cfg.pyramid_levels, min_side);
     let lsm_cfg = cfg.stereo.lsm();
     // The later image's pyramid for matching synthesized views, down to templates' size.
-    let pyr_synth =
-        if cfg.view_synthesis { Pyramid::new(next.left, 6, 4 * half + 8) } else { Pyramid::new(next.left, 1, 1) };
+    let pyr_synth = cfg.view_synthesis.then(|| Pyramid::new(next.left, 6, 4 * half + 8));
     for p in points {
         let Some((pred, cov2, affines)) = predict(p, prev.left_model, next.left_model, prior) else {
             st.not_predicted += 1;
@@ -401,9 +399,9 @@ pub fn track(
             st.weak_correlation += 1;
             continue;
         }
-        let m = if cfg.view_synthesis {
+        let m = if let Some(pyr_synth) = &pyr_synth {
             let surface = Surface { point: p, level_plane };
-            synthesized_match(prev, next, prior, &surface, &pred, &start, &a, &pyr_synth, &lsm_cfg)
+            synthesized_match(prev, next, prior, &surface, &pred, &start, &a, pyr_synth, &lsm_cfg)
         } else {
             least_squares_match(prev.left, &p.left_px, next.left, &start, &a, &lsm_cfg).ok()
         };

@@ -192,6 +192,17 @@ pub fn worth_applying(d: &DisparityOffset) -> bool {
     (0..3).all(|k| d.covariance[(k, k)].is_finite() && d.covariance[(k, k)].sqrt() <= MAX_APPLIED_SIGMA_PX)
 }
 
+/// A stereo pair's left and right image records.
+type Pair<'a> = (&'a ImageRecord, &'a ImageRecord);
+
+/// A planned step: the earlier pair, the later pair, the odometry prior, the chain.
+type Planned<'a> = (Pair<'a>, Pair<'a>, MotionPrior, usize);
+
+/// The four camera models of a planned step.
+fn models_of<'a>(&((a, ar), (b, br), _, _): &Planned<'a>) -> StepModels<'a> {
+    StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] }
+}
+
 /// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
 /// the converged steps' misfit in pixels and solves the converged steps again with it taken out
 /// of their points.
@@ -208,7 +219,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         m.images.iter().find(|x| &x.id == p)
     };
     // The steps, in time order: (earlier pair, later pair, prior, chain).
-    let mut plan = Vec::new();
+    let mut plan: Vec<Planned<'_>> = Vec::new();
     let mut chain = 0;
     for w in lefts.windows(2) {
         let (a, b) = (w[0], w[1]);
@@ -263,11 +274,9 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
             let steps: Vec<PixelStep<'_>> = done
                 .iter()
                 .zip(&plan)
-                .filter_map(|((_, s, _), &((a, ar), (b, br), _, _))| {
+                .filter_map(|((_, s, _), planned)| {
                     let s = s.as_ref()?;
-                    let models =
-                        StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
-                    Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models })
+                    Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(planned) })
                 })
                 .collect();
             disparity_offset_in_pixels(&steps, &cfg.motion, &calibration).map_err(|e| e.to_string())
@@ -285,12 +294,10 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         let kept: Vec<bool> = done
             .par_iter_mut()
             .zip(&plan)
-            .map(|((result, step, cfg), &((a, ar), (b, br), prior, _))| {
+            .map(|((result, step, cfg), planned)| {
                 let Some(s) = step.as_mut() else { return false };
                 let pairs = with_disparity_offset(&s.pairs, offset);
-                let models =
-                    StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] };
-                let Ok(m) = motion_from_pairs(&pairs, &models, &prior, cfg) else { return true };
+                let Ok(m) = motion_from_pairs(&pairs, &models_of(planned), &planned.2, cfg) else { return true };
                 result.vo = Ok((m.t_prev_next, m.covariance));
                 s.motion = m;
                 s.pairs = pairs;
@@ -299,7 +306,6 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
             .collect();
         kept_uncorrected = kept.iter().filter(|k| **k).count();
     }
-    let done: Vec<Done> = done;
     let (steps, step_pairs) = done.into_iter().map(|(r, s, _)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
     Ok(VoRun { steps, disparity_offset, applied_offset: applied, kept_uncorrected, step_pairs })
 }
@@ -809,6 +815,17 @@ mod tests {
     }
 
     /// A step of chain 0 from `prev` to `next` whose odometry prior is `prior_x` metres forward.
+    /// A run of `steps` with no disparity offset estimated or applied.
+    fn uncalibrated_run(steps: Vec<StepResult>) -> VoRun {
+        VoRun {
+            steps,
+            disparity_offset: Err("not estimated in this test".into()),
+            applied_offset: None,
+            kept_uncorrected: 0,
+            step_pairs: Vec::new(),
+        }
+    }
+
     fn step_result(
         prev: &str,
         next: &str,
@@ -856,13 +873,7 @@ mod tests {
             step("b", "c", Err("too few inliers: 3 (needs 12)".into())),
         ];
         let truth = truth_along_x(&[("a", 0.0), ("b", 1.0), ("c", 1.5)]);
-        let run = VoRun {
-            steps,
-            disparity_offset: Err("not estimated in this test".into()),
-            applied_offset: None,
-            kept_uncorrected: 0,
-            step_pairs: Vec::new(),
-        };
+        let run = uncalibrated_run(steps);
         let r = score(&run, Some(&truth));
         assert_eq!(r.steps, 2);
         assert!((r.convergence_rate - 0.5).abs() < 1e-12);
@@ -893,13 +904,7 @@ mod tests {
         ];
         let along: Vec<(&str, f64)> = ids.iter().enumerate().map(|(k, id)| (*id, 0.8 * k as f64)).collect();
         let truth = truth_along_x(&along);
-        let run = VoRun {
-            steps,
-            disparity_offset: Err("not estimated in this test".into()),
-            applied_offset: None,
-            kept_uncorrected: 0,
-            step_pairs: Vec::new(),
-        };
+        let run = uncalibrated_run(steps);
         let r = score(&run, Some(&truth));
         assert_eq!(r.slip_compensated_steps, 1);
         assert!(r.chain_error_pct_of_distance.unwrap() < 1e-9, "{:?}", r.chain_error_pct_of_distance);
