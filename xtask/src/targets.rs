@@ -333,6 +333,16 @@ fn vo(r: &Value, rows: &mut Vec<Row>) {
             length.map_or(String::new(), |l| format!("over {l:.1} m of VO chains")),
         ));
     }
+    // The same chains as `localization.vo` composes them: each step's rotation fused with the
+    // onboard attitude's change (what the bundle adjustment takes as its prior). Reported.
+    if let Some(p) = r.pointer("/vo/chain_error_with_onboard_attitude_pct_of_distance").and_then(Value::as_f64) {
+        rows.push(row(
+            "vo: chain drift, rotations fused with the onboard attitude (localization.vo)",
+            format!("{p:.3} %"),
+            Status::Info,
+            "",
+        ));
+    }
 }
 
 /// Issue 11's tie-point table (no numeric target is stated: reported).

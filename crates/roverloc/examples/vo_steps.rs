@@ -115,6 +115,17 @@ fn main() -> Result<()> {
         "chain end errors summed over {} chains: {e_vo:.3} m (along {along:.3}, across {across:.3}, vertical {up:.3} m); with the true rotations {e_true_rot:.3} m",
         chains.len()
     );
+    // The chains of `localization.vo`: each converged step's rotation fused with the (relevelled)
+    // onboard attitude's change, as `roverloc run` builds it.
+    if let Some(truth) = truth.as_ref() {
+        let onboard = roverloc::stages::onboard::run(&ds, Some(truth))?;
+        let times = ds.manifest.images.iter().map(|i| (i.id.clone(), i.tdb_s)).collect();
+        let ground = onboard_sapp::relevel::relevel(&onboard.solution, &times);
+        let solution = roverloc::stages::vo::solution(&ds, &ground, steps);
+        if let Some(pct) = roverloc::stages::vo::solution_chain_error_pct(steps, &solution, truth) {
+            println!("chain end errors with the onboard attitude fused (localization.vo): {pct:.3} % of distance");
+        }
+    }
     println!("VO stage {dt:.1} s for {} steps", steps.len());
     Ok(())
 }

@@ -133,7 +133,7 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
     // converged.
     let t_vo = Instant::now();
     let vo_run = crate::stages::vo::run(&ds);
-    let vo = match &vo_run {
+    let mut vo = match &vo_run {
         Ok(run) if !run.steps.is_empty() => {
             let d = truth.as_ref().and_then(|t| crate::stages::vo::true_disparity_offset(&ds, t));
             Some(crate::stages::vo::VoReport {
@@ -152,6 +152,10 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         && !steps.is_empty()
     {
         let solution = crate::stages::vo::solution(&ds, onboard, steps);
+        if let (Some(report), Some(truth)) = (vo.as_mut(), truth.as_ref()) {
+            report.chain_error_with_onboard_attitude_pct_of_distance =
+                crate::stages::vo::solution_chain_error_pct(steps, &solution, truth);
+        }
         vo_path = image_path(&ds, &solution);
         localization.extend(crate::stages::vo::score_stations(&solution, truth.as_ref()).map(|s| ("vo".into(), s)));
         let spans = crate::stages::vo::converged_spans(&ds, steps);

@@ -90,6 +90,54 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
+    /// A sand plain with one rock: a faint texture (smoothed noise of a few DN) over the whole
+    /// 256² image and a high-contrast block in one corner, 20× the sand's amplitude over a
+    /// sixteenth of the image, so that the image's mean Förstner weight is the rock's, about 25×
+    /// the sand's (a Hazcam frame of gusev-1km's sand, rocks and the horizon against the sky has
+    /// 20× its median). VO's settings must still take their features from the sand, evenly.
+    #[test]
+    fn the_sand_gives_features_beside_a_bright_rock() {
+        const N: usize = 256;
+        let mut state = 0x2545_f491_u64;
+        let mut noise = vec![0.0f64; N * N];
+        for v in &mut noise {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            *v = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        }
+        // Smoothed by a 3×3 box, so the texture has a corner structure at a few pixels.
+        let at = |i: usize, j: usize| noise[j.min(N - 1) * N + i.min(N - 1)];
+        let sand = |i: usize, j: usize| {
+            let mut s = 0.0;
+            for dj in 0..3 {
+                for di in 0..3 {
+                    s += at(i + di, j + dj);
+                }
+            }
+            s / 9.0
+        };
+        let rock = |i: usize, j: usize| i >= 192 && j >= 192;
+        let img = GrayImage::from_fn(N, N, |i, j| {
+            let amplitude = if rock(i, j) { 20.0 * 60.0 } else { 60.0 };
+            (1000.0 + amplitude * sand(i, j)) as f32
+        });
+        let cfg = crate::VoConfig::for_image_size(N).features;
+        let f = detect(&img, &cfg).unwrap();
+        let in_sand = f.iter().filter(|p| !rock(p.pixel.x as usize, p.pixel.y as usize)).count();
+        // The cap is 200 features at 6.4 px spacing, the strongest first: the rock's cells take
+        // their share and the sand the rest (164 here). With half the mean weight as threshold
+        // (the setting before) the image gave 37 features, 1 of them in the sand.
+        assert!(f.len() >= 150, "{} features", f.len());
+        assert!(in_sand >= 100, "{in_sand} of {} features in the sand", f.len());
+        // Spread: every quarter of the sand's left half holds some.
+        for (x0, y0) in [(0.0, 0.0), (128.0, 0.0), (0.0, 128.0)] {
+            let n = f
+                .iter()
+                .filter(|p| (x0..x0 + 128.0).contains(&p.pixel.x) && (y0..y0 + 128.0).contains(&p.pixel.y))
+                .count();
+            assert!(n >= 20, "{n} features in the quarter at ({x0}, {y0})");
+        }
+    }
+
     /// A checkerboard of 16-pixel squares, blurred by a 3×3 box: its interest points are the
     /// square corners.
     #[test]

@@ -129,7 +129,11 @@ impl VoConfig {
             features: FeatureConfig {
                 window_half_px: ((3.0 * s).round() as usize).clamp(1, 3),
                 min_roundness: 0.4,
-                min_weight_fraction: 0.5,
+                // A tenth of the image's mean weight: the mean is the rocks' and the horizon's
+                // where the ground is sand, and half of it left the sand's own texture out
+                // (gusev-1km seed 101: 57–215 features on the sand legs' pairs, 22 steps with
+                // too few inliers; docs/notes/vo.md, "The interest operator's threshold").
+                min_weight_fraction: 0.1,
                 min_spacing_px: (0.025 * size_px as f64).max(4.0),
                 candidate_spacing_px: (0.0125 * size_px as f64).max(2.0),
                 border_px: template_half_px + 4,

@@ -99,6 +99,12 @@ pub struct VoReport {
     /// The same for odometry alone.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub odometry_chain_error_pct_of_distance: Option<f64>,
+    /// The same for `localization.vo`, where each converged step's rotation is fused with the
+    /// onboard attitude's change over it ([`fuse_rotation`]) and each failed step is the slip-
+    /// corrected onboard motion: the chain's end against its start, in the start's rover frame
+    /// ([`solution_chain_error_pct`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chain_error_with_onboard_attitude_pct_of_distance: Option<f64>,
     /// True path length of the chains, metres.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub chain_length_m: Option<f64>,
@@ -340,6 +346,7 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         chain_error_uncompensated_pct_of_distance: None,
         slip_compensated_steps: fallback.iter().filter(|f| f.1.is_some()).count(),
         odometry_chain_error_pct_of_distance: None,
+        chain_error_with_onboard_attitude_pct_of_distance: None,
         chain_length_m: None,
         failures,
         disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px),
@@ -732,6 +739,36 @@ pub fn odometry_covariance(prior: &Isometry3<f64>) -> Matrix6<f64> {
     let d = prior.translation.vector.norm();
     let (sr, st) = (1f64.to_radians(), 0.1 * d + 0.01);
     Matrix6::from_diagonal(&Vector6::new(sr * sr, sr * sr, sr * sr, st * st, st * st, st * st))
+}
+
+/// The end-of-chain position error of `solution` (as [`solution`] gives it) over the chains of
+/// `steps`: for each chain, the motion from its first image to its last in the first image's rover
+/// frame against the true one, the errors' norms summed as a percentage of the chains' true path
+/// length (each chain's true steps' lengths, as [`score`] sums them). `None` without truth or
+/// without a chain whose images the solution and truth both hold.
+pub fn solution_chain_error_pct(steps: &[StepResult], solution: &OnboardSolution, truth: &Truth) -> Option<f64> {
+    let true_pose = |id: &str| truth.image_poses.iter().find(|p| p.image == id).map(|p| p.t_s_rover.to_isometry());
+    // chain → (first image, last image, true length)
+    let mut chains: BTreeMap<usize, (&str, &str, f64)> = BTreeMap::new();
+    for s in steps {
+        let (Some(a), Some(b)) = (true_pose(&s.prev), true_pose(&s.next)) else { continue };
+        let len = (a.inverse() * b).translation.vector.norm();
+        let c = chains.entry(s.chain).or_insert((s.prev.as_str(), s.next.as_str(), 0.0));
+        c.1 = s.next.as_str();
+        c.2 += len;
+    }
+    let (mut err, mut length) = (0.0, 0.0);
+    for (first, last, len) in chains.values() {
+        let (Some(pa), Some(pb)) = (solution.image_poses.get(*first), solution.image_poses.get(*last)) else {
+            continue;
+        };
+        let (Some(ta), Some(tb)) = (true_pose(first), true_pose(last)) else { continue };
+        let estimated = pa.t_s_rover.iso.inverse() * pb.t_s_rover.iso;
+        let real = ta.inverse() * tb;
+        err += (estimated.translation.vector - real.translation.vector).norm();
+        length += len;
+    }
+    (length > 0.0).then(|| err / length * 100.0)
 }
 
 /// The stations (site origins) of `solution` scored against truth, exactly as
