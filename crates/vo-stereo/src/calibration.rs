@@ -40,8 +40,14 @@ pub struct DisparityOffset {
     pub sigma_px: f64,
     /// Its change per half-width across and down the image (`δ_u`, `δ_v`), pixels.
     pub slope_px: [f64; 2],
+    /// The right pixels' y offset the recorded models leave, `ε₀ + ε_u u + ε_v v` (vertical
+    /// parallax: a principal point or a tilt of one eye about the baseline), pixels, as
+    /// `[ε₀, ε_u, ε_v]`. Zero from the fit of 3-D points ([`estimate_disparity_offset`]).
+    pub vertical_px: [f64; 3],
     /// Covariance of `[δ₀, δ_u, δ_v]`, px² (scaled as `sigma_px`).
     pub covariance: Matrix3<f64>,
+    /// 1-σ of `[ε₀, ε_u, ε_v]`, pixels (scaled as `sigma_px`; zero from the 3-D fit).
+    pub vertical_sigma_px: [f64; 3],
     /// Steps used.
     pub steps: usize,
     /// Point pairs used (the steps' inliers).
@@ -69,7 +75,9 @@ impl DisparityOffset {
             offset_px: 0.0,
             sigma_px: 0.0,
             slope_px: [0.0; 2],
+            vertical_px: [0.0; 3],
             covariance: Matrix3::zeros(),
+            vertical_sigma_px: [0.0; 3],
             steps: 0,
             points: 0,
             chi2_per_dof: 0.0,
@@ -79,6 +87,11 @@ impl DisparityOffset {
     /// The offset at `uv` (half-widths from the centre), pixels.
     pub fn at(&self, uv: [f64; 2]) -> f64 {
         self.offset_px + self.slope_px[0] * uv[0] + self.slope_px[1] * uv[1]
+    }
+
+    /// The y offset at `uv`, pixels.
+    pub fn at_y(&self, uv: [f64; 2]) -> f64 {
+        self.vertical_px[0] + self.vertical_px[1] * uv[0] + self.vertical_px[2] * uv[1]
     }
 }
 
@@ -230,7 +243,9 @@ pub fn estimate_disparity_offset(
         offset_px: delta[0],
         sigma_px: covariance[(0, 0)].sqrt(),
         slope_px: [delta[1], delta[2]],
+        vertical_px: [0.0; 3],
         covariance,
+        vertical_sigma_px: [0.0; 3],
         steps: fits.len(),
         points,
         chi2_per_dof,

@@ -228,49 +228,66 @@ struct StepState<'a> {
     t: Vector3<f64>,
 }
 
+/// Terms of the right pixels' correction: `x` by `δ₀ + δ_u u + δ_v v`, `y` by
+/// `ε₀ + ε_u u + ε_v v`.
+const TERMS: usize = 6;
+type Terms = SVector<f64, TERMS>;
+
 /// A point eliminated from a step's normal equations: `H_pp⁻¹`, `H_pm`, `H_pδ`, `b_p`.
-type PointElim = (Matrix3<f64>, Matrix3x6<f64>, Matrix3<f64>, Vector3<f64>);
+type PointElim = (Matrix3<f64>, Matrix3x6<f64>, nalgebra::SMatrix<f64, 3, TERMS>, Vector3<f64>);
 
 /// A step's motion eliminated onto the offset: `H_mm⁻¹`, `H_mδ`, `g_m` and its points'.
-type StepElim = (Matrix6<f64>, nalgebra::Matrix6x3<f64>, SVector<f64, 6>, Vec<PointElim>);
+type StepElim = (Matrix6<f64>, nalgebra::SMatrix<f64, 6, TERMS>, SVector<f64, 6>, Vec<PointElim>);
 
-/// The right pixels' x offset by the plane `d` (`[δ₀, δ_u, δ_v]`) at `uv`: `d₀ + d_u u + d_v v`.
-fn plane(d: &Vector3<f64>, uv: [f64; 2]) -> f64 {
-    d[0] + d[1] * uv[0] + d[2] * uv[1]
+/// The rows of the correction at `uv` (half-widths from the centre): the x term's and the y
+/// term's coefficients on `[δ₀, δ_u, δ_v, ε₀, ε_u, ε_v]`.
+fn basis(uv: [f64; 2]) -> (Terms, Terms) {
+    let mut bx = Terms::zeros();
+    let mut by = Terms::zeros();
+    bx[0] = 1.0;
+    bx[1] = uv[0];
+    bx[2] = uv[1];
+    by[3] = 1.0;
+    by[4] = uv[0];
+    by[5] = uv[1];
+    (bx, by)
 }
 
-/// A step's observations with the disparity offset `d` added to its right pixels (the measured
-/// right pixel plus the offset is what the recorded models predict), and each one's Jacobian on
-/// the offset (`−[1, u, v]` on the x residual of a right pixel).
+/// A step's observations with the correction `d` added to its right pixels (the measured right
+/// pixel plus the correction is what the recorded models predict), and each one's Jacobian on
+/// the correction's terms (minus their coefficients).
 fn offset_observations(
     p: &PointFit,
     models: &StepModels<'_>,
     r: &Rotation3<f64>,
     t: &Vector3<f64>,
-    d: &Vector3<f64>,
-) -> Option<[(Obs, Matrix2x3<f64>); 4]> {
+    d: &Terms,
+) -> Option<[(Obs, nalgebra::SMatrix<f64, 2, TERMS>); 4]> {
     let obs = observations(p, models, r, t)?;
     Some([0, 1, 2, 3].map(|k| {
         let (mut e, jx, jm) = obs[k];
-        let mut jd = Matrix2x3::zeros();
+        let mut jd = nalgebra::SMatrix::<f64, 2, TERMS>::zeros();
         if k % 2 == 1 {
-            let uv = p.uv[k / 2];
-            e.x += plane(d, uv);
-            jd[(0, 0)] = -1.0;
-            jd[(0, 1)] = -uv[0];
-            jd[(0, 2)] = -uv[1];
+            let (bx, by) = basis(p.uv[k / 2]);
+            e.x += bx.dot(d);
+            e.y += by.dot(d);
+            jd.set_row(0, &(-bx.transpose()));
+            jd.set_row(1, &(-by.transpose()));
         }
         ((e, jx, jm), jd)
     }))
 }
 
 /// The stereo pair's disparity offset `δ(u, v) = δ₀ + δ_u u + δ_v v` estimated with every step's
-/// motion and every inlier's point by the reprojection error of their pixels — the same fit as
+/// motion and every inlier's point by the reprojection error of their pixels, with the right
+/// pixels' vertical offset `ε₀ + ε_u u + ε_v v` beside it (the vertical parallax the recorded
+/// models leave, which a fisheye's curved epipolar lines otherwise pass into the x terms:
+/// [`crate::DisparityOffset::vertical_px`]) — the same fit as
 /// [`crate::calibration::estimate_disparity_offset`], but where the noise is homogeneous, so that
 /// the weights do not come from the measured disparities (the bias [`refine_in_pixels`] removes
 /// from a step reads, in a fit of 3-D points, as an offset that grows down the image). The points
 /// are eliminated per point and then the motions per step (nested Schur complements onto the
-/// three shared unknowns), so the cost is linear in the points. The inliers are each step's
+/// six shared unknowns), so the cost is linear in the points. The inliers are each step's
 /// motion's, then those whose eight residuals stay under [`POINT_CHI2_5DOF`] at the joint
 /// solution (re-selected at most three times). The covariance is the inverse of the reduced
 /// normal matrix, scaled by the χ² per degree of freedom where that exceeds 1.
@@ -302,24 +319,32 @@ pub fn disparity_offset_in_pixels(
             calib.min_steps
         )));
     }
-    let mut d = Vector3::zeros();
+    let mut d = Terms::zeros();
     let singular = || poor("singular normal matrix in the pixel fit of the disparity offset".into());
-    let (mut a_dd, mut chi2) = (Matrix3::zeros(), 0.0);
+    let (mut a_dd, mut chi2) = (nalgebra::SMatrix::<f64, TERMS, TERMS>::zeros(), 0.0);
     for round in 0..4 {
         for _ in 0..10 {
-            a_dd = Matrix3::zeros();
-            let mut b_d = Vector3::zeros();
+            a_dd = nalgebra::SMatrix::<f64, TERMS, TERMS>::zeros();
+            let mut b_d = Terms::zeros();
             chi2 = 0.0;
             // Per step: the points eliminated, then the motion.
             let mut backsub: Vec<StepElim> = Vec::with_capacity(states.len());
             for st in &states {
-                let (mut hmm, mut hmd, mut hdd) = (Matrix6::zeros(), nalgebra::Matrix6x3::zeros(), Matrix3::zeros());
-                let (mut gm, mut gd) = (SVector::<f64, 6>::zeros(), Vector3::zeros());
+                let (mut hmm, mut hmd, mut hdd) = (
+                    Matrix6::zeros(),
+                    nalgebra::SMatrix::<f64, 6, TERMS>::zeros(),
+                    nalgebra::SMatrix::<f64, TERMS, TERMS>::zeros(),
+                );
+                let (mut gm, mut gd) = (SVector::<f64, 6>::zeros(), Terms::zeros());
                 let mut elim = Vec::with_capacity(st.points.len());
                 for p in &st.points {
                     let obs = offset_observations(p, &st.models, &st.r, &st.t, &d).ok_or_else(singular)?;
-                    let (mut hpp, mut hpm, mut hpd, mut bp) =
-                        (Matrix3::zeros(), Matrix3x6::zeros(), Matrix3::zeros(), Vector3::zeros());
+                    let (mut hpp, mut hpm, mut hpd, mut bp) = (
+                        Matrix3::zeros(),
+                        Matrix3x6::zeros(),
+                        nalgebra::SMatrix::<f64, 3, TERMS>::zeros(),
+                        Vector3::zeros(),
+                    );
                     for (k, ((e, jx, jm), jd)) in obs.iter().enumerate() {
                         let w = weight(p, k);
                         hpp += jx.transpose() * w * jx;
@@ -387,17 +412,20 @@ pub fn disparity_offset_in_pixels(
         }
     }
     let points: usize = states.iter().map(|s| s.points.len()).sum();
-    let dof = (5 * points).saturating_sub(6 * states.len() + 3).max(1);
+    let dof = (5 * points).saturating_sub(6 * states.len() + TERMS).max(1);
     let chi2_per_dof = chi2 / dof as f64;
-    let covariance = a_dd.try_inverse().ok_or_else(singular)? * chi2_per_dof.max(1.0);
+    let full = a_dd.try_inverse().ok_or_else(singular)? * chi2_per_dof.max(1.0);
     if d.iter().any(|v| v.abs() > calib.max_offset_px) {
-        return Err(poor(format!("disparity offset {d:?} px beyond {} px", calib.max_offset_px)));
+        return Err(poor(format!("right-pixel correction {:?} px beyond {} px", d.as_slice(), calib.max_offset_px)));
     }
+    let sigma = |k: usize| full[(k, k)].max(0.0).sqrt();
     Ok(crate::DisparityOffset {
         offset_px: d[0],
-        sigma_px: covariance[(0, 0)].max(0.0).sqrt(),
+        sigma_px: sigma(0),
         slope_px: [d[1], d[2]],
-        covariance,
+        vertical_px: [d[3], d[4], d[5]],
+        covariance: full.fixed_view::<3, 3>(0, 0).into_owned(),
+        vertical_sigma_px: [sigma(3), sigma(4), sigma(5)],
         steps: states.len(),
         points,
         chi2_per_dof,
@@ -436,7 +464,7 @@ mod tests {
         rng: &mut ChaCha8Rng,
         n: usize,
     ) -> Vec<PointPair> {
-        biased_step(models, motion, sigma, rng, n, &Vector3::zeros(), 0.0)
+        biased_step(models, motion, sigma, rng, n, &[0.0; TERMS], 0.0)
     }
 
     /// [`step`] through a calibration whose right pixels' x are off by the plane `bias`
@@ -449,9 +477,10 @@ mod tests {
         sigma: f64,
         rng: &mut ChaCha8Rng,
         n: usize,
-        bias: &Vector3<f64>,
+        bias: &[f64; TERMS],
         relief_m: f64,
     ) -> Vec<PointPair> {
+        let bias = Terms::from_column_slice(bias);
         let (l, r) = models;
         let c = Matrix2::identity() * sigma.max(0.01).powi(2);
         let mut g = || -> f64 { StandardNormal.sample(rng) };
@@ -471,8 +500,9 @@ mod tests {
                 match m.project(&x) {
                     Ok(p) if p.x > 5.0 && p.x < 250.0 && p.y > 5.0 && p.y < 250.0 => {
                         let w = [(p.x - 127.5) / 128.0, (p.y - 127.5) / 128.0];
-                        let off = if k % 2 == 1 { plane(bias, w) } else { 0.0 };
-                        pix.push(Point2::new(p.x - off + sigma * g(), p.y + sigma * g()));
+                        let (bx, by) = basis(w);
+                        let (ox, oy) = if k % 2 == 1 { (bx.dot(&bias), by.dot(&bias)) } else { (0.0, 0.0) };
+                        pix.push(Point2::new(p.x - ox + sigma * g(), p.y - oy + sigma * g()));
                         uv.push(w);
                     }
                     _ => break,
@@ -563,7 +593,7 @@ mod tests {
     #[test]
     fn the_disparity_offset_in_pixels_is_free_of_the_weights_bias() {
         let models = hazcams();
-        let bias = Vector3::new(0.1, 0.05, -0.08);
+        let bias = [0.1, 0.05, -0.08, 0.0, 0.0, 0.0];
         let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
         let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
         let mut steps = Vec::new();
@@ -590,6 +620,10 @@ mod tests {
             assert!(sigma < 0.05, "term {k}: σ {sigma}");
             assert!((e[k] - bias[k]).abs() < 3.0 * sigma, "term {k}: {d:?}");
         }
+        // The terms that are not there come out as nothing.
+        for (k, (v, sigma)) in d.vertical_px.iter().zip(d.vertical_sigma_px).enumerate() {
+            assert!(sigma < 0.05 && v.abs() < 3.0 * sigma, "vertical term {k}: {v} (σ {sigma})");
+        }
         // Both fits give the offset to add to the measured right pixels: the plane `bias`.
         match crate::estimate_disparity_offset(&three_d, &calib) {
             Ok(d3) => {
@@ -598,6 +632,47 @@ mod tests {
                 assert!((0..3).any(|k| (e3[k] - bias[k]).abs() > 3.0 * d3.covariance[(k, k)].sqrt()), "{d3:?}");
             }
             Err(err) => eprintln!("3-D points: {err}"),
+        }
+    }
+
+    /// A right eye whose recorded model leaves a vertical parallax of 0.06 px (0.02 more per
+    /// half-width across, 0.03 less down) besides the disparity plane, at 0.15 px of pixel
+    /// noise: the six terms come back within 3σ, each σ under 0.05 px. (On gusev-1km seed 101
+    /// the right Hazcam's calibration leaves +0.05 to +0.07 px of vertical parallax,
+    /// `docs/notes/vo.md`.)
+    #[test]
+    fn the_right_eyes_vertical_parallax_is_estimated_with_the_disparity_plane() {
+        let models = hazcams();
+        let bias = [0.1, 0.05, -0.08, 0.06, 0.02, -0.03];
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(11);
+        let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
+        let mut steps = Vec::new();
+        for k in 0..80 {
+            let truth = Isometry3::new(
+                Vector3::new(0.75, 0.05 * (f64::from(k) * 0.9).sin(), 0.0),
+                Vector3::new(0.0, 0.0, 0.03 * (f64::from(k) * 0.5).cos()),
+            );
+            let pairs = biased_step(&models, &truth, 0.15, &mut rng, 60, &bias, 0.4);
+            let Ok(m) = estimate_motion(&pairs, &cfg()) else { continue };
+            steps.push((pairs, m));
+        }
+        assert!(steps.len() >= 76, "{} steps", steps.len());
+        let pixel_steps: Vec<PixelStep<'_>> =
+            steps.iter().map(|(p, m)| PixelStep { pairs: p, motion: m, models: sm }).collect();
+        let d = disparity_offset_in_pixels(&pixel_steps, &cfg(), &crate::CalibrationConfig::default()).unwrap();
+        let e = [d.offset_px, d.slope_px[0], d.slope_px[1], d.vertical_px[0], d.vertical_px[1], d.vertical_px[2]];
+        let sigma = [
+            d.covariance[(0, 0)].sqrt(),
+            d.covariance[(1, 1)].sqrt(),
+            d.covariance[(2, 2)].sqrt(),
+            d.vertical_sigma_px[0],
+            d.vertical_sigma_px[1],
+            d.vertical_sigma_px[2],
+        ];
+        eprintln!("estimated {e:?} (σ {sigma:?}), true {bias:?}");
+        for k in 0..TERMS {
+            assert!(sigma[k] < 0.05, "term {k}: σ {}", sigma[k]);
+            assert!((e[k] - bias[k]).abs() < 3.0 * sigma[k], "term {k}: {} against {}", e[k], bias[k]);
         }
     }
 

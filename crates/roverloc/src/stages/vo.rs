@@ -122,6 +122,13 @@ pub struct VoReport {
     /// Its change per half-width across and down the right image, pixels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_slope_px: Option<[f64; 2]>,
+    /// The right pixels' vertical offset estimated with it, `[ε₀, ε_u, ε_v]` (at the centre, per
+    /// half-width across and down), pixels: the vertical parallax the recorded models leave.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vertical_parallax_px: Option<[f64; 3]>,
+    /// Their 1-σ, pixels. (Reported, not taken out of the points.)
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vertical_parallax_sigma_px: Option<[f64; 3]>,
     /// Why no offset was estimated.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disparity_offset_note: Option<String>,
@@ -293,6 +300,9 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // points, where the estimate is determined well enough to correct anything. A step whose
     // corrected pairs no longer give a motion keeps its first one (which the correction would
     // have changed by hundredths of a pixel's worth).
+    // The vertical parallax is estimated beside the offset (so that it does not pass for one) but
+    // not taken out: taken out of the points too, it left the chains worse on three datasets of
+    // five (docs/notes/vo.md, "The right eye's vertical parallax").
     let applied = disparity_offset.as_ref().ok().filter(|d| worth_applying(d)).copied();
     let mut done = done;
     let mut kept_uncorrected = 0;
@@ -352,6 +362,8 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px),
         disparity_offset_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.sigma_px),
         disparity_offset_slope_px: run.disparity_offset.as_ref().ok().map(|d| d.slope_px),
+        vertical_parallax_px: run.disparity_offset.as_ref().ok().map(|d| d.vertical_px),
+        vertical_parallax_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.vertical_sigma_px),
         disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
         disparity_offset_true_px: None,
         disparity_offset_slope_true_px: None,
