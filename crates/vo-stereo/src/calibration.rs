@@ -66,6 +66,10 @@ pub struct CalibrationConfig {
     /// Largest offset believed, pixels: a calibration that far off is a broken camera model, not
     /// something to absorb.
     pub max_offset_px: f64,
+    /// Fit the right pixels' vertical offset beside the disparity plane
+    /// ([`DisparityOffset::vertical_px`]; the pixel fit only). Off, the vertical terms are held
+    /// at zero and reported as zero.
+    pub fit_vertical_parallax: bool,
 }
 
 impl DisparityOffset {
@@ -116,7 +120,7 @@ pub fn with_disparity_offset(pairs: &[PointPair], offset: &DisparityOffset) -> V
 
 impl Default for CalibrationConfig {
     fn default() -> Self {
-        Self { inlier_chi2: 16.27, min_steps: 5, max_offset_px: 2.0 }
+        Self { inlier_chi2: 16.27, min_steps: 5, max_offset_px: 2.0, fit_vertical_parallax: false }
     }
 }
 

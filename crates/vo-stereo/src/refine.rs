@@ -262,13 +262,17 @@ fn offset_observations(
     r: &Rotation3<f64>,
     t: &Vector3<f64>,
     d: &Terms,
+    vertical: bool,
 ) -> Option<[(Obs, nalgebra::SMatrix<f64, 2, TERMS>); 4]> {
     let obs = observations(p, models, r, t)?;
     Some([0, 1, 2, 3].map(|k| {
         let (mut e, jx, jm) = obs[k];
         let mut jd = nalgebra::SMatrix::<f64, 2, TERMS>::zeros();
         if k % 2 == 1 {
-            let (bx, by) = basis(p.uv[k / 2]);
+            let (bx, mut by) = basis(p.uv[k / 2]);
+            if !vertical {
+                by = Terms::zeros();
+            }
             e.x += bx.dot(d);
             e.y += by.dot(d);
             jd.set_row(0, &(-bx.transpose()));
@@ -319,6 +323,7 @@ pub fn disparity_offset_in_pixels(
             calib.min_steps
         )));
     }
+    let vertical = calib.fit_vertical_parallax;
     let mut d = Terms::zeros();
     let singular = || poor("singular normal matrix in the pixel fit of the disparity offset".into());
     let (mut a_dd, mut chi2) = (nalgebra::SMatrix::<f64, TERMS, TERMS>::zeros(), 0.0);
@@ -338,7 +343,7 @@ pub fn disparity_offset_in_pixels(
                 let (mut gm, mut gd) = (SVector::<f64, 6>::zeros(), Terms::zeros());
                 let mut elim = Vec::with_capacity(st.points.len());
                 for p in &st.points {
-                    let obs = offset_observations(p, &st.models, &st.r, &st.t, &d).ok_or_else(singular)?;
+                    let obs = offset_observations(p, &st.models, &st.r, &st.t, &d, vertical).ok_or_else(singular)?;
                     let (mut hpp, mut hpm, mut hpd, mut bp) = (
                         Matrix3::zeros(),
                         Matrix3x6::zeros(),
@@ -371,6 +376,12 @@ pub fn disparity_offset_in_pixels(
                 b_d += gd - hmd.transpose() * hmm_inv * gm;
                 backsub.push((hmm_inv, hmd, gm, elim));
             }
+            if !vertical {
+                // The vertical terms held at zero: unit rows with nothing to fit.
+                for k in 3..TERMS {
+                    a_dd[(k, k)] = 1.0;
+                }
+            }
             let dd = a_dd.try_inverse().ok_or_else(singular)? * b_d;
             if !dd.iter().all(|v| v.is_finite()) {
                 return Err(singular());
@@ -397,7 +408,7 @@ pub fn disparity_offset_in_pixels(
             let before = st.points.len();
             let (models, r, t) = (st.models, st.r, st.t);
             st.points.retain(|p| {
-                offset_observations(p, &models, &r, &t, &d).is_some_and(|o| {
+                offset_observations(p, &models, &r, &t, &d, vertical).is_some_and(|o| {
                     (0..4).map(|k| (o[k].0.0.transpose() * weight(p, k) * o[k].0.0)[0]).sum::<f64>() < POINT_CHI2_5DOF
                 })
             });
@@ -412,7 +423,7 @@ pub fn disparity_offset_in_pixels(
         }
     }
     let points: usize = states.iter().map(|s| s.points.len()).sum();
-    let dof = (5 * points).saturating_sub(6 * states.len() + TERMS).max(1);
+    let dof = (5 * points).saturating_sub(6 * states.len() + if vertical { TERMS } else { 3 }).max(1);
     let chi2_per_dof = chi2 / dof as f64;
     let full = a_dd.try_inverse().ok_or_else(singular)? * chi2_per_dof.max(1.0);
     if d.iter().any(|v| v.abs() > calib.max_offset_px) {
@@ -425,7 +436,7 @@ pub fn disparity_offset_in_pixels(
         slope_px: [d[1], d[2]],
         vertical_px: [d[3], d[4], d[5]],
         covariance: full.fixed_view::<3, 3>(0, 0).into_owned(),
-        vertical_sigma_px: [sigma(3), sigma(4), sigma(5)],
+        vertical_sigma_px: if vertical { [sigma(3), sigma(4), sigma(5)] } else { [0.0; 3] },
         steps: states.len(),
         points,
         chi2_per_dof,
@@ -620,9 +631,21 @@ mod tests {
             assert!(sigma < 0.05, "term {k}: σ {sigma}");
             assert!((e[k] - bias[k]).abs() < 3.0 * sigma, "term {k}: {d:?}");
         }
-        // The terms that are not there come out as nothing.
-        for (k, (v, sigma)) in d.vertical_px.iter().zip(d.vertical_sigma_px).enumerate() {
+        assert_eq!(d.vertical_px, [0.0; 3], "the vertical terms are held at zero unless asked for");
+        // Fitted beside the plane, the vertical terms that are not there come out as nothing, and
+        // the plane's terms stay within 3σ.
+        let dv = disparity_offset_in_pixels(
+            &pixel_steps,
+            &cfg(),
+            &crate::CalibrationConfig { fit_vertical_parallax: true, ..calib },
+        )
+        .unwrap();
+        for (k, (v, sigma)) in dv.vertical_px.iter().zip(dv.vertical_sigma_px).enumerate() {
             assert!(sigma < 0.05 && v.abs() < 3.0 * sigma, "vertical term {k}: {v} (σ {sigma})");
+        }
+        let ev = terms(&dv);
+        for k in 0..3 {
+            assert!((ev[k] - bias[k]).abs() < 3.0 * dv.covariance[(k, k)].sqrt(), "term {k} with the vertical: {dv:?}");
         }
         // Both fits give the offset to add to the measured right pixels: the plane `bias`.
         match crate::estimate_disparity_offset(&three_d, &calib) {
@@ -659,7 +682,8 @@ mod tests {
         assert!(steps.len() >= 76, "{} steps", steps.len());
         let pixel_steps: Vec<PixelStep<'_>> =
             steps.iter().map(|(p, m)| PixelStep { pairs: p, motion: m, models: sm }).collect();
-        let d = disparity_offset_in_pixels(&pixel_steps, &cfg(), &crate::CalibrationConfig::default()).unwrap();
+        let calib = crate::CalibrationConfig { fit_vertical_parallax: true, ..Default::default() };
+        let d = disparity_offset_in_pixels(&pixel_steps, &cfg(), &calib).unwrap();
         let e = [d.offset_px, d.slope_px[0], d.slope_px[1], d.vertical_px[0], d.vertical_px[1], d.vertical_px[2]];
         let sigma = [
             d.covariance[(0, 0)].sqrt(),

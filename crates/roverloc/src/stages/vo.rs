@@ -184,6 +184,9 @@ pub struct VoRun {
     /// The offset taken out of the steps' points before their motions were solved again (`None`
     /// when none was estimated, or too loosely to correct anything: [`worth_applying`]).
     pub applied_offset: Option<DisparityOffset>,
+    /// The same fit with the right pixels' vertical offset beside the plane, for its vertical
+    /// parallax (reported, not applied; `None` where it failed).
+    pub with_vertical_parallax: Option<DisparityOffset>,
     /// Converged steps whose corrected points gave no motion, which kept their first one.
     pub kept_uncorrected: usize,
     /// The point pairs each step's motion came from, in the order of `steps` (empty where the
@@ -292,17 +295,23 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
                     Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(planned) })
                 })
                 .collect();
-            disparity_offset_in_pixels(&steps, &cfg.motion, &calibration).map_err(|e| e.to_string())
+            let fit = |vertical: bool| {
+                let c = CalibrationConfig { fit_vertical_parallax: vertical, ..calibration };
+                disparity_offset_in_pixels(&steps, &cfg.motion, &c).map_err(|e| e.to_string())
+            };
+            // The vertical parallax from a second fit with it beside the plane, reported only.
+            (fit(false), fit(true).ok())
         }
-        None => Err("no VO steps".to_string()),
+        None => (Err("no VO steps".to_string()), None),
     };
+    let (disparity_offset, with_vertical) = disparity_offset;
     // Second pass: the converged steps solved again with the estimated offset taken out of their
     // points, where the estimate is determined well enough to correct anything. A step whose
     // corrected pairs no longer give a motion keeps its first one (which the correction would
     // have changed by hundredths of a pixel's worth).
-    // The vertical parallax is estimated beside the offset (so that it does not pass for one) but
-    // not taken out: taken out of the points too, it left the chains worse on three datasets of
-    // five (docs/notes/vo.md, "The right eye's vertical parallax").
+    // The plane fitted alone is the one applied: fitted with the vertical parallax beside it, or
+    // with the parallax also taken out of the points, it left the chains and the bundle
+    // adjustment no better (docs/notes/vo.md, "The right eye's vertical parallax").
     let applied = disparity_offset.as_ref().ok().filter(|d| worth_applying(d)).copied();
     let mut done = done;
     let mut kept_uncorrected = 0;
@@ -323,7 +332,14 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         kept_uncorrected = kept.iter().filter(|k| **k).count();
     }
     let (steps, step_pairs) = done.into_iter().map(|(r, s, _)| (r, s.map_or_else(Vec::new, |s| s.pairs))).unzip();
-    Ok(VoRun { steps, disparity_offset, applied_offset: applied, kept_uncorrected, step_pairs })
+    Ok(VoRun {
+        steps,
+        disparity_offset,
+        applied_offset: applied,
+        with_vertical_parallax: with_vertical,
+        kept_uncorrected,
+        step_pairs,
+    })
 }
 
 /// VO steps per parallel task: long enough that re-reading a run's first pair costs little.
@@ -362,8 +378,8 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px),
         disparity_offset_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.sigma_px),
         disparity_offset_slope_px: run.disparity_offset.as_ref().ok().map(|d| d.slope_px),
-        vertical_parallax_px: run.disparity_offset.as_ref().ok().map(|d| d.vertical_px),
-        vertical_parallax_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.vertical_sigma_px),
+        vertical_parallax_px: run.with_vertical_parallax.as_ref().map(|d| d.vertical_px),
+        vertical_parallax_sigma_px: run.with_vertical_parallax.as_ref().map(|d| d.vertical_sigma_px),
         disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
         disparity_offset_true_px: None,
         disparity_offset_slope_true_px: None,
@@ -870,6 +886,7 @@ mod tests {
             steps,
             disparity_offset: Err("not estimated in this test".into()),
             applied_offset: None,
+            with_vertical_parallax: None,
             kept_uncorrected: 0,
             step_pairs: Vec::new(),
         }
