@@ -256,6 +256,36 @@ pub fn estimate_disparity_offset(
     })
 }
 
+/// The right camera's model with `offset`'s correction built in, for images of `width × height`:
+/// the model that predicts, for a point, the pixel the recorded model predicts less the
+/// correction (`x − δ(u, v)`, `y − ε(u, v)`, `u, v` in half-widths from the centre). The
+/// correction is affine in the pixel, so it is exact in the linear part of a CAHV-family model:
+/// `H' = H − δ₀ A − (δ_u / s)(H − c_x A) − (δ_v / s)(V − c_y A)` and the same for `V` with `ε`
+/// (`s` the half-width, `c` the image centre). `None` for a model outside the CAHV family.
+pub fn right_model_corrected(
+    model: &camera::CameraModel,
+    offset: &DisparityOffset,
+    width: usize,
+    height: usize,
+) -> Option<camera::CameraModel> {
+    let s = 0.5 * width.max(1) as f64;
+    let (cx, cy) = (0.5 * (width as f64 - 1.0), 0.5 * (height as f64 - 1.0));
+    let fix = |a: &Vector3<f64>, h: &Vector3<f64>, v: &Vector3<f64>| {
+        let (hc, vc) = (h - a * cx, v - a * cy);
+        let d = [offset.offset_px, offset.slope_px[0], offset.slope_px[1]];
+        let e = offset.vertical_px;
+        (h - a * d[0] - hc * (d[1] / s) - vc * (d[2] / s), v - a * e[0] - hc * (e[1] / s) - vc * (e[2] / s))
+    };
+    let mut out = model.clone();
+    match &mut out {
+        camera::CameraModel::Cahv(m) => (m.h, m.v) = fix(&m.a, &m.h, &m.v),
+        camera::CameraModel::Cahvor(m) => (m.h, m.v) = fix(&m.a, &m.h, &m.v),
+        camera::CameraModel::Cahvore(m) => (m.h, m.v) = fix(&m.a, &m.h, &m.v),
+        camera::CameraModel::Pinhole(_) => return None,
+    }
+    Some(out)
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -265,6 +295,54 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
+
+    /// The corrected right model predicts, for every point, the recorded model's pixel less the
+    /// correction evaluated there, for a linear model and for a fisheye CAHVORE (a simulated
+    /// right front Hazcam at 256²), to 1e-9 px.
+    #[test]
+    fn the_corrected_right_model_predicts_the_pixel_less_the_correction() {
+        let fisheye = camera::CameraModel::Cahvore(camera::Cahvore {
+            c: Vector3::new(0.45, 0.05, -0.52),
+            a: Vector3::new(0.707_110_237_165_207, 4.5e-6, 0.707_103_325_176_622_3),
+            h: Vector3::new(90.142_051_575_160_62, 116.220_582_488_625_2, 90.135_087_850_307_8),
+            v: Vector3::new(7.901_398_032_923_236, 0.004_875_440_272_283_153, 172.260_428_652_599_67),
+            o: Vector3::new(0.707_110_237_165_207, 4.5e-6, 0.707_103_325_176_622_3),
+            r: Vector3::new(0.0, 0.015, 0.0),
+            e: Vector3::new(0.0005, 0.004, -0.001),
+            kind: camera::CahvoreType::Fisheye,
+        });
+        let d = DisparityOffset {
+            offset_px: 0.04,
+            slope_px: [-0.03, 0.02],
+            vertical_px: [-0.09, 0.01, -0.04],
+            ..DisparityOffset::zero()
+        };
+        for model in [crate::test_rig::hazcams().1, fisheye] {
+            let corrected = right_model_corrected(&model, &d, 256, 256).unwrap();
+            let mut n = 0;
+            for i in 0..9 {
+                for j in 0..9 {
+                    // Points 1–4 m out over the lower field of view.
+                    // (+z is down in the rover frame.)
+                    let x = model.centre()
+                        + Vector3::new(
+                            1.0 + 0.35 * f64::from(i),
+                            -1.5 + 0.375 * f64::from(j),
+                            0.5 + 0.2 * f64::from(i % 3),
+                        );
+                    let (Ok(p), Ok(q)) = (model.project(&x), corrected.project(&x)) else { continue };
+                    if !(0.0..256.0).contains(&p.x) || !(0.0..256.0).contains(&p.y) {
+                        continue;
+                    }
+                    let uv = [(p.x - 127.5) / 128.0, (p.y - 127.5) / 128.0];
+                    assert!((q.x - (p.x - d.at(uv))).abs() < 1e-9, "x at {p:?}: {q:?}");
+                    assert!((q.y - (p.y - d.at_y(uv))).abs() < 1e-9, "y at {p:?}: {q:?}");
+                    n += 1;
+                }
+            }
+            assert!(n >= 20, "{n} points in view");
+        }
+    }
 
     /// A pinhole stereo pair along +Y (baseline `b`, focal `f` px) looking along +X: the point
     /// triangulated from true pixels with the right one moved by `bias` px, its covariance from

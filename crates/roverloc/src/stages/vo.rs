@@ -126,7 +126,11 @@ pub struct VoReport {
     /// half-width across and down), pixels: the vertical parallax the recorded models leave.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vertical_parallax_px: Option<[f64; 3]>,
-    /// Their 1-σ, pixels. (Reported, not taken out of the points.)
+    /// Whether the first pass's fit was built into the right Hazcam's models and the steps run
+    /// again with them (the offsets above are then the correction plus what it left, against
+    /// the recorded models).
+    pub right_model_corrected: bool,
+    /// The vertical parallax's 1-σ, pixels (of what the corrected models left).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vertical_parallax_sigma_px: Option<[f64; 3]>,
     /// Why no offset was estimated.
@@ -187,6 +191,10 @@ pub struct VoRun {
     /// The same fit with the right pixels' vertical offset beside the plane, for its vertical
     /// parallax (reported, not applied; `None` where it failed).
     pub with_vertical_parallax: Option<DisparityOffset>,
+    /// The first pass's fit (disparity plane and vertical parallax) built into the right models
+    /// the steps were run with again (`None`: the recorded models, when the fit failed or was
+    /// too loose). `disparity_offset` and `with_vertical_parallax` are what those models left.
+    pub right_model_correction: Option<DisparityOffset>,
     /// Converged steps whose corrected points gave no motion, which kept their first one.
     pub kept_uncorrected: usize,
     /// The point pairs each step's motion came from, in the order of `steps` (empty where the
@@ -214,9 +222,14 @@ type Pair<'a> = (&'a ImageRecord, &'a ImageRecord);
 /// A planned step: the earlier pair, the later pair, the odometry prior, the chain.
 type Planned<'a> = (Pair<'a>, Pair<'a>, MotionPrior, usize);
 
-/// The four camera models of a planned step.
-fn models_of<'a>(&((a, ar), (b, br), _, _): &Planned<'a>) -> StepModels<'a> {
-    StepModels { prev: [&a.model_rover, &ar.model_rover], next: [&b.model_rover, &br.model_rover] }
+/// Right camera models that replace the recorded ones, by image id.
+type Overrides = BTreeMap<String, camera::CameraModel>;
+
+/// The four camera models of a planned step, a right model taken from `overrides` where it holds
+/// one.
+fn models_of<'a>(&((a, ar), (b, br), _, _): &Planned<'a>, overrides: &'a Overrides) -> StepModels<'a> {
+    let right = |r: &'a ImageRecord| overrides.get(&r.id).unwrap_or(&r.model_rover);
+    StepModels { prev: [&a.model_rover, right(ar)], next: [&b.model_rover, right(br)] }
 }
 
 /// Runs VO over every chain of VO pairs in `ds`; then estimates the pair's disparity offset from
@@ -251,60 +264,95 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // run, the later pair of a step is the earlier pair of the next, read once. The order of the
     // steps is kept, so the result does not depend on the number of threads.
     type Done = (StepResult, Option<VoStep>, VoConfig);
-    let runs: Vec<Vec<Done>> = plan
-        .par_chunks(STEPS_PER_TASK)
-        .map(|run| -> Result<Vec<Done>> {
-            let mut out = Vec::with_capacity(run.len());
-            let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
-            for &((a, ar), (b, br), prior, chain) in run {
-                let (al, arr) = match cache.take() {
-                    Some((id, l, r)) if id == a.id => (l, r),
-                    _ => (read(ds, a)?, read(ds, ar)?),
-                };
-                let (bl, brr) = (read(ds, b)?, read(ds, br)?);
-                let cfg = VoConfig::for_image_size(al.width());
-                let prev =
-                    StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &ar.model_rover };
-                let next =
-                    StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &br.model_rover };
-                let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
-                let result = StepResult {
-                    prev: a.id.clone(),
-                    next: b.id.clone(),
-                    prior: prior.t_prev_next,
-                    tracked: step.as_ref().map_or(0, |s| s.tracked),
-                    vo: step.as_ref().map(|s| (s.motion.t_prev_next, s.motion.covariance)).map_err(|e| e.to_string()),
-                    chain,
-                    trace,
-                };
-                out.push((result, step.ok(), cfg));
-                cache = Some((b.id.as_str(), bl, brr));
-            }
-            Ok(out)
-        })
-        .collect::<Result<_>>()?;
-    let done: Vec<Done> = runs.into_iter().flatten().collect();
-    let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
-    let disparity_offset = match done.first() {
-        Some((_, _, cfg)) => {
-            let steps: Vec<PixelStep<'_>> = done
-                .iter()
-                .zip(&plan)
-                .filter_map(|((_, s, _), planned)| {
-                    let s = s.as_ref()?;
-                    Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(planned) })
-                })
-                .collect();
-            let fit = |vertical: bool| {
-                let c = CalibrationConfig { fit_vertical_parallax: vertical, ..calibration };
-                disparity_offset_in_pixels(&steps, &cfg.motion, &c).map_err(|e| e.to_string())
-            };
-            // The vertical parallax from a second fit with it beside the plane, reported only.
-            (fit(false), fit(true).ok())
-        }
-        None => (Err("no VO steps".to_string()), None),
+    let pass = |overrides: &Overrides| -> Result<Vec<Done>> {
+        let runs: Vec<Vec<Done>> = plan
+            .par_chunks(STEPS_PER_TASK)
+            .map(|run| -> Result<Vec<Done>> {
+                let mut out = Vec::with_capacity(run.len());
+                let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
+                for &((a, ar), (b, br), prior, chain) in run {
+                    let (al, arr) = match cache.take() {
+                        Some((id, l, r)) if id == a.id => (l, r),
+                        _ => (read(ds, a)?, read(ds, ar)?),
+                    };
+                    let (bl, brr) = (read(ds, b)?, read(ds, br)?);
+                    let cfg = VoConfig::for_image_size(al.width());
+                    let right = |r: &ImageRecord| overrides.get(&r.id).unwrap_or(&r.model_rover).clone();
+                    let (arm, brm) = (right(ar), right(br));
+                    let prev = StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &arm };
+                    let next = StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &brm };
+                    let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
+                    let result = StepResult {
+                        prev: a.id.clone(),
+                        next: b.id.clone(),
+                        prior: prior.t_prev_next,
+                        tracked: step.as_ref().map_or(0, |s| s.tracked),
+                        vo: step
+                            .as_ref()
+                            .map(|s| (s.motion.t_prev_next, s.motion.covariance))
+                            .map_err(|e| e.to_string()),
+                        chain,
+                        trace,
+                    };
+                    out.push((result, step.ok(), cfg));
+                    cache = Some((b.id.as_str(), bl, brr));
+                }
+                Ok(out)
+            })
+            .collect::<Result<_>>()?;
+        Ok(runs.into_iter().flatten().collect())
     };
-    let (disparity_offset, with_vertical) = disparity_offset;
+    let no_overrides = Overrides::new();
+    let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
+    let fit = |done: &[Done],
+               overrides: &Overrides,
+               vertical: bool|
+     -> Option<std::result::Result<DisparityOffset, String>> {
+        let (_, _, cfg) = done.first()?;
+        let steps: Vec<PixelStep<'_>> = done
+            .iter()
+            .zip(&plan)
+            .filter_map(|((_, s, _), planned)| {
+                let s = s.as_ref()?;
+                Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(planned, overrides) })
+            })
+            .collect();
+        let c = CalibrationConfig { fit_vertical_parallax: vertical, ..calibration };
+        Some(disparity_offset_in_pixels(&steps, &cfg.motion, &c).map_err(|e| e.to_string()))
+    };
+    let mut done = pass(&no_overrides)?;
+    // The right Hazcam's recorded model corrected by the first pass's fit (the disparity plane
+    // and the vertical parallax built into its linear part, `right_model_corrected`), and every
+    // step run again with it: the vertical parallax biases the stereo points, hence the tracking
+    // through them, not only the points' fit (docs/notes/vo.md, "The right Hazcam's model
+    // corrected").
+    let mut overrides = Overrides::new();
+    let mut correction = None;
+    if let Some(Ok(d)) = fit(&done, &no_overrides, true)
+        && worth_applying(&d)
+        && d.vertical_sigma_px.iter().all(|s| s.is_finite() && *s <= MAX_APPLIED_SIGMA_PX)
+        && let Some(((_, ar), _, _, _)) = plan.first()
+    {
+        let image = read(ds, ar)?;
+        for ((_, ar), (_, br), _, _) in &plan {
+            for r in [ar, br] {
+                if let Some(m) =
+                    vo_stereo::calibration::right_model_corrected(&r.model_rover, &d, image.width(), image.height())
+                {
+                    overrides.insert(r.id.clone(), m);
+                }
+            }
+        }
+        if !overrides.is_empty() {
+            correction = Some(d);
+            done = pass(&overrides)?;
+        }
+    }
+    // What the (corrected) models leave: the plane, applied below, and the vertical parallax from
+    // a second fit with it beside the plane, reported.
+    let disparity_offset = fit(&done, &overrides, false).unwrap_or_else(|| Err("no VO steps".to_string()));
+    let with_vertical = fit(&done, &overrides, true).and_then(std::result::Result::ok);
+
     // Second pass: the converged steps solved again with the estimated offset taken out of their
     // points, where the estimate is determined well enough to correct anything. A step whose
     // corrected pairs no longer give a motion keeps its first one (which the correction would
@@ -313,7 +361,6 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // with the parallax also taken out of the points, it left the chains and the bundle
     // adjustment no better (docs/notes/vo.md, "The right eye's vertical parallax").
     let applied = disparity_offset.as_ref().ok().filter(|d| worth_applying(d)).copied();
-    let mut done = done;
     let mut kept_uncorrected = 0;
     if let Some(offset) = &applied {
         let kept: Vec<bool> = done
@@ -322,7 +369,9 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
             .map(|((result, step, cfg), planned)| {
                 let Some(s) = step.as_mut() else { return false };
                 let pairs = with_disparity_offset(&s.pairs, offset);
-                let Ok(m) = motion_from_pairs(&pairs, &models_of(planned), &planned.2, cfg) else { return true };
+                let Ok(m) = motion_from_pairs(&pairs, &models_of(planned, &overrides), &planned.2, cfg) else {
+                    return true;
+                };
                 result.vo = Ok((m.t_prev_next, m.covariance));
                 s.motion = m;
                 s.pairs = pairs;
@@ -337,6 +386,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         disparity_offset,
         applied_offset: applied,
         with_vertical_parallax: with_vertical,
+        right_model_correction: correction,
         kept_uncorrected,
         step_pairs,
     })
@@ -361,6 +411,9 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
             *failures.entry(failure_kind(e)).or_insert(0) += 1;
         }
     }
+    // The offsets against the recorded models: what the corrected models left plus the
+    // correction built into them (both hundredths of a pixel, so they add).
+    let c = run.right_model_correction.unwrap_or_else(DisparityOffset::zero);
     let mut report = VoReport {
         steps: steps.len(),
         convergence_rate: ok.len() as f64 / steps.len().max(1) as f64,
@@ -375,10 +428,21 @@ pub fn score(run: &VoRun, truth: Option<&Truth>) -> VoReport {
         chain_error_with_onboard_attitude_pct_of_distance: None,
         chain_length_m: None,
         failures,
-        disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px),
+        disparity_offset_px: run.disparity_offset.as_ref().ok().map(|d| d.offset_px + c.offset_px),
         disparity_offset_sigma_px: run.disparity_offset.as_ref().ok().map(|d| d.sigma_px),
-        disparity_offset_slope_px: run.disparity_offset.as_ref().ok().map(|d| d.slope_px),
-        vertical_parallax_px: run.with_vertical_parallax.as_ref().map(|d| d.vertical_px),
+        disparity_offset_slope_px: run
+            .disparity_offset
+            .as_ref()
+            .ok()
+            .map(|d| [d.slope_px[0] + c.slope_px[0], d.slope_px[1] + c.slope_px[1]]),
+        vertical_parallax_px: run.with_vertical_parallax.as_ref().map(|d| {
+            [
+                d.vertical_px[0] + c.vertical_px[0],
+                d.vertical_px[1] + c.vertical_px[1],
+                d.vertical_px[2] + c.vertical_px[2],
+            ]
+        }),
+        right_model_corrected: run.right_model_correction.is_some(),
         vertical_parallax_sigma_px: run.with_vertical_parallax.as_ref().map(|d| d.vertical_sigma_px),
         disparity_offset_note: run.disparity_offset.as_ref().err().cloned(),
         disparity_offset_true_px: None,
@@ -887,6 +951,7 @@ mod tests {
             disparity_offset: Err("not estimated in this test".into()),
             applied_offset: None,
             with_vertical_parallax: None,
+            right_model_correction: None,
             kept_uncorrected: 0,
             step_pairs: Vec::new(),
         }
