@@ -276,7 +276,7 @@ pub fn right_model_corrected(
         let e = offset.vertical_px;
         (h - a * d[0] - hc * (d[1] / s) - vc * (d[2] / s), v - a * e[0] - hc * (e[1] / s) - vc * (e[2] / s))
     };
-    let mut out = model.clone();
+    let mut out = *model;
     match &mut out {
         camera::CameraModel::Cahv(m) => (m.h, m.v) = fix(&m.a, &m.h, &m.v),
         camera::CameraModel::Cahvor(m) => (m.h, m.v) = fix(&m.a, &m.h, &m.v),

@@ -277,7 +277,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
                     };
                     let (bl, brr) = (read(ds, b)?, read(ds, br)?);
                     let cfg = VoConfig::for_image_size(al.width());
-                    let right = |r: &ImageRecord| overrides.get(&r.id).unwrap_or(&r.model_rover).clone();
+                    let right = |r: &ImageRecord| *overrides.get(&r.id).unwrap_or(&r.model_rover);
                     let (arm, brm) = (right(ar), right(br));
                     let prev = StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &arm };
                     let next = StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &brm };
