@@ -596,6 +596,28 @@ mod tests {
         assert!(sdp < 1.1 * sd3, "scatter {sdp} vs {sd3}");
     }
 
+    /// 80 steps of 0.75 m with a little sideways motion and turn through `bias` ([`biased_step`],
+    /// 0.15 px noise, 60 points, 0.4 m of relief), each with Eq. 3's motion (the steps where it
+    /// fails left out).
+    fn biased_drive(
+        models: &(CameraModel, CameraModel),
+        bias: &[f64; TERMS],
+        seed: u64,
+    ) -> Vec<(Vec<PointPair>, MotionEstimate)> {
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+        let mut steps = Vec::new();
+        for k in 0..80 {
+            let truth = Isometry3::new(
+                Vector3::new(0.75, 0.05 * (f64::from(k) * 0.9).sin(), 0.0),
+                Vector3::new(0.0, 0.0, 0.03 * (f64::from(k) * 0.5).cos()),
+            );
+            let pairs = biased_step(models, &truth, 0.15, &mut rng, 60, bias, 0.4);
+            let Ok(m) = estimate_motion(&pairs, &cfg()) else { continue };
+            steps.push((pairs, m));
+        }
+        steps
+    }
+
     /// 80 steps of 0.75 m over ground with rocks up to 0.4 m high, through a calibration whose
     /// disparity is 0.1 px off at the centre, 0.05 px more per half-width across and 0.08 px less
     /// down, at 0.15 px of pixel noise: the fit in pixels recovers each term within 3σ of its
@@ -605,18 +627,8 @@ mod tests {
     fn the_disparity_offset_in_pixels_is_free_of_the_weights_bias() {
         let models = hazcams();
         let bias = [0.1, 0.05, -0.08, 0.0, 0.0, 0.0];
-        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
         let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
-        let mut steps = Vec::new();
-        for k in 0..80 {
-            let truth = Isometry3::new(
-                Vector3::new(0.75, 0.05 * (f64::from(k) * 0.9).sin(), 0.0),
-                Vector3::new(0.0, 0.0, 0.03 * (f64::from(k) * 0.5).cos()),
-            );
-            let pairs = biased_step(&models, &truth, 0.15, &mut rng, 60, &bias, 0.4);
-            let Ok(m) = estimate_motion(&pairs, &cfg()) else { continue };
-            steps.push((pairs, m));
-        }
+        let steps = biased_drive(&models, &bias, 4);
         assert!(steps.len() >= 76, "{} steps", steps.len());
         let calib = crate::CalibrationConfig::default();
         let pixel_steps: Vec<PixelStep<'_>> =
@@ -667,18 +679,8 @@ mod tests {
     fn the_right_eyes_vertical_parallax_is_estimated_with_the_disparity_plane() {
         let models = hazcams();
         let bias = [0.1, 0.05, -0.08, 0.06, 0.02, -0.03];
-        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(11);
         let sm = StepModels { prev: [&models.0, &models.1], next: [&models.0, &models.1] };
-        let mut steps = Vec::new();
-        for k in 0..80 {
-            let truth = Isometry3::new(
-                Vector3::new(0.75, 0.05 * (f64::from(k) * 0.9).sin(), 0.0),
-                Vector3::new(0.0, 0.0, 0.03 * (f64::from(k) * 0.5).cos()),
-            );
-            let pairs = biased_step(&models, &truth, 0.15, &mut rng, 60, &bias, 0.4);
-            let Ok(m) = estimate_motion(&pairs, &cfg()) else { continue };
-            steps.push((pairs, m));
-        }
+        let steps = biased_drive(&models, &bias, 11);
         assert!(steps.len() >= 76, "{} steps", steps.len());
         let pixel_steps: Vec<PixelStep<'_>> =
             steps.iter().map(|(p, m)| PixelStep { pairs: p, motion: m, models: sm }).collect();

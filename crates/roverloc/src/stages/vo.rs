@@ -270,17 +270,19 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
             .map(|run| -> Result<Vec<Done>> {
                 let mut out = Vec::with_capacity(run.len());
                 let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
-                for &((a, ar), (b, br), prior, chain) in run {
+                for planned in run {
+                    let &((a, ar), (b, br), prior, chain) = planned;
                     let (al, arr) = match cache.take() {
                         Some((id, l, r)) if id == a.id => (l, r),
                         _ => (read(ds, a)?, read(ds, ar)?),
                     };
                     let (bl, brr) = (read(ds, b)?, read(ds, br)?);
                     let cfg = VoConfig::for_image_size(al.width());
-                    let right = |r: &ImageRecord| *overrides.get(&r.id).unwrap_or(&r.model_rover);
-                    let (arm, brm) = (right(ar), right(br));
-                    let prev = StereoPair { left: &al, right: &arr, left_model: &a.model_rover, right_model: &arm };
-                    let next = StereoPair { left: &bl, right: &brr, left_model: &b.model_rover, right_model: &brm };
+                    let models = models_of(planned, overrides);
+                    let prev =
+                        StereoPair { left: &al, right: &arr, left_model: models.prev[0], right_model: models.prev[1] };
+                    let next =
+                        StereoPair { left: &bl, right: &brr, left_model: models.next[0], right_model: models.next[1] };
                     let (step, trace) = vo_step_traced(&prev, &next, &prior, &cfg);
                     let result = StepResult {
                         prev: a.id.clone(),
@@ -328,7 +330,8 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // corrected").
     let mut overrides = Overrides::new();
     let mut correction = None;
-    if let Some(Ok(d)) = fit(&done, &no_overrides, true)
+    let first = fit(&done, &no_overrides, true);
+    if let Some(Ok(d)) = first.clone()
         && worth_applying(&d)
         && d.vertical_sigma_px.iter().all(|s| s.is_finite() && *s <= MAX_APPLIED_SIGMA_PX)
         && let Some(((_, ar), _, _, _)) = plan.first()
@@ -351,7 +354,9 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // What the (corrected) models leave: the plane, applied below, and the vertical parallax from
     // a second fit with it beside the plane, reported.
     let disparity_offset = fit(&done, &overrides, false).unwrap_or_else(|| Err("no VO steps".to_string()));
-    let with_vertical = fit(&done, &overrides, true).and_then(std::result::Result::ok);
+    // Without a correction the models are the first pass's, and so is that fit.
+    let with_vertical =
+        if correction.is_some() { fit(&done, &overrides, true) } else { first }.and_then(std::result::Result::ok);
 
     // Second pass: the converged steps solved again with the estimated offset taken out of their
     // points, where the estimate is determined well enough to correct anything. A step whose
@@ -515,47 +520,72 @@ pub fn true_disparity_offset(ds: &Dataset, truth: &Truth) -> Option<[f64; 3]> {
     true_stereo_calibration_error(ds, truth).map(|(d, _)| d)
 }
 
-/// [`true_disparity_offset`] and the range scale fitted beside it (recorded over true ranges,
-/// minus 1).
-pub fn true_stereo_calibration_error(ds: &Dataset, truth: &Truth) -> Option<([f64; 3], f64)> {
+/// The first front-Hazcam VO pair of `ds`: its left and right image records.
+pub fn first_vo_pair(ds: &Dataset) -> Option<(&ImageRecord, &ImageRecord)> {
     let m = &ds.manifest;
     let left = m.images.iter().find(|i| {
         i.purpose == ImagePurpose::VisualOdometry && i.camera == "front_hazcam_left" && i.stereo_partner.is_some()
     })?;
     let right = m.images.iter().find(|x| left.stereo_partner.as_ref() == Some(&x.id))?;
+    Some((left, right))
+}
+
+/// A point seen through the true models and triangulated through the recorded ones.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordedView {
+    /// The point, `range_m` along the true left model's ray of the left pixel (rover frame).
+    pub point: Vector3<f64>,
+    /// The true left model's ray origin.
+    pub true_origin: Vector3<f64>,
+    /// The point's pixel in the true right model (what a matcher finds).
+    pub right_px: nalgebra::Point2<f64>,
+    /// The left and right pixels triangulated through the recorded models.
+    pub triangulated: Vector3<f64>,
+    /// Its sensitivity to the right pixel's x, m/px.
+    pub d_position_d_disparity: Vector3<f64>,
+}
+
+/// The point `range_m` along the true left model `true_left`'s ray of `px`, projected by the true
+/// right model and triangulated with `px` through the recorded models of `left` and `right`
+/// (0.2 px pixel σ, ranges 0.1–1000 m). `None` where a model does not project or the rays miss.
+pub fn through_recorded(
+    (left, right): (&ImageRecord, &ImageRecord),
+    (true_left, true_right): (&camera::CameraModel, &camera::CameraModel),
+    px: &nalgebra::Point2<f64>,
+    range_m: f64,
+) -> Option<RecordedView> {
+    let c = nalgebra::Matrix2::identity() * 0.04;
+    let ray = true_left.unproject(px).ok()?;
+    let point = ray.origin + ray.direction.normalize() * range_m;
+    let right_px = true_right.project(&point).ok()?;
+    let (triangulated, _, s) =
+        vo_stereo::stereo::triangulate(&left.model_rover, &right.model_rover, px, &right_px, &c, &c, [0.1, 1000.0])?;
+    Some(RecordedView { point, true_origin: ray.origin, right_px, triangulated, d_position_d_disparity: s })
+}
+
+/// [`true_disparity_offset`] and the range scale fitted beside it (recorded over true ranges,
+/// minus 1).
+pub fn true_stereo_calibration_error(ds: &Dataset, truth: &Truth) -> Option<([f64; 3], f64)> {
+    let (left, right) = first_vo_pair(ds)?;
     let (lt, rt) = (&truth.camera_model(&left.id)?.model_rover, &truth.camera_model(&right.id)?.model_rover);
     let image = read(ds, left).ok()?;
     let (w, h) = (image.width() as f64, image.height() as f64);
-    let c = nalgebra::Matrix2::identity() * 0.04;
     let mut ata = nalgebra::Matrix4::<f64>::zeros();
     let mut atb = nalgebra::Vector4::<f64>::zeros();
     for i in 0..11 {
         for j in 0..8 {
             let px = nalgebra::Point2::new(w * (0.05 + 0.09 * f64::from(i)), h * (0.4 + 0.075 * f64::from(j)));
-            let Ok(ray) = lt.unproject(&px) else { continue };
+            let Ok(rec) = left.model_rover.unproject(&px) else { continue };
             for range in [1.0, 1.5, 2.0, 3.0, 4.0] {
-                let x = ray.origin + ray.direction.normalize() * range;
-                let Ok(pr) = rt.project(&x) else { continue };
-                let Some((x0, _, s)) = vo_stereo::stereo::triangulate(
-                    &left.model_rover,
-                    &right.model_rover,
-                    &px,
-                    &pr,
-                    &c,
-                    &c,
-                    [0.1, 1000.0],
-                ) else {
-                    continue;
-                };
-                let Ok(rec) = left.model_rover.unproject(&px) else { continue };
-                let v = x0 - rec.origin;
+                let Some(view) = through_recorded((left, right), (lt, rt), &px, range) else { continue };
+                let v = view.triangulated - rec.origin;
                 let r0 = v.norm();
-                let dr = s.dot(&v) / r0;
-                let [u, vv] = vo_stereo::step::half_widths(&pr, &image);
+                let dr = view.d_position_d_disparity.dot(&v) / r0;
+                let [u, vv] = vo_stereo::step::half_widths(&view.right_px, &image);
                 // range(δ, a) ≈ r₀ + ∂r/∂δ·δ(u, v) + a·r₀ matched to the true range.
                 let row = nalgebra::Vector4::new(dr, dr * u, dr * vv, r0);
                 ata += row * row.transpose();
-                atb += row * ((x - ray.origin).norm() - r0);
+                atb += row * ((view.point - view.true_origin).norm() - r0);
             }
         }
     }
@@ -943,7 +973,6 @@ mod tests {
         assert!((sol.sites[&1].position_cov_s_m2[(0, 0)] - var("d")).abs() < 1e-9);
     }
 
-    /// A step of chain 0 from `prev` to `next` whose odometry prior is `prior_x` metres forward.
     /// A run of `steps` with no disparity offset estimated or applied.
     fn uncalibrated_run(steps: Vec<StepResult>) -> VoRun {
         VoRun {
@@ -957,6 +986,7 @@ mod tests {
         }
     }
 
+    /// A step of chain 0 from `prev` to `next` whose odometry prior is `prior_x` metres forward.
     fn step_result(
         prev: &str,
         next: &str,
