@@ -87,8 +87,23 @@ fn main() -> Result<()> {
     // the end error with VO's translations composed on the true rotations (what the rotations add).
     let fallback = roverloc::stages::vo::fallback_motions(steps);
     let mut chains: std::collections::BTreeMap<usize, [nalgebra::Isometry3<f64>; 3]> = Default::default();
-    for (s, (comp, _)) in steps.iter().zip(&fallback) {
+    for (s, (comp, slip)) in steps.iter().zip(&fallback) {
         let Some(t) = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b) else { continue };
+        if s.vo.is_err() {
+            let (c, v) = (comp.translation.vector, t.translation.vector);
+            println!(
+                "fallback {} -> {}: slip {:?}, motion {:+.3} {:+.3} {:+.3} against the truth {:+.3} {:+.3} {:+.3}",
+                s.prev,
+                s.next,
+                slip.map(|x| (x.per_metre.x, x.per_metre.y, x.from_steps)),
+                c.x,
+                c.y,
+                c.z,
+                v.x,
+                v.y,
+                v.z
+            );
+        }
         let m = s.vo.as_ref().map_or(*comp, |(m, _)| *m);
         let c = chains.entry(s.chain).or_insert([nalgebra::Isometry3::identity(); 3]);
         c[0] *= m;
@@ -99,6 +114,25 @@ fn main() -> Result<()> {
     for (k, c) in &chains {
         let e = (c[0].rotation * c[2].rotation.inverse()).scaled_axis() * 1000.0;
         println!("chain {k}: attitude error at its end {:+.2} {:+.2} {:+.2} mrad (in the start frame)", e.x, e.y, e.z);
+    }
+    // Per chain: its true length, its end error and the steps that fell back to odometry.
+    let mut length: std::collections::BTreeMap<usize, (f64, usize, usize)> = Default::default();
+    for s in steps {
+        let Some(t) = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b) else { continue };
+        let l = length.entry(s.chain).or_insert((0.0, 0, 0));
+        l.0 += t.translation.vector.norm();
+        l.1 += 1;
+        l.2 += usize::from(s.vo.is_err());
+    }
+    for (k, c) in &chains {
+        let e = c[0].translation.vector - c[2].translation.vector;
+        let (l, n, f) = length.get(k).copied().unwrap_or_default();
+        println!(
+            "chain {k}: {l:.1} m in {n} steps ({f} fell back), end error {:.3} m ({:.2} %), with the true rotations {:.3} m",
+            e.norm(),
+            100.0 * e.norm() / l.max(1e-9),
+            (c[1].translation.vector - c[2].translation.vector).norm()
+        );
     }
     for c in chains.values() {
         let e = c[0].translation.vector - c[2].translation.vector;
