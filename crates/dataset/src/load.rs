@@ -627,6 +627,25 @@ pub fn validate_manifest(root: &Path, m: &Manifest) -> Result<()> {
         cx.georeference(&record, &o.georeference)?;
         cx.positive(&record, "vertical_sigma_m", o.vertical_sigma_m)?;
         cx.positive(&record, "datum_sigma_m", o.datum_sigma_m)?;
+        if let Some(e) = &o.errors {
+            cx.finite(&record, "errors.ripple_sigma_m", e.ripple_sigma_m)?;
+            cx.positive(&record, "errors.ripple_wavelength_m", e.ripple_wavelength_m)?;
+            cx.finite(&record, "errors.track_azimuth_deg", e.track_azimuth_deg)?;
+            cx.finite(&record, "errors.tilt_sigma_mrad", e.tilt_sigma_mrad)?;
+            for (field, v) in
+                [("errors.ripple_sigma_m", e.ripple_sigma_m), ("errors.tilt_sigma_mrad", e.tilt_sigma_mrad)]
+            {
+                if v < 0.0 {
+                    return Err(DatasetError::BadNumber {
+                        file: MANIFEST_FILE.into(),
+                        record,
+                        field: field.into(),
+                        value: v,
+                        expected: "a σ of zero or more",
+                    });
+                }
+            }
+        }
         if let Some(ortho) = &o.orthoimage
             && !orbital_ids.contains(ortho)
         {

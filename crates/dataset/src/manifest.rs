@@ -271,6 +271,52 @@ pub struct OrbitalDtm {
     pub vertical_sigma_m: f64,
     /// Stated 1-σ of the vertical datum (the tie to MOLA in height), metres.
     pub datum_sigma_m: f64,
+    /// The systematic part of the height errors as the producer's error analysis states it
+    /// (jitter ripples along the track, a residual tilt), when it does: heights a few hundred
+    /// metres apart then err alike, not independently. `vertical_sigma_m` still holds them.
+    #[serde(default)]
+    pub errors: Option<DtmErrorModel>,
+}
+
+/// The systematic height errors of an orbital DTM: spacecraft jitter leaves ripples of one
+/// wavelength along the orbit's track, of unknown phase (`ripple_sigma_m` their RMS, the
+/// amplitude over √2), and the DTM's control leaves a tilt. A height at map east–north `(e, n)`
+/// errs by `a cos(2π s/λ) + b sin(2π s/λ) + t_n n + t_e e` (plus its noise and the datum), `s`
+/// the distance along the track, `a` and `b` of σ `ripple_sigma_m`, `t_n` and `t_e` of σ
+/// `tilt_sigma_mrad`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DtmErrorModel {
+    /// RMS of the jitter ripples, metres.
+    pub ripple_sigma_m: f64,
+    /// Their wavelength along the track, metres.
+    pub ripple_wavelength_m: f64,
+    /// The track's azimuth, degrees clockwise from north.
+    pub track_azimuth_deg: f64,
+    /// 1-σ of the residual tilt about each horizontal axis, mrad.
+    pub tilt_sigma_mrad: f64,
+}
+
+impl DtmErrorModel {
+    /// The four error modes at map east–north `en_m`, each at its 1-σ (metres): the ripple's
+    /// cosine and sine terms, the tilt to the north and to the east. `None` where a value is not
+    /// finite, a σ is negative or the wavelength not positive.
+    pub fn modes_at(&self, en_m: [f64; 2]) -> Option<[f64; 4]> {
+        let ok = [self.ripple_sigma_m, self.ripple_wavelength_m, self.track_azimuth_deg, self.tilt_sigma_mrad]
+            .iter()
+            .all(|v| v.is_finite())
+            && self.ripple_sigma_m >= 0.0
+            && self.ripple_wavelength_m > 0.0
+            && self.tilt_sigma_mrad >= 0.0
+            && en_m.iter().all(|v| v.is_finite());
+        if !ok {
+            return None;
+        }
+        let (sa, ca) = self.track_azimuth_deg.to_radians().sin_cos();
+        let along = en_m[1] * ca + en_m[0] * sa;
+        let phase = std::f64::consts::TAU * along / self.ripple_wavelength_m;
+        let t = self.tilt_sigma_mrad * 1e-3;
+        Some([self.ripple_sigma_m * phase.cos(), self.ripple_sigma_m * phase.sin(), t * en_m[1], t * en_m[0]])
+    }
 }
 
 /// A landmark as a person would identify it: in an orbital image and in surface images.

@@ -94,6 +94,7 @@ mod tests {
             orthoimage: None,
             vertical_sigma_m: 0.3,
             datum_sigma_m: 10.0,
+            errors: None,
         };
         let g = OrbitalDtmGrid::read(&dir.join(&record.file), &record).unwrap();
         let (e, n) = (-1.5, -0.5);

@@ -54,6 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         orthoimage: Some("ortho".into()),
         vertical_sigma_m: d.stated_sigma_m,
         datum_sigma_m: scenario.noise.orbital.dtm.datum_sigma_m,
+        errors: Some(d.stated_errors),
     });
     summary.orbital_dtm_datum_offset_m.insert("dtm".into(), d.datum_offset_m);
     let pretty = ron::ser::PrettyConfig::new();

@@ -120,6 +120,8 @@ pub struct OrbitalDtmProduct {
     pub datum_offset_m: f64,
     /// The 1-σ the product states for a height relative to the others, metres.
     pub stated_sigma_m: f64,
+    /// The systematic errors the product states (ripples, tilt).
+    pub stated_errors: dataset::manifest::DtmErrorModel,
 }
 
 /// The mean of each `k × k` box about every post (`k` odd), NaN where the box holds a NaN or
@@ -196,6 +198,14 @@ pub fn orbital_dtm(
         })
         .collect();
     let stated_sigma_m = noise.height_sigma_m.hypot(noise.ripple_amplitude_m * std::f64::consts::FRAC_1_SQRT_2);
+    // What the producer states of the systematic part: the ripples' RMS and wavelength along a
+    // track it knows only as near north, and the tilt's σ.
+    let stated_errors = dataset::manifest::DtmErrorModel {
+        ripple_sigma_m: noise.ripple_amplitude_m * std::f64::consts::FRAC_1_SQRT_2,
+        ripple_wavelength_m: noise.ripple_wavelength_m,
+        track_azimuth_deg: 0.0,
+        tilt_sigma_mrad: noise.tilt_sigma_mrad,
+    };
     OrbitalDtmProduct {
         n,
         height_m,
@@ -204,6 +214,7 @@ pub fn orbital_dtm(
         post_m,
         datum_offset_m,
         stated_sigma_m,
+        stated_errors,
     }
 }
 

@@ -1090,6 +1090,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
             orthoimage: Some("ortho".into()),
             vertical_sigma_m: d.stated_sigma_m,
             datum_sigma_m: scenario.noise.orbital.dtm.datum_sigma_m,
+            errors: Some(d.stated_errors),
         });
         dtm_datum_offsets.insert("dtm".to_string(), d.datum_offset_m);
     }

@@ -749,6 +749,8 @@ struct PlaceFix {
     en_m: [f64; 2],
     sigma_m: f64,
     up: Option<(f64, f64)>,
+    /// The stated systematic errors of the DTM the height `up` came from, if it states them.
+    dtm_errors: Option<dataset::manifest::DtmErrorModel>,
 }
 
 /// The orbital fixes of the network's places (`stages::orbital`), each on the map frame of its
@@ -808,7 +810,9 @@ fn orbital_fixes(
             }
             _ => None,
         };
-        out.push(PlaceFix { block: image_block[k], map, en_m: f.map_en_m, sigma_m: f.sigma_m, up });
+        let dtm_errors =
+            up.and(f.dtm.as_ref()).and_then(|id| m.orbital_dtms.iter().find(|d| &d.id == id)).and_then(|d| d.errors);
+        out.push(PlaceFix { block: image_block[k], map, en_m: f.map_en_m, sigma_m: f.sigma_m, up, dtm_errors });
     }
     Ok(out)
 }
@@ -1286,6 +1290,48 @@ fn tilt_consider(
     Ok(out)
 }
 
+/// The orbital DTM's stated systematic errors as consider parameters. Its heights are taken as
+/// independent, each with the stated σ; but jitter ripples and a tilt make heights a few hundred
+/// metres apart err alike, and the lander's own height fix then moves every place the same way:
+/// an error the independent heights average down and should not. For each of the four modes of
+/// [`dataset::manifest::DtmErrorModel::modes_at`] (the ripple's cosine and sine, the tilt north
+/// and east, each at its σ) the adjustment `adjust_with` is repeated with every height fix moved
+/// by that mode at the fix; each station's shift `δ` is a column of the consider sensitivity,
+/// and `Σ δ δᵀ` its covariance (a constant shift goes into the datum and moves nothing). The
+/// heights' stated σ already holds the ripples' variance, so a place's own ripple is counted
+/// twice: the covariance errs on the large side. Returns nothing for a network without such
+/// heights.
+fn dtm_consider(
+    net: &Net,
+    nominal: &[Station],
+    adjust_with: impl Fn(&Net) -> Result<Vec<Station>>,
+) -> Result<BTreeMap<u32, Matrix3<f64>>> {
+    let mut out: BTreeMap<u32, Matrix3<f64>> = BTreeMap::new();
+    let modes: Vec<Option<[f64; 4]>> =
+        net.fixes.iter().map(|f| f.up.and(f.dtm_errors).and_then(|m| m.modes_at(f.en_m))).collect();
+    if modes.iter().all(Option::is_none) {
+        return Ok(out);
+    }
+    for k in 0..4 {
+        if modes.iter().flatten().all(|m| m[k] == 0.0) {
+            continue;
+        }
+        let mut moved_net = net.clone();
+        for (f, m) in moved_net.fixes.iter_mut().zip(&modes) {
+            if let (Some((h, _)), Some(m)) = (f.up.as_mut(), m) {
+                *h += m[k];
+            }
+        }
+        let moved = adjust_with(&moved_net)?;
+        for s in nominal {
+            let Some(m) = moved.iter().find(|m| m.site == s.site) else { continue };
+            let d = m.position_s_m - s.position_s_m;
+            *out.entry(s.site).or_insert_with(Matrix3::zeros) += d * d.transpose();
+        }
+    }
+    Ok(out)
+}
+
 fn site_blocks(net: &Net) -> BTreeMap<u32, usize> {
     let mut out = BTreeMap::new();
     for (k, b) in net.blocks.iter().enumerate() {
@@ -1383,7 +1429,7 @@ impl Window<'_> {
             }
             relative.push(RelativePrior::from_covariance(i, k, *mean, cov)?);
         }
-        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma, up } in
+        for &PlaceFix { block: b, map, en_m: en, sigma_m: sigma, up, .. } in
             net.fixes.iter().filter(|f| self.fixes.contains(&f.block))
         {
             let (Some(&i), Some(&mc)) = (local.get(&b), map_cam.get(&map)) else { continue };
@@ -2019,29 +2065,42 @@ pub fn run_registered(
     // solution on the chain with every levelling turned.
     let nb = net.blocks.len();
     let t4 = std::time::Instant::now();
-    let integrated_consider =
-        tilt_consider(&net, noise.tilt_sigma_rad, &stations_at(&|b| sol.cameras.get(b).copied()), |biased| {
-            let start = Start { blocks: sol.cameras[..nb].to_vec(), maps: sol.cameras[nb..].to_vec() };
-            // Only the adjusted tracks enter the problem: the others keep the network's start.
-            let mut points = biased.points.clone();
-            for (k, &t) in which.iter().enumerate() {
-                if let (Some(p), Some(q)) = (points.get_mut(t), sol.points.get(k)) {
-                    *p = *q;
-                }
+    let integrated_again = |biased: &Net| -> Result<Vec<Station>> {
+        let start = Start { blocks: sol.cameras[..nb].to_vec(), maps: sol.cameras[nb..].to_vec() };
+        // Only the adjusted tracks enter the problem: the others keep the network's start.
+        let mut points = biased.points.clone();
+        for (k, &t) in which.iter().enumerate() {
+            if let (Some(p), Some(q)) = (points.get_mut(t), sol.points.get(k)) {
+                *p = *q;
             }
-            let built = integrated_window(biased, &start, points).build()?;
-            let moved = solve(&built.problem, &solver_config()).context("bundle adjustment, levelling considered")?;
-            Ok(stations_at(&|b| moved.cameras.get(b).copied()))
-        })?;
-    let incremental_consider = tilt_consider(
-        &net,
-        noise.tilt_sigma_rad,
-        &stations_at(&|b| inc.latest.get(b).copied().flatten().map(|l| l.0)),
-        |biased| {
-            let moved = incremental(biased)?;
-            Ok(stations_at(&|b| moved.latest.get(b).copied().flatten().map(|l| l.0)))
-        },
-    )?;
+        }
+        let built = integrated_window(biased, &start, points).build()?;
+        let moved = solve(&built.problem, &solver_config()).context("bundle adjustment, a consider parameter moved")?;
+        Ok(stations_at(&|b| moved.cameras.get(b).copied()))
+    };
+    let incremental_again = |biased: &Net| -> Result<Vec<Station>> {
+        let moved = incremental(biased)?;
+        Ok(stations_at(&|b| moved.latest.get(b).copied().flatten().map(|l| l.0)))
+    };
+    let integrated_nominal = stations_at(&|b| sol.cameras.get(b).copied());
+    let incremental_nominal = stations_at(&|b| inc.latest.get(b).copied().flatten().map(|l| l.0));
+    // The levelling's common error and the orbital DTM's systematic errors, considered: each
+    // adjustment repeated from its solution with the levellings turned, then with the heights
+    // moved.
+    let sum = |mut a: BTreeMap<u32, Matrix3<f64>>, b: BTreeMap<u32, Matrix3<f64>>| {
+        for (site, c) in b {
+            *a.entry(site).or_insert_with(Matrix3::zeros) += c;
+        }
+        a
+    };
+    let integrated_consider = sum(
+        tilt_consider(&net, noise.tilt_sigma_rad, &integrated_nominal, &integrated_again)?,
+        dtm_consider(&net, &integrated_nominal, &integrated_again)?,
+    );
+    let incremental_consider = sum(
+        tilt_consider(&net, noise.tilt_sigma_rad, &incremental_nominal, &incremental_again)?,
+        dtm_consider(&net, &incremental_nominal, &incremental_again)?,
+    );
     let consider_s = t4.elapsed().as_secs_f64();
     let zero3 = Matrix3::zeros();
     let integrated_stations: Vec<Station> = sites
@@ -2313,6 +2372,60 @@ mod tests {
         // A site the repeated adjustment does not give keeps (σ · path)² in its vertical.
         let c = tilt_consider(&net, 1e-3, &nominal, |_: &Net| Ok(Vec::new())).unwrap();
         assert!((c[&1][(2, 2)] - 0.01).abs() < 1e-12 && c[&0][(2, 2)] == 0.0);
+    }
+
+    #[test]
+    fn the_dtms_systematic_errors_add_the_outer_products_of_the_shifts() {
+        let (blocks, chain) = east_chain();
+        let model = dataset::manifest::DtmErrorModel {
+            ripple_sigma_m: 0.2,
+            ripple_wavelength_m: 500.0,
+            track_azimuth_deg: 0.0,
+            tilt_sigma_mrad: 0.1,
+        };
+        // Site 0's fix at the map origin, site 1's a quarter wavelength north of it.
+        let fix = |block: usize, en_m: [f64; 2], dtm_errors| PlaceFix {
+            block,
+            map: 0,
+            en_m,
+            sigma_m: 0.1,
+            up: Some((5.0, 0.27)),
+            dtm_errors,
+        };
+        let mut net = net_of(blocks, chain);
+        net.fixes = vec![fix(0, [0.0, 0.0], Some(model)), fix(1, [0.0, 125.0], Some(model))];
+        let nominal = [
+            Station { site: 0, position_s_m: Vector3::zeros(), covariance_m2: Matrix3::zeros() },
+            Station { site: 1, position_s_m: Vector3::new(0.0, 100.0, 0.0), covariance_m2: Matrix3::zeros() },
+        ];
+        // A stand-in adjustment: the datum follows site 0's height, and site 1 is its own height
+        // above it; site 0 stays.
+        let adjust = |moved: &Net| {
+            let h = |k: usize| moved.fixes[k].up.unwrap().0;
+            Ok(vec![
+                Station { site: 0, position_s_m: Vector3::zeros(), covariance_m2: Matrix3::zeros() },
+                Station {
+                    site: 1,
+                    position_s_m: Vector3::new(0.0, 100.0, h(1) - h(0)),
+                    covariance_m2: Matrix3::zeros(),
+                },
+            ])
+        };
+        let c = dtm_consider(&net, &nominal, adjust).unwrap();
+        // The ripple's cosine moves site 0's height by 0.2 m and site 1's by 0 (a quarter
+        // wavelength on), its sine the other way round; the tilt to the north 0.1 mrad × 125 m.
+        let expected = 0.2f64.powi(2) * 2.0 + (1e-4 * 125.0f64).powi(2);
+        assert!((c[&1][(2, 2)] - expected).abs() < 1e-12, "{} against {expected}", c[&1][(2, 2)]);
+        assert!(c[&0].norm() < 1e-18 && c[&1][(0, 0)] == 0.0 && c[&1][(1, 1)] == 0.0);
+        // Two fixes at one place move alike: nothing moves.
+        net.fixes[1].en_m = [0.0, 0.0];
+        let c = dtm_consider(&net, &nominal, adjust).unwrap();
+        assert!(c[&1].norm() < 1e-18, "{}", c[&1]);
+        // Heights from a DTM that states no systematic errors: nothing is considered.
+        for f in &mut net.fixes {
+            f.dtm_errors = None;
+        }
+        assert!(dtm_consider(&net, &nominal, |_: &Net| bail!("not called")).unwrap().is_empty());
     }
 
     #[test]
