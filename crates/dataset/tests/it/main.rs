@@ -243,20 +243,16 @@ fn every_inconsistency_is_named() {
     });
     assert!(t.contains("vertical_sigma_m") && t.contains("orbital DTM \"dtm\""), "{e:?}: {t}");
     // Its stated systematic errors: a wavelength must be positive, a σ not negative.
-    let model = dataset::manifest::DtmErrorModel {
+    let model = DtmErrorModel {
         ripple_sigma_m: 0.18,
         ripple_wavelength_m: 500.0,
         track_azimuth_deg: 0.0,
         tilt_sigma_mrad: 0.1,
     };
     for (name, field, bad) in [
-        (
-            "dtm-wavelength",
-            "errors.ripple_wavelength_m",
-            dataset::manifest::DtmErrorModel { ripple_wavelength_m: 0.0, ..model },
-        ),
-        ("dtm-ripple", "errors.ripple_sigma_m", dataset::manifest::DtmErrorModel { ripple_sigma_m: -0.1, ..model }),
-        ("dtm-tilt", "errors.tilt_sigma_mrad", dataset::manifest::DtmErrorModel { tilt_sigma_mrad: f64::NAN, ..model }),
+        ("dtm-wavelength", "errors.ripple_wavelength_m", DtmErrorModel { ripple_wavelength_m: 0.0, ..model }),
+        ("dtm-ripple", "errors.ripple_sigma_m", DtmErrorModel { ripple_sigma_m: -0.1, ..model }),
+        ("dtm-tilt", "errors.tilt_sigma_mrad", DtmErrorModel { tilt_sigma_mrad: f64::NAN, ..model }),
     ] {
         let (e, t) = broken(name, |root, m| {
             write_dtm(root);

@@ -2094,12 +2094,12 @@ pub fn run_registered(
         a
     };
     let integrated_consider = sum(
-        tilt_consider(&net, noise.tilt_sigma_rad, &integrated_nominal, &integrated_again)?,
-        dtm_consider(&net, &integrated_nominal, &integrated_again)?,
+        tilt_consider(&net, noise.tilt_sigma_rad, &integrated_nominal, integrated_again)?,
+        dtm_consider(&net, &integrated_nominal, integrated_again)?,
     );
     let incremental_consider = sum(
-        tilt_consider(&net, noise.tilt_sigma_rad, &incremental_nominal, &incremental_again)?,
-        dtm_consider(&net, &incremental_nominal, &incremental_again)?,
+        tilt_consider(&net, noise.tilt_sigma_rad, &incremental_nominal, incremental_again)?,
+        dtm_consider(&net, &incremental_nominal, incremental_again)?,
     );
     let consider_s = t4.elapsed().as_secs_f64();
     let zero3 = Matrix3::zeros();
