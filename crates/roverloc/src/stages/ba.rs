@@ -2061,8 +2061,6 @@ pub fn run_registered(
             .filter_map(|(&site, &b)| Some(station(&net.blocks[b], &site_origin(site)?, &pose(b)?, &c6, 1.0, &c3)))
             .collect()
     };
-    // The levelling's common error, considered: the integrated adjustment repeated from its
-    // solution on the chain with every levelling turned.
     let nb = net.blocks.len();
     let t4 = std::time::Instant::now();
     let integrated_again = |biased: &Net| -> Result<Vec<Station>> {
