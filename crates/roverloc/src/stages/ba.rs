@@ -66,6 +66,9 @@
 //!   and about rover y, and the stations' shifts `δ` add `Σ δ δᵀ` to their covariance
 //!   ([`tilt_consider`]): along the chain that is about `(σ_tilt · s)²` in height, `s` the path
 //!   driven, and less where an orbital DTM's heights hold the places (`docs/notes/bundle.md`).
+//!   Where the DTM states its systematic errors (jitter ripples, a tilt), they enter the same
+//!   way: each adjustment repeated with every height fix moved by each error mode at its σ
+//!   ([`dtm_consider`]).
 //!
 //! # Conventions
 //! Pixels in the JPL convention (sample, line), positions in the S frame in metres, rotations in
