@@ -263,14 +263,16 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // Runs of consecutive steps in parallel (each step is independent of the others); within a
     // run, the later pair of a step is the earlier pair of the next, read once. The order of the
     // steps is kept, so the result does not depend on the number of threads.
+    // `pass` runs the steps `which` (indices into the plan, in order).
     type Done = (StepResult, Option<VoStep>, VoConfig);
-    let pass = |overrides: &Overrides| -> Result<Vec<Done>> {
-        let runs: Vec<Vec<Done>> = plan
+    let pass = |which: &[usize], overrides: &Overrides| -> Result<Vec<Done>> {
+        let runs: Vec<Vec<Done>> = which
             .par_chunks(STEPS_PER_TASK)
             .map(|run| -> Result<Vec<Done>> {
                 let mut out = Vec::with_capacity(run.len());
                 let mut cache: Option<(&str, GrayImage, GrayImage)> = None;
-                for planned in run {
+                for &k in run {
+                    let planned = &plan[k];
                     let &((a, ar), (b, br), prior, chain) = planned;
                     let (al, arr) = match cache.take() {
                         Some((id, l, r)) if id == a.id => (l, r),
@@ -306,23 +308,32 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     };
     let no_overrides = Overrides::new();
     let calibration = CalibrationConfig { min_steps: MIN_CALIBRATION_STEPS, ..CalibrationConfig::default() };
+    // The fit of the steps `done`, those of the plan's `which`.
     let fit = |done: &[Done],
+               which: &[usize],
                overrides: &Overrides,
                vertical: bool|
      -> Option<std::result::Result<DisparityOffset, String>> {
         let (_, _, cfg) = done.first()?;
         let steps: Vec<PixelStep<'_>> = done
             .iter()
-            .zip(&plan)
-            .filter_map(|((_, s, _), planned)| {
+            .zip(which)
+            .filter_map(|((_, s, _), &k)| {
                 let s = s.as_ref()?;
-                Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(planned, overrides) })
+                Some(PixelStep { pairs: &s.pairs, motion: &s.motion, models: models_of(&plan[k], overrides) })
             })
             .collect();
         let c = CalibrationConfig { fit_vertical_parallax: vertical, ..calibration };
         Some(disparity_offset_in_pixels(&steps, &cfg.motion, &c).map_err(|e| e.to_string()))
     };
-    let mut done = pass(&no_overrides)?;
+    // The first pass only estimates the right model's correction (every step is run again with
+    // it), so where there are steps enough it takes every other one: the fit's σ grows by √2, to
+    // about 0.003 px on quick, a tenth of what the correction corrects. The steps it skipped are
+    // run when no correction is made.
+    let all: Vec<usize> = (0..plan.len()).collect();
+    let sampled: Vec<usize> =
+        if plan.len() >= 4 * MIN_CALIBRATION_STEPS { all.iter().copied().step_by(2).collect() } else { all.clone() };
+    let first_done = pass(&sampled, &no_overrides)?;
     // The right Hazcam's recorded model corrected by the first pass's fit (the disparity plane
     // and the vertical parallax built into its linear part, `right_model_corrected`), and every
     // step run again with it: the vertical parallax biases the stereo points, hence the tracking
@@ -330,7 +341,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
     // corrected").
     let mut overrides = Overrides::new();
     let mut correction = None;
-    let first = fit(&done, &no_overrides, true);
+    let first = fit(&first_done, &sampled, &no_overrides, true);
     if let Some(Ok(d)) = first.clone()
         && worth_applying(&d)
         && d.vertical_sigma_px.iter().all(|s| s.is_finite() && *s <= MAX_APPLIED_SIGMA_PX)
@@ -348,15 +359,28 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         }
         if !overrides.is_empty() {
             correction = Some(d);
-            done = pass(&overrides)?;
         }
     }
+    let mut done = if correction.is_some() {
+        pass(&all, &overrides)?
+    } else if sampled.len() == all.len() {
+        first_done
+    } else {
+        // The skipped steps with the recorded models, merged in the plan's order.
+        let rest: Vec<usize> = all.iter().copied().filter(|k| k % 2 == 1).collect();
+        let mut merged: Vec<Option<Done>> = (0..plan.len()).map(|_| None).collect();
+        for (k, d) in sampled.iter().zip(first_done).chain(rest.iter().zip(pass(&rest, &no_overrides)?)) {
+            merged[*k] = Some(d);
+        }
+        merged.into_iter().flatten().collect()
+    };
     // What the (corrected) models leave: the plane, applied below, and the vertical parallax from
     // a second fit with it beside the plane, reported.
-    let disparity_offset = fit(&done, &overrides, false).unwrap_or_else(|| Err("no VO steps".to_string()));
-    // Without a correction the models are the first pass's, and so is that fit.
+    let disparity_offset = fit(&done, &all, &overrides, false).unwrap_or_else(|| Err("no VO steps".to_string()));
+    // Without a correction on every step, the first pass's fit where it took every step.
     let with_vertical =
-        if correction.is_some() { fit(&done, &overrides, true) } else { first }.and_then(std::result::Result::ok);
+        if correction.is_some() || sampled.len() != all.len() { fit(&done, &all, &overrides, true) } else { first }
+            .and_then(std::result::Result::ok);
 
     // Second pass: the converged steps solved again with the estimated offset taken out of their
     // points, where the estimate is determined well enough to correct anything. A step whose
