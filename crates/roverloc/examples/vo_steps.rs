@@ -87,8 +87,14 @@ fn main() -> Result<()> {
     // the end error with VO's translations composed on the true rotations (what the rotations add).
     let fallback = roverloc::stages::vo::fallback_motions(steps);
     let mut chains: std::collections::BTreeMap<usize, [nalgebra::Isometry3<f64>; 3]> = Default::default();
+    // Per chain: its true length, its steps and the steps that fell back to odometry.
+    let mut length: std::collections::BTreeMap<usize, (f64, usize, usize)> = Default::default();
     for (s, (comp, slip)) in steps.iter().zip(&fallback) {
         let Some(t) = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b) else { continue };
+        let l = length.entry(s.chain).or_insert((0.0, 0, 0));
+        l.0 += t.translation.vector.norm();
+        l.1 += 1;
+        l.2 += usize::from(s.vo.is_err());
         if s.vo.is_err() {
             let (c, v) = (comp.translation.vector, t.translation.vector);
             println!(
@@ -114,15 +120,6 @@ fn main() -> Result<()> {
     for (k, c) in &chains {
         let e = (c[0].rotation * c[2].rotation.inverse()).scaled_axis() * 1000.0;
         println!("chain {k}: attitude error at its end {:+.2} {:+.2} {:+.2} mrad (in the start frame)", e.x, e.y, e.z);
-    }
-    // Per chain: its true length, its end error and the steps that fell back to odometry.
-    let mut length: std::collections::BTreeMap<usize, (f64, usize, usize)> = Default::default();
-    for s in steps {
-        let Some(t) = pose(&s.prev).zip(pose(&s.next)).map(|(a, b)| a.inverse() * b) else { continue };
-        let l = length.entry(s.chain).or_insert((0.0, 0, 0));
-        l.0 += t.translation.vector.norm();
-        l.1 += 1;
-        l.2 += usize::from(s.vo.is_err());
     }
     for (k, c) in &chains {
         let e = c[0].translation.vector - c[2].translation.vector;

@@ -1274,12 +1274,7 @@ fn tilt_consider(
         for axis in [Vector3::x(), Vector3::y()] {
             let mut biased = net.clone();
             biased.priors = tilt_biased(&net.priors, &(axis * sigma_rad));
-            let moved = adjust_with(&biased)?;
-            for s in nominal {
-                let Some(m) = moved.iter().find(|m| m.site == s.site) else { continue };
-                let d = m.position_s_m - s.position_s_m;
-                *out.entry(s.site).or_insert_with(Matrix3::zeros) += d * d.transpose();
-            }
+            add_shifts(&mut out, nominal, &adjust_with(&biased)?);
         }
     }
     for s in nominal {
@@ -1325,14 +1320,19 @@ fn dtm_consider(
                 *h += m[k];
             }
         }
-        let moved = adjust_with(&moved_net)?;
-        for s in nominal {
-            let Some(m) = moved.iter().find(|m| m.site == s.site) else { continue };
-            let d = m.position_s_m - s.position_s_m;
-            *out.entry(s.site).or_insert_with(Matrix3::zeros) += d * d.transpose();
-        }
+        add_shifts(&mut out, nominal, &adjust_with(&moved_net)?);
     }
     Ok(out)
+}
+
+/// Adds to `out`, per site of `nominal`, the outer product `δ δᵀ` of its station's shift in
+/// `moved` (a consider parameter's column); a site `moved` does not give adds nothing.
+fn add_shifts(out: &mut BTreeMap<u32, Matrix3<f64>>, nominal: &[Station], moved: &[Station]) {
+    for s in nominal {
+        let Some(m) = moved.iter().find(|m| m.site == s.site) else { continue };
+        let d = m.position_s_m - s.position_s_m;
+        *out.entry(s.site).or_insert_with(Matrix3::zeros) += d * d.transpose();
+    }
 }
 
 fn site_blocks(net: &Net) -> BTreeMap<u32, usize> {

@@ -367,7 +367,7 @@ pub fn run(ds: &Dataset) -> Result<VoRun> {
         first_done
     } else {
         // The skipped steps with the recorded models, merged in the plan's order.
-        let rest: Vec<usize> = all.iter().copied().filter(|k| k % 2 == 1).collect();
+        let rest: Vec<usize> = all.iter().copied().filter(|k| sampled.binary_search(k).is_err()).collect();
         let mut merged: Vec<Option<Done>> = (0..plan.len()).map(|_| None).collect();
         for (k, d) in sampled.iter().zip(first_done).chain(rest.iter().zip(pass(&rest, &no_overrides)?)) {
             merged[*k] = Some(d);
