@@ -953,7 +953,33 @@ fn bundle(r: &Value, body: &mut String) {
         num(b.get("object_rms_m_before"), 4),
         num(b.get("object_rms_m_after"), 4)
     );
+    place_attitude(b, body);
     generic(b, body);
+}
+
+/// The places' attitude errors against truth (`bundle.place_attitude_errors`): what turns a
+/// site's maps as a whole.
+fn place_attitude(b: &Value, body: &mut String) {
+    let Some(rows) = b.get("place_attitude_errors").and_then(Value::as_array).filter(|a| !a.is_empty()) else {
+        return;
+    };
+    body.push_str(
+        "<p>Each site's attitude after the integrated adjustment against truth: a heading error turns the          site's DTM, orthophoto and mosaic about the rover (10 mrad moves ground 5 m away by 5 cm).</p>         <table><tr><th>Site</th><th>Heading error (mrad)</th><th>Predicted 1-σ (mrad)</th><th>Error / σ</th>         <th>Tilt error (mrad)</th></tr>",
+    );
+    for a in rows {
+        let f = |k: &str| a.get(k).and_then(Value::as_f64);
+        let ratio = f("heading_error_mrad").zip(f("heading_sigma_mrad")).filter(|(_, s)| *s > 0.0).map(|(e, s)| e / s);
+        let _ = write!(
+            body,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(a.get("site"), 0),
+            num(a.get("heading_error_mrad"), 1),
+            num(a.get("heading_sigma_mrad"), 1),
+            ratio.map_or_else(|| "—".to_string(), |x| format!("{x:+.2}")),
+            num(a.get("tilt_error_mrad"), 2)
+        );
+    }
+    body.push_str("</table>");
 }
 
 /// A table of a section's fields (nested objects flattened with dots; arrays summarised).
@@ -1079,7 +1105,8 @@ mod tests {
                                  "radius_m": 3390000.0, "sigma_m": 30.0, "error_m": 12.5}], "failures": []},
             "attitude": {"heading_error_deg_rms": 0.5, "heading_error_deg_max": 0.8, "tilt_error_deg_rms": 0.1,
                          "per_site": [{"site": 1, "heading_error_deg": 0.5, "heading_sigma_deg": 0.4, "tilt_error_deg": 0.1}]},
-            "bundle": {"image_rms_px_before": 2.5, "image_rms_px_after": 0.31, "object_rms_m_before": 0.2, "object_rms_m_after": 0.02},
+            "bundle": {"image_rms_px_before": 2.5, "image_rms_px_after": 0.31, "object_rms_m_before": 0.2, "object_rms_m_after": 0.02,
+                "place_attitude_errors": [{"site": 3, "images": 20, "heading_error_mrad": -12.5, "heading_sigma_mrad": 5.0, "tilt_error_mrad": 0.8}]},
             "stages": [{"name": "onboard", "status": "ran", "seconds": 0.5},
                        {"name": "mapping", "status": "skipped", "reason": "no stereo pairs", "seconds": 0.0}],
             "timings_s": {"onboard": 0.5, "radio": 0.25},
@@ -1099,6 +1126,8 @@ mod tests {
         assert!(r.html.contains("no stereo pairs"));
         assert!(r.html.contains("earth_doppler") && r.html.contains("12.5"));
         assert!(r.html.contains("0.310") && r.html.contains("2.500"));
+        // The places' attitude table: −12.5 mrad against σ 5 is −2.5 σ.
+        assert!(r.html.contains("<td>-12.5</td><td>5.0</td><td>-2.50</td>"), "place attitude row");
         // The PNG is embedded as base64 ("\x89PNG" → "iVBORw==").
         assert!(r.html.contains("data:image/png;base64,iVBORw=="));
         assert_eq!(base64(b"Man"), "TWFu");

@@ -223,6 +223,29 @@ pub struct BundleScore {
     /// Wall time of the levelling's consider sensitivity (both adjustments repeated twice),
     /// seconds.
     pub consider_s: f64,
+    /// Each place's common attitude error after the integrated adjustment and the pointing
+    /// refinement: the mean of its images' pointing errors against the true camera models (what
+    /// turns and tilts a site's maps as a whole), with the adjustment's predicted heading σ. Empty
+    /// without true camera models.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub place_attitude_errors: Vec<PlaceAttitudeError>,
+}
+
+/// A place's common attitude error against truth ([`BundleScore::place_attitude_errors`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlaceAttitudeError {
+    /// Site id of the place.
+    pub site: u32,
+    /// Images of the place scored.
+    pub images: usize,
+    /// Heading error, estimate − truth, about the S frame's down axis (positive clockwise seen
+    /// from above), mrad.
+    pub heading_error_mrad: f64,
+    /// The integrated adjustment's predicted 1-σ of the place's heading (its covariance times the
+    /// variance factor where that exceeds 1), mrad; absent where the place has no covariance.
+    pub heading_sigma_mrad: Option<f64>,
+    /// Tilt error (the angle between the estimated and the true down axes), mrad.
+    pub tilt_error_mrad: f64,
 }
 
 /// What the stage produced.
@@ -1897,7 +1920,10 @@ fn ray_rotation(est: &CameraModel, truth: &CameraModel, w: usize, h: usize) -> O
     let (u, vt) = (svd.u?, svd.v_t?);
     let d = (u * vt).determinant().signum();
     let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
-    let v = nalgebra::Rotation3::from_matrix_unchecked(r).scaled_axis();
+    // Through the quaternion: the rotation matrix's own angle, `acos((tr − 1) / 2)`, is NaN
+    // where rounding puts the trace of a near-identity above 3.
+    let v =
+        nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r)).scaled_axis();
     v.iter().all(|x| x.is_finite()).then_some(v)
 }
 
@@ -1906,6 +1932,21 @@ fn ray_rotation(est: &CameraModel, truth: &CameraModel, w: usize, h: usize) -> O
 /// removed (a place's common error is its pose's, scored with the stations). Radians; `None`
 /// without true camera models.
 fn pointing_error_rms(net: &Net, poses: &[Isometry3<f64>], truth: &Truth) -> Option<f64> {
+    let by_block = pointing_errors(net, poses, truth);
+    let (mut sum, mut n) = (0.0, 0usize);
+    for errs in by_block.values() {
+        let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
+        for e in errs {
+            sum += (e - mean).norm_squared();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sum / n as f64).sqrt())
+}
+
+/// Every image's pointing error by place: the rotation vector (S frame) that takes the rays of
+/// the recorded model at pose `poses[i]` onto the true model's ([`ray_rotation`]).
+fn pointing_errors(net: &Net, poses: &[Isometry3<f64>], truth: &Truth) -> BTreeMap<usize, Vec<Vector3<f64>>> {
     let mut by_block: BTreeMap<usize, Vec<Vector3<f64>>> = BTreeMap::new();
     for (i, ((id, t_bi), &b)) in net.image_in_block.iter().zip(&net.image_block).enumerate() {
         let Some(t) = truth.camera_model(id) else { continue };
@@ -1916,15 +1957,40 @@ fn pointing_error_rms(net: &Net, poses: &[Isometry3<f64>], truth: &Truth) -> Opt
             by_block.entry(b).or_default().push(err);
         }
     }
-    let (mut sum, mut n) = (0.0, 0usize);
-    for errs in by_block.values() {
-        let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
-        for e in errs {
-            sum += (e - mean).norm_squared();
-            n += 1;
-        }
-    }
-    (n > 0).then(|| (sum / n as f64).sqrt())
+    by_block
+}
+
+/// The heading error (estimate − truth about S's down axis) and the tilt error of an estimate
+/// whose rays the small rotation vector `to_truth` (S frame) turns onto the true ones, radians.
+fn heading_tilt_error(to_truth: &Vector3<f64>) -> (f64, f64) {
+    (-to_truth.z, to_truth.xy().norm())
+}
+
+/// Each place's mean pointing error as a heading and a tilt error, with the heading σ of the
+/// block's covariance `cov(b)` (tangent `[δθ; δt]`, δθ in S) times `vf` where that exceeds 1.
+fn place_attitude_errors(
+    net: &Net,
+    poses: &[Isometry3<f64>],
+    truth: &Truth,
+    cov: impl Fn(usize) -> Option<Matrix6<f64>>,
+    vf: f64,
+) -> Vec<PlaceAttitudeError> {
+    pointing_errors(net, poses, truth)
+        .into_iter()
+        .filter_map(|(b, errs)| {
+            let block = net.blocks.get(b)?;
+            let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
+            let (heading, tilt) = heading_tilt_error(&mean);
+            let heading_sigma = cov(b).map(|c| (c[(2, 2)] * vf.max(1.0)).max(0.0).sqrt());
+            Some(PlaceAttitudeError {
+                site: block.site,
+                images: errs.len(),
+                heading_error_mrad: heading * 1e3,
+                heading_sigma_mrad: heading_sigma.map(|v| v * 1e3),
+                tilt_error_mrad: tilt * 1e3,
+            })
+        })
+        .collect()
 }
 
 /// The stations as scored estimates, each with its covariance.
@@ -2145,6 +2211,9 @@ pub fn run_registered(
     let unrefined = image_poses(&net, &after_poses);
     let pointing_truth =
         truth.map(|t| (pointing_error_rms(&net, &unrefined, t), pointing_error_rms(&net, &pointing.poses, t)));
+    let place_attitude = truth.map_or_else(Vec::new, |t| {
+        place_attitude_errors(&net, &pointing.poses, t, |b| adj.covariance.cameras.get(b).copied(), vf)
+    });
 
     let map_frames = net
         .maps
@@ -2216,6 +2285,7 @@ pub fn run_registered(
         consider_s,
         reregistered_fixes: reregistered,
         reregistration_warning: reregistered_warning,
+        place_attitude_errors: place_attitude,
     };
     Ok(BaStage {
         integrated: scored_int.map(|s| s.0),
@@ -2427,6 +2497,33 @@ mod tests {
             f.dtm_errors = None;
         }
         assert!(dtm_consider(&net, &nominal, |_: &Net| bail!("not called")).unwrap().is_empty());
+    }
+
+    #[test]
+    fn a_place_turned_clockwise_has_a_positive_heading_error_and_its_tilt_apart() {
+        use camera::Cahv;
+        // A camera looking north, 20° down (S: x north, y east, z down), 256² with f = 300 px.
+        let down = 20f64.to_radians();
+        let look = Vector3::new(down.cos(), 0.0, down.sin());
+        let right = Vector3::y();
+        let r = Matrix3::from_columns(&[right, look.cross(&right), look]);
+        let truth = CameraModel::Cahv(
+            Cahv::from_optical_frame(Vector3::new(5.0, 2.0, -1.5), &r, 300.0, 300.0, Point2::new(128.0, 128.0))
+                .unwrap(),
+        );
+        // The estimate turned 12 mrad clockwise seen from above (north towards east: about +z,
+        // down) and tilted 3 mrad about north, both about the camera's centre.
+        let c = Vector3::new(5.0, 2.0, -1.5);
+        let turn = UnitQuaternion::from_scaled_axis(Vector3::new(0.003, 0.0, 0.012));
+        let about = Isometry3::from_parts(Translation3::from(c - turn * c), turn);
+        let est = truth.transformed(&about);
+        let v = ray_rotation(&est, &truth, 256, 256).unwrap();
+        let (heading, tilt) = heading_tilt_error(&v);
+        assert!((heading - 0.012).abs() < 1e-6, "heading {heading}");
+        assert!((tilt - 0.003).abs() < 1e-6, "tilt {tilt}");
+        // The truth against itself: no error.
+        let (h0, t0) = heading_tilt_error(&ray_rotation(&truth, &truth, 256, 256).unwrap());
+        assert!(h0.abs() < 1e-12 && t0.abs() < 1e-12);
     }
 
     #[test]
