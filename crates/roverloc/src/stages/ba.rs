@@ -36,9 +36,10 @@
 //!   the first block carries its absolute pose prior (the datum: the lander, with the first
 //!   drive's sun heading); each later block is tied to the one before by a relative prior on the
 //!   motion `t_a_b`, in `a`'s body frame. The onboard solution fuses each drive's sun heading
-//!   with the gyro's, so its motion across a drive start jumps by the sun's correction; the
-//!   jumps are undone (a turn about the drive start) so the motion is the gyro's and odometry's
-//!   alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
+//!   with the gyro's, so its motion across a drive start jumps by the sun's correction, and a
+//!   parked place's images hold the heading the next drive acquires there; the jumps that `b`'s
+//!   pose holds and `a`'s does not are undone (a turn about the drive start) so the motion is
+//!   the gyro's and odometry's alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
 //!   path metre, the heading drift's σ growth over the drives between; in height the gyros' tilt
 //!   drift through each drive — or, where the prior was relevelled, what the angle random walk
 //!   leaves about the ramp that took the drift out, and [`CLIMB_SIGMA_RAD`] × the path for the
@@ -986,11 +987,26 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
     }
     for k in 1..blocks.len() {
         let (a, b) = (&blocks[k - 1], &blocks[k]);
-        // The drives between the two places; their heading jumps undone (latest first), so that
-        // the motion is the gyro's and odometry's alone.
+        // The drives between the two places.
         let between: Vec<&DriveInfo> = drives.iter().filter(|d| d.t0 > a.t_last && d.t0 <= b.t_first).collect();
+        // The heading jumps that b's pose holds and a's does not, undone (latest first), so that
+        // the motion is the gyro's and odometry's alone. A parked rover's images take the
+        // attitude the next drive acquires where it stands (`onboard_sapp`: between drives, the
+        // next drive's acquisition), sun fix included: a's pose holds the jump of the drive that
+        // starts at a, b's that of the drive that starts at b too, and the drives between
+        // jumped along the path.
+        let parked_start = |blk: &Block| {
+            drives
+                .iter()
+                .filter(|d| d.t0 >= blk.t_last)
+                .min_by(|x, y| x.t0.total_cmp(&y.t0))
+                .filter(|d| (blk.onboard.translation.vector - d.p0).norm() <= PARKED_M)
+        };
+        let taken_by_a = parked_start(a).map(|d| d.t0);
+        let mut jumps: Vec<&DriveInfo> = between.iter().copied().filter(|d| Some(d.t0) != taken_by_a).collect();
+        jumps.extend(parked_start(b));
         let mut undo = Isometry3::identity();
-        for d in between.iter().rev() {
+        for d in jumps.iter().rev() {
             undo = turn_about(&d.p0, -d.jump) * undo;
         }
         let t_b = undo * b.onboard;
@@ -2497,6 +2513,62 @@ mod tests {
             f.dtm_errors = None;
         }
         assert!(dtm_consider(&net, &nominal, |_: &Net| bail!("not called")).unwrap().is_empty());
+    }
+
+    #[test]
+    fn the_motion_between_places_leaves_out_the_sun_jump_a_parked_place_took() {
+        use onboard_sapp::estimate::{AttitudeFix, HeadingSource, SampleEstimate};
+        // Drive 0 from place a (the origin, heading north) 100 m north to place b; the rover
+        // turns nowhere. Drive 1 starts at b, where the sun moves the heading +20 mrad off the
+        // gyro's. b's images, taken between the drives, hold that drive's acquired heading (as
+        // `onboard_sapp` gives a parked rover), a's the first drive's.
+        let jump = 0.02;
+        let north = |x: f64, psi: f64| {
+            Isometry3::from_parts(
+                Translation3::new(x, 0.0, 0.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), psi),
+            )
+        };
+        let mut a = block_at(north(0.0, 0.0));
+        (a.site, a.t_first, a.t_last, a.pose_cov.distance_m) = (0, 0.0, 5.0, 0.0);
+        let mut b = block_at(north(100.0, jump));
+        (b.t_first, b.t_last, b.pose_cov.distance_m) = (150.0, 160.0, 100.0);
+        let sample = |t: f64, drive: usize, iso: Isometry3<f64>, dist: f64| {
+            let mut pose = block_at(iso).pose_cov;
+            pose.distance_m = dist;
+            pose.heading_sigma_rad = 0.01 + 1e-5 * t;
+            SampleEstimate { tdb_s: t, drive_index: drive, pose }
+        };
+        let fix = |drive: usize, t: f64, heading: f64, gyro: Option<f64>| AttitudeFix {
+            drive_index: drive,
+            site: drive as u32,
+            tdb_s: t,
+            tilt: onboard_sapp::attitude::Tilt { roll_rad: 0.0, pitch_rad: 0.0 },
+            heading_rad: heading,
+            heading_sigma_rad: 0.01 + 1e-5 * t,
+            source: HeadingSource::SunAndGyro { sightings: 1 },
+            sun_heading_rad: Some(heading),
+            gyro_heading_rad: gyro,
+            sun_tdb_s: vec![t],
+        };
+        let prior = OnboardSolution {
+            samples: vec![
+                sample(10.0, 0, north(0.0, 0.0), 0.0),
+                sample(100.0, 0, north(100.0, 0.0), 100.0),
+                sample(200.0, 1, north(100.0, jump), 100.0),
+                sample(300.0, 1, north(150.0, jump), 150.0),
+            ],
+            image_poses: BTreeMap::new(),
+            sites: BTreeMap::new(),
+            attitude_fixes: vec![fix(0, 10.0, 0.0, None), fix(1, 200.0, jump, Some(0.0))],
+            warnings: Vec::new(),
+        };
+        let chain = prior_chain(&[a, b], &prior, &MotionNoise::default());
+        let (from, to, mean, _) = chain.relative[0];
+        assert_eq!((from, to), (0, 1));
+        // The motion is the wheels' and the gyro's: 100 m ahead, no turn.
+        assert!(mean[2].abs() < 1e-9, "yaw {}", mean[2]);
+        assert!((mean[3] - 100.0).abs() < 1e-9 && mean[4].abs() < 1e-9, "{mean:?}");
     }
 
     #[test]
