@@ -964,7 +964,10 @@ fn place_attitude(b: &Value, body: &mut String) {
         return;
     };
     body.push_str(
-        "<p>Each site's attitude after the integrated adjustment against truth: a heading error turns the          site's DTM, orthophoto and mosaic about the rover (10 mrad moves ground 5 m away by 5 cm).</p>         <table><tr><th>Site</th><th>Heading error (mrad)</th><th>Predicted 1-σ (mrad)</th><th>Error / σ</th>         <th>Tilt error (mrad)</th></tr>",
+        "<p>Each site's attitude after the integrated adjustment against truth: a heading error turns the \
+         site's DTM, orthophoto and mosaic about the rover (10 mrad moves ground 5 m away by 5 cm).</p>\
+         <table><tr><th>Site</th><th>Heading error (mrad)</th><th>Predicted 1-σ (mrad)</th><th>Error / σ</th>\
+         <th>Tilt error (mrad)</th></tr>",
     );
     for a in rows {
         let f = |k: &str| a.get(k).and_then(Value::as_f64);
