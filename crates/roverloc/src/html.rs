@@ -970,8 +970,8 @@ fn place_attitude(b: &Value, body: &mut String) {
          <th>Tilt error (mrad)</th></tr>",
     );
     for a in rows {
-        let f = |k: &str| a.get(k).and_then(Value::as_f64);
-        let ratio = f("heading_error_mrad").zip(f("heading_sigma_mrad")).filter(|(_, s)| *s > 0.0).map(|(e, s)| e / s);
+        let ratio =
+            f(a, "heading_error_mrad").zip(f(a, "heading_sigma_mrad")).filter(|(_, s)| *s > 0.0).map(|(e, s)| e / s);
         let _ = write!(
             body,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",

@@ -39,8 +39,8 @@
 //!   with the gyro's, so its motion across a drive start jumps by the sun's correction, and a
 //!   parked place's images hold the heading the next drive acquires there; the jumps that `b`'s
 //!   pose holds and `a`'s does not are undone (a turn about the drive start) so the motion is
-//!   the gyro's and odometry's alone, with the covariance of that motion ([`MotionNoise`]: scale σ·|d|, random walk per
-//!   path metre, the heading drift's σ growth over the drives between; in height the gyros' tilt
+//!   the gyro's and odometry's alone, with the covariance of that motion ([`MotionNoise`]:
+//!   scale σ·|d|, random walk per path metre, the heading drift's σ growth over the drives between; in height the gyros' tilt
 //!   drift through each drive — or, where the prior was relevelled, what the angle random walk
 //!   leaves about the ramp that took the drift out, and [`CLIMB_SIGMA_RAD`] × the path for the
 //!   elevation of the motion itself; the motion's own tilt left free), not the
@@ -985,6 +985,15 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
             levelled_after,
         });
     }
+    // The drive that starts where a place is parked, after its images (the next drive's, if the
+    // rover has not moved since).
+    let parked_start = |blk: &Block| {
+        drives
+            .iter()
+            .filter(|d| d.t0 >= blk.t_last)
+            .min_by(|x, y| x.t0.total_cmp(&y.t0))
+            .filter(|d| (blk.onboard.translation.vector - d.p0).norm() <= PARKED_M)
+    };
     for k in 1..blocks.len() {
         let (a, b) = (&blocks[k - 1], &blocks[k]);
         // The drives between the two places.
@@ -995,13 +1004,6 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         // next drive's acquisition), sun fix included: a's pose holds the jump of the drive that
         // starts at a, b's that of the drive that starts at b too, and the drives between
         // jumped along the path.
-        let parked_start = |blk: &Block| {
-            drives
-                .iter()
-                .filter(|d| d.t0 >= blk.t_last)
-                .min_by(|x, y| x.t0.total_cmp(&y.t0))
-                .filter(|d| (blk.onboard.translation.vector - d.p0).norm() <= PARKED_M)
-        };
         let taken_by_a = parked_start(a).map(|d| d.t0);
         let mut jumps: Vec<&DriveInfo> = between.iter().copied().filter(|d| Some(d.t0) != taken_by_a).collect();
         jumps.extend(parked_start(b));
@@ -1054,9 +1056,7 @@ fn prior_chain(blocks: &[Block], prior: &OnboardSolution, noise: &MotionNoise) -
         // The prior's tilt σ at a place grows with the gyros' drift through the drive before it.
         // Relevelled, a place parked where the next drive starts has that drive's levelling as
         // its tilt, and the levelling's σ.
-        let next = drives.iter().filter(|d| d.t0 >= b.t_last).min_by(|x, y| x.t0.total_cmp(&y.t0));
-        let levelled_here =
-            noise.relevelled && next.is_some_and(|d| (b.onboard.translation.vector - d.p0).norm() <= PARKED_M);
+        let levelled_here = noise.relevelled && parked_start(b).is_some();
         let st = if levelled_here { noise.tilt_sigma_rad } else { b.pose_cov.tilt_sigma_rad }.max(PRIOR_FLOOR_RAD);
         chain.heading.push((k, pose_vector(&pose_of(&b.onboard)), tilt_prior_cov(st)));
     }
@@ -1947,8 +1947,7 @@ fn ray_rotation(est: &CameraModel, truth: &CameraModel, w: usize, h: usize) -> O
 /// the true model in S, by [`ray_rotation`]) within their place: each error a rotation vector, each place's mean
 /// removed (a place's common error is its pose's, scored with the stations). Radians; `None`
 /// without true camera models.
-fn pointing_error_rms(net: &Net, poses: &[Isometry3<f64>], truth: &Truth) -> Option<f64> {
-    let by_block = pointing_errors(net, poses, truth);
+fn pointing_error_rms(by_block: &BTreeMap<usize, Vec<Vector3<f64>>>) -> Option<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
     for errs in by_block.values() {
         let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
@@ -1986,14 +1985,13 @@ fn heading_tilt_error(to_truth: &Vector3<f64>) -> (f64, f64) {
 /// block's covariance `cov(b)` (tangent `[δθ; δt]`, δθ in S) times `vf` where that exceeds 1.
 fn place_attitude_errors(
     net: &Net,
-    poses: &[Isometry3<f64>],
-    truth: &Truth,
+    by_block: &BTreeMap<usize, Vec<Vector3<f64>>>,
     cov: impl Fn(usize) -> Option<Matrix6<f64>>,
     vf: f64,
 ) -> Vec<PlaceAttitudeError> {
-    pointing_errors(net, poses, truth)
-        .into_iter()
-        .filter_map(|(b, errs)| {
+    by_block
+        .iter()
+        .filter_map(|(&b, errs)| {
             let block = net.blocks.get(b)?;
             let mean = errs.iter().sum::<Vector3<f64>>() / errs.len() as f64;
             let (heading, tilt) = heading_tilt_error(&mean);
@@ -2225,11 +2223,15 @@ pub fn run_registered(
         })
         .collect();
     let unrefined = image_poses(&net, &after_poses);
-    let pointing_truth =
-        truth.map(|t| (pointing_error_rms(&net, &unrefined, t), pointing_error_rms(&net, &pointing.poses, t)));
-    let place_attitude = truth.map_or_else(Vec::new, |t| {
-        place_attitude_errors(&net, &pointing.poses, t, |b| adj.covariance.cameras.get(b).copied(), vf)
-    });
+    // The images' pointing errors against truth, before and after the refinement: their scatter
+    // within each place, and each place's mean (its attitude error).
+    let refined_errors = truth.map(|t| pointing_errors(&net, &pointing.poses, t));
+    let pointing_truth = truth
+        .zip(refined_errors.as_ref())
+        .map(|(t, after)| (pointing_error_rms(&pointing_errors(&net, &unrefined, t)), pointing_error_rms(after)));
+    let place_attitude = refined_errors
+        .as_ref()
+        .map_or_else(Vec::new, |e| place_attitude_errors(&net, e, |b| adj.covariance.cameras.get(b).copied(), vf));
 
     let map_frames = net
         .maps
