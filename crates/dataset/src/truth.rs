@@ -100,6 +100,23 @@ pub struct TruthSummary {
     /// up in the S frame, before the product's own errors (DTM id → metres).
     #[serde(default)]
     pub orbital_dtm_datum_offset_m: BTreeMap<String, f64>,
+    /// The constant errors drawn for the rover's IMU (absent from datasets made before they
+    /// were recorded).
+    #[serde(default)]
+    pub imu: Option<ImuErrorTruth>,
+}
+
+/// The constant errors of the rover's IMU, per rover axis (+X forward, +Y right, +Z down).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImuErrorTruth {
+    /// Gyro bias, rad/s.
+    pub gyro_bias_rad_s: [f64; 3],
+    /// Gyro scale-factor error, a fraction.
+    pub gyro_scale_factor: [f64; 3],
+    /// Accelerometer bias, m/s².
+    pub accel_bias_m_s2: [f64; 3],
+    /// Accelerometer scale-factor error, a fraction.
+    pub accel_scale_factor: [f64; 3],
 }
 
 /// A raster of f32 heights on a north/east grid of the S frame.

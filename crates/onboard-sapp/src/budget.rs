@@ -61,9 +61,14 @@ impl ErrorBudget {
     /// A budget with no error yet: the tilt from the accelerometers has 1-σ `tilt_sigma_rad` per
     /// axis, the gyro bias `gyro_bias_sigma_rad_s` per axis.
     pub fn new(tilt_sigma_rad: f64, gyro_bias_sigma_rad_s: f64) -> Self {
+        Self::with_gyro_sigmas(tilt_sigma_rad, [gyro_bias_sigma_rad_s; 3])
+    }
+
+    /// The same with the gyro bias's 1-σ given per rover axis (x, y, z), rad/s.
+    pub fn with_gyro_sigmas(tilt_sigma_rad: f64, gyro_bias_sigma_rad_s: [f64; 3]) -> Self {
         Self {
             level: [Source::new(tilt_sigma_rad); 2],
-            gyro: [Source::new(gyro_bias_sigma_rad_s); 3],
+            gyro: gyro_bias_sigma_rad_s.map(Source::new),
             headings: Vec::new(),
             folded: Matrix3::zeros(),
         }

@@ -58,6 +58,25 @@ pub struct SappConfig {
     pub initial_heading_rad: Option<f64>,
     /// Its 1-σ, radians.
     pub initial_heading_sigma_rad: f64,
+    /// A gyro bias known on the ground, rad/s in rover axes, taken out of every delta-angle
+    /// (zero onboard; [`crate::gyro_bias::recalibrate`] sets it from the sun fixes).
+    pub gyro_bias_rad_s: [f64; 3],
+    /// Per-axis 1-σ of the gyro bias left after that correction, rad/s in rover axes; `None`:
+    /// `gyro_bias_sigma_rad_s` on every axis.
+    pub gyro_bias_sigma_axes_rad_s: Option<[f64; 3]>,
+    /// Gyro angle random walk, rad/√s (LN-200: 0.07°/√h): the noise of the heading the gyros
+    /// carry between fixes, for the bias estimate.
+    pub gyro_arw_rad_sqrt_s: f64,
+    /// How far the gyro bias may wander from a constant between two heading fixes, rad/s 1-σ
+    /// (the LN-200's in-run bias stability, ~0.1°/h): the bias estimate takes it as noise.
+    pub gyro_bias_instability_rad_s: f64,
+}
+
+impl SappConfig {
+    /// The 1-σ gyro bias per rover axis, rad/s.
+    pub fn gyro_bias_sigmas(&self) -> [f64; 3] {
+        self.gyro_bias_sigma_axes_rad_s.unwrap_or([self.gyro_bias_sigma_rad_s; 3])
+    }
 }
 
 impl Default for SappConfig {
@@ -74,6 +93,10 @@ impl Default for SappConfig {
             max_sun_elevation_rad: 85f64.to_radians(),
             initial_heading_rad: None,
             initial_heading_sigma_rad: 10f64.to_radians(),
+            gyro_bias_rad_s: [0.0; 3],
+            gyro_bias_sigma_axes_rad_s: None,
+            gyro_arw_rad_sqrt_s: 0.07f64.to_radians() / 60.0,
+            gyro_bias_instability_rad_s: 0.1f64.to_radians() / 3600.0,
         }
     }
 }
@@ -190,6 +213,34 @@ pub struct AttitudeFix {
     pub gyro_heading_rad: Option<f64>,
     /// Times of the sun sightings used, TDB seconds.
     pub sun_tdb_s: Vec<f64>,
+    /// The 1-σ of the sun heading alone, radians, when there was one.
+    pub sun_heading_sigma_rad: Option<f64>,
+    /// How the gyros carried the heading to this fix from the previous one, when they did.
+    pub gyro_carry: Option<GyroCarry>,
+}
+
+/// How the gyros carried the heading from one attitude fix to the next: what a gyro bias `b`
+/// (rover axes) did to the carried heading, to first order `δψ = h · b`, and what else the carry
+/// was exposed to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GyroCarry {
+    /// `h = ∂ψ/∂b`, seconds: the integral over the carry of the heading row of the attitude.
+    pub bias_sensitivity_s: [f64; 3],
+    /// Time the gyros were integrated, seconds.
+    pub duration_s: f64,
+    /// Angle turned about the rover's z axis, |Δθ_z| summed, radians (for the scale factor).
+    pub turned_rad: f64,
+}
+
+/// The gradient of [`heading_of`] with respect to a small rotation `δφ` of the attitude in S
+/// axes, `ψ(exp(δφ) R) ≈ ψ(R) + g · δφ` (the rover's +X axis `x = R x̂` turned by `δφ × x`).
+pub fn heading_gradient(r_s_rover: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let x = r_s_rover * Vector3::x();
+    let h2 = x.x * x.x + x.y * x.y;
+    if h2 < 1e-12 {
+        return Vector3::z();
+    }
+    Vector3::new(-x.x * x.z / h2, -x.y * x.z / h2, 1.0)
 }
 
 /// One site frame as the onboard estimate places it.
@@ -249,22 +300,24 @@ struct State {
 
 /// Runs the estimator on a loaded dataset.
 pub fn estimate_dataset(ds: &Dataset, config: &SappConfig) -> Result<OnboardSolution> {
+    with_dataset_input(ds, |input| estimate(input, config))
+}
+
+/// Calls `f` with the estimator's input drawn from `ds`.
+pub fn with_dataset_input<T>(ds: &Dataset, f: impl FnOnce(&SappInput<'_>) -> T) -> T {
     let m = &ds.manifest;
     let images: Vec<ImageEpoch> =
         m.images.iter().map(|i| ImageEpoch { id: i.id.clone(), tdb_s: i.tdb_s, site: i.site }).collect();
-    estimate(
-        &SappInput {
-            landing_site: &m.landing_site,
-            rover: m.rover.as_ref(),
-            sites: &m.sites,
-            drives: &m.drives,
-            images: &images,
-            imu: &ds.imu,
-            encoders: &ds.encoders,
-            sun: &ds.sun,
-        },
-        config,
-    )
+    f(&SappInput {
+        landing_site: &m.landing_site,
+        rover: m.rover.as_ref(),
+        sites: &m.sites,
+        drives: &m.drives,
+        images: &images,
+        imu: &ds.imu,
+        encoders: &ds.encoders,
+        sun: &ds.sun,
+    })
 }
 
 fn bad(
@@ -436,7 +489,13 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
     let mut distance_m = 0.0;
     // Covariance: the scale term is rebuilt from the displacement, the random walk from the
     // path; the attitude's errors, shared between drives where they are, are the budget's.
-    let mut budget = ErrorBudget::new(config.tilt_sigma_rad, config.gyro_bias_sigma_rad_s);
+    let bias_sigma = config.gyro_bias_sigmas();
+    let mut budget = ErrorBudget::with_gyro_sigmas(config.tilt_sigma_rad, bias_sigma);
+    let gyro_bias = Vector3::from(config.gyro_bias_rad_s);
+    // The heading's drift rate, and the tilt's, from the bias left (rover z; x and y).
+    let (heading_rate_sigma, tilt_rate_sigma) = (bias_sigma[2], bias_sigma[0].max(bias_sigma[1]));
+    // What the gyros did to the heading since the last fix (`GyroCarry`).
+    let mut carry = GyroCarry { bias_sensitivity_s: [0.0; 3], duration_s: 0.0, turned_rad: 0.0 };
     let mut prev_end = f64::NEG_INFINITY;
     let mut imu_used = 0usize;
     let h = crate::attitude::horizontal();
@@ -503,7 +562,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
                     break;
                 }
                 let w_b = q_guess.map_or(Vector3::zeros(), |q0| (q0 * r_rel).inverse() * omega_s);
-                let dtheta = Vector3::from(s.delta_angle_rad) - w_b * s.dt_s;
+                let dtheta = Vector3::from(s.delta_angle_rad) - (w_b + gyro_bias) * s.dt_s;
                 let mid = r_rel * rotation_of(&(dtheta * 0.5));
                 f_sum += mid * Vector3::from(s.delta_velocity_m_s);
                 r_rel *= rotation_of(&dtheta);
@@ -548,6 +607,8 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         let sun = sun_fix.as_ref().map(|(p, s, _)| (*p, *s));
         let sun_tdb = sun_fix.map(|(_, _, t)| t).unwrap_or_default();
         let gyro = q.map(|q0| (heading_of(&q0), sigma_heading));
+        let gyro_carry = q.map(|_| carry);
+        carry = GyroCarry { bias_sensitivity_s: [0.0; 3], duration_s: 0.0, turned_rad: 0.0 };
         // The heading, and the fix it takes in (its σ and weight) for the error budget.
         let mut fix = None;
         let (heading, sigma, source) = match (sun, gyro) {
@@ -589,6 +650,8 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             sun_heading_rad: sun.map(|s| s.0),
             gyro_heading_rad: gyro.map(|g| g.0),
             sun_tdb_s: sun_tdb,
+            sun_heading_sigma_rad: sun.map(|s| s.1),
+            gyro_carry,
         });
         let mut qd = attitude(heading, tilt);
         if levelled {
@@ -615,9 +678,13 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             distance_m,
         });
 
-        // Propagation at the IMU rate.
+        // Propagation at the IMU rate. `integral` is what a bias b does to the attitude over the
+        // drive, `δφ = integral · b`: `δφ̇ = R b − ω_M × δφ` (Mars' rate is taken out through the
+        // estimated attitude, so an attitude error leaks its rate in).
+        let mut integral = Matrix3::zeros();
+        let omega_cross = omega_s.cross_matrix();
         for (s, m) in samples.iter().zip(&motions) {
-            let dtheta = Vector3::from(s.delta_angle_rad) - qd.inverse() * omega_s * s.dt_s;
+            let dtheta = Vector3::from(s.delta_angle_rad) - (qd.inverse() * omega_s + gyro_bias) * s.dt_s;
             let q_mid = qd * rotation_of(&(dtheta * 0.5));
             let mut dp = Vector3::zeros();
             if let Some(m) = m {
@@ -627,10 +694,14 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
                 p_s += dp;
                 distance_m += m.dx_m.hypot(m.dy_m);
             }
-            budget.step(&dp, q_mid.to_rotation_matrix().matrix(), s.dt_s);
+            let r_mid = q_mid.to_rotation_matrix();
+            budget.step(&dp, r_mid.matrix(), s.dt_s);
+            integral += (r_mid.matrix() - omega_cross * integral) * s.dt_s;
+            carry.duration_s += s.dt_s;
+            carry.turned_rad += dtheta.z.abs();
             qd *= rotation_of(&dtheta);
-            sigma_heading += config.gyro_bias_sigma_rad_s * s.dt_s + config.gyro_scale_sigma * dtheta.z.abs();
-            sigma_tilt += config.gyro_bias_sigma_rad_s * s.dt_s;
+            sigma_heading += heading_rate_sigma * s.dt_s + config.gyro_scale_sigma * dtheta.z.abs();
+            sigma_tilt += tilt_rate_sigma * s.dt_s;
             states.push(State {
                 tdb_s: s.tdb_s,
                 acquisition: false,
@@ -642,6 +713,11 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
                 sigma_tilt,
                 distance_m,
             });
+        }
+        // The heading moved by g · δφ (g at the end).
+        let h = integral.transpose() * heading_gradient(&qd);
+        for (c, hk) in carry.bias_sensitivity_s.iter_mut().zip(h.iter()) {
+            *c += hk;
         }
         // Levelled again at the drive's end; the heading is the gyros'.
         let drive_states = &states[states.len() - samples.len()..];

@@ -39,13 +39,14 @@ pub mod attitude;
 pub mod budget;
 pub mod error;
 pub mod estimate;
+pub mod gyro_bias;
 pub mod odometry;
 pub mod relevel;
 
 pub use error::{Result, SappError};
 pub use estimate::{
-    AttitudeFix, HeadingSource, ImageEpoch, OnboardSolution, PoseWithCov, SampleEstimate, SappConfig, SappInput,
-    SiteEstimate, estimate, estimate_dataset,
+    AttitudeFix, GyroCarry, HeadingSource, ImageEpoch, OnboardSolution, PoseWithCov, SampleEstimate, SappConfig,
+    SappInput, SiteEstimate, estimate, estimate_dataset, with_dataset_input,
 };
 
 #[cfg(test)]

@@ -550,3 +550,205 @@ fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
     // A bias of 1 σ is about 1 σ of height at every drive: the bound is not padded either.
     assert!(ratios.iter().all(|r| (0.7..1.1).contains(r)), "error / σ after each drive: {ratios:?}");
 }
+
+/// Six straight drives of 45 m, 900 s each, on level ground, each sun-fixed at rest with the
+/// sighting turned about the rover's z axis by `sun_errors_rad[k]`; the gyros carry a yaw bias of
+/// `yaw_bias_rad_s` on every drive. Returns the input's parts, the true rover position and
+/// heading at each panorama, and the sites.
+struct SixDrives {
+    imu: Vec<ImuSample>,
+    encoders: Vec<EncoderSample>,
+    sun: Vec<SunObservation>,
+    drives: Vec<DriveRecord>,
+    sites: Vec<SiteRecord>,
+    images: Vec<ImageEpoch>,
+    /// True position (S) and heading at each panorama, in order.
+    truth: Vec<(Vector3<f64>, f64)>,
+}
+
+fn six_drives(yaw_bias_rad_s: f64, sun_errors_rad: &[f64; 6], sun_sigma_rad: f64) -> SixDrives {
+    let heading = 1.0;
+    let r0 = attitude(heading, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
+    let straight = [Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 7200 }];
+    let mut t = sunny_time();
+    let mut out = SixDrives {
+        imu: Vec::new(),
+        encoders: Vec::new(),
+        sun: Vec::new(),
+        drives: Vec::new(),
+        sites: Vec::new(),
+        images: Vec::new(),
+        truth: Vec::new(),
+    };
+    let mut carried = [0i64; 6];
+    let mut origin = Vector3::zeros();
+    for k in 0..6u32 {
+        let mut s = make_stream(t, r0, &straight, sun_sigma_rad);
+        for x in &mut s.imu {
+            x.delta_angle_rad[2] += yaw_bias_rad_s * x.dt_s;
+        }
+        // The sighting's error: the sun seen turned about the rover's z axis.
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), sun_errors_rad[k as usize]);
+        for o in &mut s.sun {
+            o.direction_rover = (turn * Vector3::from(o.direction_rover)).into();
+        }
+        out.imu.extend(s.imu.iter().copied());
+        let skip = usize::from(k > 0);
+        out.encoders.extend(
+            s.encoders
+                .iter()
+                .skip(skip)
+                .map(|e| EncoderSample { wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + carried[i]), ..*e }),
+        );
+        carried = out.encoders.last().map(|e: &EncoderSample| e.wheel_counts).unwrap();
+        out.sun.extend(s.sun.iter().copied());
+        out.sites.push(SiteRecord { id: k, sol: 2, parent: k.checked_sub(1), telemetry_pose: None });
+        out.drives.push(DriveRecord {
+            id: 1,
+            site: k,
+            sol: 2,
+            start_tdb_s: t,
+            end_tdb_s: s.end_tdb_s,
+            commanded_length_m: 45.0,
+        });
+        out.images.push(ImageEpoch { id: format!("pano{}", k + 1), tdb_s: s.end_tdb_s + 10.0, site: k + 1 });
+        origin += s.truth.last().unwrap().1;
+        out.truth.push((origin, heading));
+        t = s.end_tdb_s + 300.0;
+    }
+    out.sites.push(SiteRecord { id: 6, sol: 2, parent: Some(5), telemetry_pose: None });
+    out
+}
+
+fn six_input<'a>(d: &'a SixDrives, ls: &'a LandingSite, rv: &'a RoverConstants) -> SappInput<'a> {
+    SappInput {
+        landing_site: ls,
+        rover: Some(rv),
+        sites: &d.sites,
+        drives: &d.drives,
+        images: &d.images,
+        imu: &d.imu,
+        encoders: &d.encoders,
+        sun: &d.sun,
+    }
+}
+
+#[test]
+fn the_sun_fixes_measure_a_yaw_bias_shared_by_all_drives_and_the_ground_takes_it_out() {
+    // A yaw bias of 2 °/h turns each 900 s drive's carried heading by 8.7 mrad, always the same
+    // way, and each straight 45 m drive then ends 0.2 m to the side. The sightings are off by
+    // up to 1.2 σ (0.2°), as real ones are.
+    let bias = 2f64.to_radians() / 3600.0;
+    let sigma = 0.2f64.to_radians();
+    let errors = [1.0, -0.6, 0.3, -1.2, 0.8, -0.2].map(|e| e * sigma);
+    let d = six_drives(bias, &errors, sigma);
+    let (ls, rv) = (landing(), rover());
+    let input = six_input(&d, &ls, &rv);
+    let config = SappConfig::default();
+    let first = estimate(&input, &config).unwrap();
+    let est = crate::gyro_bias::estimate_bias(&first, &config).unwrap();
+    let s = est.sigma_rad_s();
+    assert_eq!(est.fixes_used, 5);
+    assert!(est.rejected.is_empty(), "{:?}", est.rejected);
+    // Five carries of 900 s against sun headings of ~4 mrad: σ near 0.2 °/h, a fifth of the prior.
+    assert!(s[2] < 0.3f64.to_radians() / 3600.0, "σ_z {} °/h", s[2] * 3600f64.to_degrees());
+    assert!(
+        (est.bias_rad_s[2] - bias).abs() < 3.0 * s[2],
+        "b_z {} °/h, σ {} °/h",
+        est.bias_rad_s[2] * 3600f64.to_degrees(),
+        s[2] * 3600f64.to_degrees()
+    );
+    // The horizontal axes hardly show on level ground: their σ stays the prior's.
+    assert!(s[0] > 0.9 * config.gyro_bias_sigma_rad_s && s[1] > 0.9 * config.gyro_bias_sigma_rad_s);
+    let recal = crate::gyro_bias::recalibrate(&input, &config, &first).unwrap();
+    assert_eq!(recal.config.gyro_bias_rad_s, est.bias_rad_s);
+    // The panoramas' headings and positions against truth, before and after.
+    let errs = |sol: &crate::OnboardSolution| -> (f64, f64) {
+        let (mut h2, mut p2) = (0.0, 0.0);
+        for (k, (p, psi)) in d.truth.iter().enumerate() {
+            let pose = sol.image_poses[&format!("pano{}", k + 1)].t_s_rover;
+            h2 += crate::attitude::wrap_pi(heading_of(&pose.rotation()) - psi).powi(2);
+            p2 += (pose.translation() - p).xy().norm_squared();
+        }
+        ((h2 / 6.0).sqrt(), (p2 / 6.0).sqrt())
+    };
+    let (h_before, p_before) = errs(&first);
+    let (h_after, p_after) = errs(&recal.solution);
+    assert!(h_after < 0.5 * h_before, "heading RMS {h_before} → {h_after} rad");
+    assert!(p_after < 0.5 * p_before, "position RMS {p_before} → {p_after} m");
+    // The σ the ground solution gives its headings covers its errors and is smaller than onboard.
+    for (k, (_, psi)) in d.truth.iter().enumerate() {
+        let id = format!("pano{}", k + 1);
+        let (a, b) = (&first.image_poses[&id], &recal.solution.image_poses[&id]);
+        let e = crate::attitude::wrap_pi(heading_of(&b.t_s_rover.rotation()) - psi);
+        assert!(e.abs() < 3.0 * b.heading_sigma_rad, "{id}: heading error {e} rad, σ {}", b.heading_sigma_rad);
+        assert!(
+            b.heading_sigma_rad <= a.heading_sigma_rad,
+            "{id}: σ {} → {}",
+            a.heading_sigma_rad,
+            b.heading_sigma_rad
+        );
+    }
+}
+
+#[test]
+fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
+    // On a plane tilted 5° in roll and 10° in pitch, through an arc and a turn in place, a bias
+    // known to the estimator (taken out of every increment) moves the next fix's carried
+    // heading by −h · b: h is checked against that, axis by axis, by finite differences.
+    let r0 = attitude(0.3, Tilt { roll_rad: 5f64.to_radians(), pitch_rad: 10f64.to_radians() });
+    let t0 = sunny_time();
+    let a = make_stream(t0, r0, &segments(), 1e-6);
+    let t1 = a.end_tdb_s + 600.0;
+    let (_, _, r_end) = *a.truth.last().unwrap();
+    let b = make_stream(t1, r_end, &segments()[..1], 1e-6);
+    let mut imu = a.imu.clone();
+    imu.extend(b.imu.iter().copied());
+    let mut encoders = a.encoders.clone();
+    let last = *a.encoders.last().unwrap();
+    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
+        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
+        ..*e
+    }));
+    let mut sun = a.sun.clone();
+    sun.extend(b.sun.iter().copied());
+    let sites = vec![
+        SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
+        SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
+    ];
+    let drives = vec![
+        DriveRecord { id: 1, site: 0, sol: 2, start_tdb_s: t0, end_tdb_s: a.end_tdb_s, commanded_length_m: 4.7 },
+        DriveRecord { id: 2, site: 1, sol: 2, start_tdb_s: t1, end_tdb_s: b.end_tdb_s, commanded_length_m: 2.0 },
+    ];
+    let images = vec![ImageEpoch { id: "pano1".into(), tdb_s: a.end_tdb_s + 10.0, site: 1 }];
+    let (ls, rv) = (landing(), rover());
+    let input = SappInput {
+        landing_site: &ls,
+        rover: Some(&rv),
+        sites: &sites,
+        drives: &drives,
+        images: &images,
+        imu: &imu,
+        encoders: &encoders,
+        sun: &sun,
+    };
+    let base = estimate(&input, &SappConfig::default()).unwrap();
+    let fix = &base.attitude_fixes[1];
+    let h = fix.gyro_carry.unwrap().bias_sensitivity_s;
+    assert!((fix.gyro_carry.unwrap().duration_s - (a.end_tdb_s - t0)).abs() < 1e-6);
+    // The drive lasted 139.75 s: the yaw sensitivity is about that times cos(tilt).
+    assert!(h[2] > 120.0 && h[2] < 140.0, "h = {h:?}");
+    let eps = 1e-5;
+    for axis in 0..3 {
+        let mut c = SappConfig::default();
+        c.gyro_bias_rad_s[axis] = eps;
+        let moved = estimate(&input, &c).unwrap();
+        // The change the gyros carried (the start's heading moves a little too: the known bias
+        // is also taken out of the 2 s levelling window, which tilts the sun's heading).
+        let carried = |s: &crate::OnboardSolution| {
+            s.attitude_fixes[1].gyro_heading_rad.unwrap() - s.attitude_fixes[0].heading_rad
+        };
+        let dpsi = crate::attitude::wrap_pi(carried(&moved) - carried(&base)) / eps;
+        assert!((dpsi + h[axis]).abs() < 0.01 * h[2], "axis {axis}: ∂ψ/∂b {dpsi} s against −h {} s", -h[axis]);
+    }
+}

@@ -30,13 +30,14 @@ const SOLUTIONS: [(&str, &str, &str); 4] = [
 ];
 
 /// Sections this module lays out itself; any other top-level key is shown generically.
-const KNOWN: [&str; 15] = [
+const KNOWN: [&str; 16] = [
     "plan",
     "scenario",
     "traverse_length_m",
     "localization",
     "attitude",
     "onboard_station_errors",
+    "onboard_gyro_bias",
     "onboard_warnings",
     "timings_s",
     "dataset",
@@ -862,6 +863,7 @@ fn attitude(r: &Value, body: &mut String) -> Option<String> {
         num(a.get("tilt_error_deg_rms"), 3),
         num(a.get("drive_end_heading_error_deg_rms"), 3)
     );
+    gyro_bias(r, a, body);
     let per: Vec<&Value> = a.get("per_site").and_then(Value::as_array).map(|v| v.iter().collect()).unwrap_or_default();
     let pts: Vec<(f64, f64, f64, f64)> = per
         .iter()
@@ -934,6 +936,42 @@ fn attitude(r: &Value, body: &mut String) -> Option<String> {
         "<p class=note>Per site: heading error of the S-frame attitude and its predicted ±2σ; tilt error.</p>{s}"
     );
     Some(s)
+}
+
+/// The gyro bias the ground measured from the sun fixes (`onboard_gyro_bias`), beside the
+/// onboard attitude `a` it corrects.
+fn gyro_bias(r: &Value, a: &Value, body: &mut String) {
+    let Some(g) = r.get("onboard_gyro_bias") else { return };
+    let at = |k: &str, i: usize| g.get(k).and_then(|v| v.get(i));
+    let _ = write!(
+        body,
+        "<p>The gyro bias, measured on the ground from the {} sun fixes that followed a gyro carry ({} h carried;          mean normalised innovation² {}). The later stages build on the onboard solution with it taken out.</p>         <table><tr><th>Rover axis</th><th>Bias (°/h)</th><th>1-σ (°/h)</th><th>Truth (°/h)</th><th>Error / σ</th></tr>",
+        num(g.get("fixes_used"), 0),
+        num(g.get("carried_h"), 2),
+        num(g.get("nis_mean"), 2)
+    );
+    for (i, axis) in ["x (forward)", "y (right)", "z (down)"].iter().enumerate() {
+        let _ = write!(
+            body,
+            "<tr><td>{axis}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(at("bias_deg_h", i), 3),
+            num(at("sigma_deg_h", i), 3),
+            num(at("true_bias_deg_h", i), 3),
+            num(at("error_over_sigma", i), 2)
+        );
+    }
+    let _ = write!(
+        body,
+        "</table><table><tr><th></th><th>Onboard</th><th>Bias taken out</th></tr>         <tr><th class=l>Heading error at drive starts, RMS</th><td>{} °</td><td>{} °</td></tr>         <tr><th class=l>Heading error at drive ends, RMS</th><td>{} °</td><td>{} °</td></tr></table>",
+        num(a.get("heading_error_deg_rms"), 3),
+        num(g.get("heading_error_deg_rms"), 3),
+        num(a.get("drive_end_heading_error_deg_rms"), 3),
+        num(g.get("drive_end_heading_error_deg_rms"), 3)
+    );
+    if let Some(rej) = g.get("rejected").and_then(Value::as_array).filter(|v| !v.is_empty()) {
+        let items: Vec<String> = rej.iter().filter_map(Value::as_str).map(esc).collect();
+        let _ = write!(body, "<p class=note>Sun fixes left out: {}</p>", items.join("; "));
+    }
 }
 
 fn bundle(r: &Value, body: &mut String) {
@@ -1108,6 +1146,10 @@ mod tests {
                                  "radius_m": 3390000.0, "sigma_m": 30.0, "error_m": 12.5}], "failures": []},
             "attitude": {"heading_error_deg_rms": 0.5, "heading_error_deg_max": 0.8, "tilt_error_deg_rms": 0.1,
                          "per_site": [{"site": 1, "heading_error_deg": 0.5, "heading_sigma_deg": 0.4, "tilt_error_deg": 0.1}]},
+            "onboard_gyro_bias": {"bias_deg_h": [0.1, -0.2, 1.07], "sigma_deg_h": [1.0, 1.0, 0.163], "fixes_used": 8,
+                                  "carried_h": 4.67, "nis_mean": 0.81, "rejected": ["drive 3 (site 2): sun heading 4.00° from the gyros' prediction (6.0 σ)"],
+                                  "true_bias_deg_h": [0.3, 0.1, 1.0], "error_over_sigma": [-0.2, -0.3, 0.43],
+                                  "heading_error_deg_rms": 0.25, "drive_end_heading_error_deg_rms": 0.3},
             "bundle": {"image_rms_px_before": 2.5, "image_rms_px_after": 0.31, "object_rms_m_before": 0.2, "object_rms_m_after": 0.02,
                 "place_attitude_errors": [{"site": 3, "images": 20, "heading_error_mrad": -12.5, "heading_sigma_mrad": 5.0, "tilt_error_mrad": 0.8}]},
             "stages": [{"name": "onboard", "status": "ran", "seconds": 0.5},
@@ -1131,6 +1173,14 @@ mod tests {
         assert!(r.html.contains("0.310") && r.html.contains("2.500"));
         // The places' attitude table: −12.5 mrad against σ 5 is −2.5 σ.
         assert!(r.html.contains("<td>-12.5</td><td>5.0</td><td>-2.50</td>"), "place attitude row");
+        // The gyro bias: its z row, the heading before and after, the fix left out.
+        assert!(
+            r.html.contains("<td>z (down)</td><td>1.070</td><td>0.163</td><td>1.000</td><td>0.43</td>"),
+            "gyro bias row"
+        );
+        assert!(r.html.contains("<td>0.500 °</td><td>0.250 °</td>"), "heading before / after");
+        assert!(r.html.contains("6.0 σ"));
+        assert!(!r.html.contains("<h2 id=\"onboard_gyro_bias\">"), "not repeated as a generic section");
         // The PNG is embedded as base64 ("\x89PNG" → "iVBORw==").
         assert!(r.html.contains("data:image/png;base64,iVBORw=="));
         assert_eq!(base64(b"Man"), "TWFu");

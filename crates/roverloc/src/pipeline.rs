@@ -110,22 +110,25 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         Ok(_) => StageStatus::new("onboard", "ran", "", dt),
         Err(e) => StageStatus::new("onboard", "failed", e.to_string(), dt),
     });
-    let (attitude, onboard_station_errors, onboard_warnings) = match onboard {
+    let (attitude, onboard_station_errors, onboard_gyro_bias, onboard_warnings) = match onboard {
         Ok(onboard) => {
             if let Some(score) = onboard.localization {
                 localization.insert("onboard".to_string(), score);
             }
-            let warnings = onboard.solution.warnings.clone();
-            // The ground's version for every later stage: each drive's tilt drift taken out with
-            // the next levelling (`onboard_sapp::relevel`); `localization.onboard` stays the
-            // rover's own estimate.
+            let mut warnings = onboard.solution.warnings.clone();
+            warnings
+                .extend(onboard.ground.warnings.iter().filter(|w| !warnings.contains(w)).cloned().collect::<Vec<_>>());
+            // The ground's version for every later stage: the gyro bias the sun fixes measured
+            // taken out (`onboard_sapp::gyro_bias`), then each drive's tilt drift with the next
+            // levelling (`onboard_sapp::relevel`); `localization.onboard` stays the rover's own
+            // estimate.
             let times = ds.manifest.images.iter().map(|i| (i.id.clone(), i.tdb_s)).collect();
-            let ground = onboard_sapp::relevel::relevel(&onboard.solution, &times);
+            let ground = onboard_sapp::relevel::relevel(&onboard.ground, &times);
             mapping_poses = crate::stages::mapping::MappingPoses::from_onboard(&ground);
             onboard_solution = Some(ground);
-            (onboard.attitude, onboard.station_errors, warnings)
+            (onboard.attitude, onboard.station_errors, onboard.gyro_bias, warnings)
         }
-        Err(e) => (None, Vec::new(), vec![format!("no onboard solution: {e}")]),
+        Err(e) => (None, Vec::new(), None, vec![format!("no onboard solution: {e}")]),
     };
     timings.insert("onboard".to_string(), t2.elapsed().as_secs_f64());
 
@@ -360,6 +363,7 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
         localization,
         attitude,
         onboard_station_errors,
+        onboard_gyro_bias,
         onboard_warnings,
         bundle,
         bundle_error,

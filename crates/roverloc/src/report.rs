@@ -72,6 +72,10 @@ pub struct Report {
     /// The onboard stations' errors by component (north, east, down) and their predicted σ.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub onboard_station_errors: Vec<crate::stages::onboard::StationErrorNed>,
+    /// The gyro bias the ground measured from the sun fixes; the later stages build on the
+    /// onboard solution with it taken out.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onboard_gyro_bias: Option<crate::stages::onboard::GyroBiasReport>,
     /// Fallbacks the onboard estimator took (a site without a sun sighting, encoder gaps…).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub onboard_warnings: Vec<String>,

@@ -127,6 +127,12 @@ fn write_valid(dir: &Path) -> PathBuf {
         halted_drives: 0,
         halts: vec![],
         orbital_dtm_datum_offset_m: Default::default(),
+        imu: Some(dataset::truth::ImuErrorTruth {
+            gyro_bias_rad_s: [1e-6, -2e-6, 3e-6],
+            gyro_scale_factor: [1e-4, 0.0, -1e-4],
+            accel_bias_m_s2: [1e-3, 0.0, 0.0],
+            accel_scale_factor: [0.0; 3],
+        }),
     };
     w.write_file("truth/summary.ron", ron::to_string(&summary).unwrap().as_bytes()).unwrap();
     let dem = Dem {
@@ -154,7 +160,9 @@ fn a_written_dataset_loads_with_its_truth() {
     assert_eq!((dem.rows, dem.cols), (3, 4));
     assert!((dem.north_first_m - 10.0).abs() < 1e-12 && (dem.east_first_m + 10.0).abs() < 1e-12);
     assert!((dem.elevation_m[11] - 2.75).abs() < 1e-6);
-    assert_eq!(truth.summary.unwrap().traverse_length_m, 5.0);
+    let summary = truth.summary.unwrap();
+    assert_eq!(summary.traverse_length_m, 5.0);
+    assert_eq!(summary.imu.unwrap().gyro_bias_rad_s, [1e-6, -2e-6, 3e-6]);
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -2552,6 +2552,8 @@ mod tests {
             sun_heading_rad: Some(heading),
             gyro_heading_rad: gyro,
             sun_tdb_s: vec![t],
+            sun_heading_sigma_rad: Some(0.01),
+            gyro_carry: None,
         };
         let prior = OnboardSolution {
             samples: vec![

@@ -62,11 +62,43 @@ pub struct StationErrorNed {
     pub horizontal_error_from_start_m: f64,
 }
 
+/// The gyro bias the ground measured from the sun fixes (`onboard_sapp::gyro_bias`), and the
+/// recalibrated solution's headings against truth (a JSON contract: `onboard_gyro_bias`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GyroBiasReport {
+    /// The bias estimated, rover axes (x forward, y right, z down), degrees per hour.
+    pub bias_deg_h: [f64; 3],
+    /// Its 1-σ per axis, degrees per hour.
+    pub sigma_deg_h: [f64; 3],
+    /// Sun fixes after a gyro carry that weighed in.
+    pub fixes_used: usize,
+    /// Time the gyros carried the heading between them, hours.
+    pub carried_h: f64,
+    /// Mean normalised innovation squared of those fixes (1 when the error model is right).
+    pub nis_mean: f64,
+    /// Sun fixes left out, and why.
+    pub rejected: Vec<String>,
+    /// The true bias, degrees per hour, when the truth records it.
+    pub true_bias_deg_h: Option<[f64; 3]>,
+    /// Estimate minus truth over the 1-σ, per axis.
+    pub error_over_sigma: Option<[f64; 3]>,
+    /// The recalibrated solution's heading at the drive starts against truth, RMS degrees (the
+    /// onboard one's is `attitude.heading_error_deg_rms`).
+    pub heading_error_deg_rms: Option<f64>,
+    /// The same at the drives' ends (the heading the gyros carried), RMS degrees.
+    pub drive_end_heading_error_deg_rms: Option<f64>,
+}
+
 /// What the stage gives the pipeline.
 #[derive(Debug, Clone)]
 pub struct OnboardStage {
-    /// The solution (for later stages).
+    /// The solution (the rover's own; `localization.onboard`).
     pub solution: OnboardSolution,
+    /// The ground's: the same telemetry with the gyro bias the sun fixes measured taken out
+    /// (`solution` where there was no estimate). Later stages build on it.
+    pub ground: OnboardSolution,
+    /// The bias estimate and what it did, when there was one.
+    pub gyro_bias: Option<GyroBiasReport>,
     /// Its stations scored against truth, when there is truth.
     pub localization: Option<LocalizationScore>,
     /// Its attitude scored against truth, when there is truth.
@@ -163,7 +195,29 @@ pub fn score_stations(solution: &OnboardSolution, truth: Option<&Truth>) -> Opti
 
 /// Runs the onboard estimator on `ds` and scores it against `truth` when present.
 pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_sapp::SappError> {
-    let solution = onboard_sapp::estimate_dataset(ds, &SappConfig::default())?;
+    let config = SappConfig::default();
+    let solution = onboard_sapp::estimate_dataset(ds, &config)?;
+    let recal =
+        onboard_sapp::with_dataset_input(ds, |input| onboard_sapp::gyro_bias::recalibrate(input, &config, &solution))?;
+    let gyro_bias = recal.bias.as_ref().map(|b| {
+        let per_h = 3600f64.to_degrees();
+        let sigma = b.sigma_rad_s();
+        let true_bias = truth.and_then(|t| t.summary.as_ref()).and_then(|s| s.imu).map(|i| i.gyro_bias_rad_s);
+        let after = truth.and_then(|t| score_attitude(&recal.solution, t));
+        GyroBiasReport {
+            bias_deg_h: b.bias_rad_s.map(|v| v * per_h),
+            sigma_deg_h: sigma.map(|v| v * per_h),
+            fixes_used: b.fixes_used,
+            carried_h: b.carried_s / 3600.0,
+            nis_mean: b.nis_mean,
+            rejected: b.rejected.clone(),
+            true_bias_deg_h: true_bias.map(|t| t.map(|v| v * per_h)),
+            error_over_sigma: true_bias
+                .map(|t| std::array::from_fn(|k| (b.bias_rad_s[k] - t[k]) / sigma[k].max(1e-30))),
+            heading_error_deg_rms: after.as_ref().map(|a| a.heading_error_deg_rms),
+            drive_end_heading_error_deg_rms: after.and_then(|a| a.drive_end_heading_error_deg_rms),
+        }
+    });
     let localization = score_stations(&solution, truth);
     let attitude = truth.and_then(|t| score_attitude(&solution, t));
     let mut station_errors = Vec::new();
@@ -186,7 +240,7 @@ pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_
             });
         }
     }
-    Ok(OnboardStage { solution, localization, attitude, station_errors })
+    Ok(OnboardStage { solution, ground: recal.solution, gyro_bias, localization, attitude, station_errors })
 }
 
 #[cfg(test)]
@@ -231,6 +285,8 @@ mod tests {
             sun_heading_rad: Some(heading),
             gyro_heading_rad: None,
             sun_tdb_s: vec![t],
+            sun_heading_sigma_rad: Some(0.01),
+            gyro_carry: None,
         };
         let solution = OnboardSolution {
             samples: Vec::new(),

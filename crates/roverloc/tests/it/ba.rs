@@ -54,6 +54,14 @@ fn integrated_bundle_adjustment_of_quick_runs_and_is_no_worse_than_onboard() {
     // predicted σ of the landmark heading (~0.27° from 1.5 px picks on the 14 m context map and
     // 0.75 m picks on the ortho map at 0.4–3 km).
     assert!(b["landmarks"].as_u64().unwrap() >= 3, "landmarks {}", b["landmarks"]);
+    // The ground's gyro bias from the sun fixes, against the simulator's: within 3 σ on every
+    // axis (quick carries the heading 0.4–0.6 h between three fixes, so σ_z stays near the
+    // prior's 1 °/h; gusev-1km's 4.7 h bring it to 0.16 °/h).
+    let g = &report["onboard_gyro_bias"];
+    for k in 0..3 {
+        let z = g["error_over_sigma"][k].as_f64().unwrap_or_else(|| panic!("gyro bias against truth: {g}"));
+        assert!(z.abs() < 3.0, "gyro bias axis {k}: {z} σ off ({g})");
+    }
     let onboard_heading = report["attitude"]["per_site"][0]["heading_error_deg"].as_f64().unwrap();
     let after = onboard_heading + b["first_heading_correction_deg"].as_f64().unwrap();
     assert!(after.abs() < 0.8 && after.abs() < onboard_heading.abs(), "heading {onboard_heading}° → {after}°");

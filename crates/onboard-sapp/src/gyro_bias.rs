@@ -1,0 +1,196 @@
+//! Ground processing of the onboard solution: the gyro bias measured by the sun fixes, and the
+//! solution computed again without it.
+//!
+//! Onboard, each drive starts from a heading that fuses the sun sightings at rest with the
+//! heading the gyros carried from the previous fix, and the estimator treats what the gyros
+//! carried as drifting independently on every drive. But a gyro bias is the same drive after
+//! drive (the LN-200's wanders by ~0.1°/h in a run against its 1°/h turn-on to turn-on spread),
+//! so every carried heading arrives off the same way: on gusev-1km seed 202 the carried heading
+//! was 0.7–2.8° off at every fix, always positive, against sun headings of 0.8° 1-σ.
+//!
+//! Each fix after a carry compares the two. With `h` the carry's sensitivity to a bias `b` in
+//! rover axes ([`GyroCarry`]: `h = gᵀ ∫ R dt`, `g` the heading's gradient at the carry's end),
+//! the carried heading is `ψ_gyro = ψ_prev + Δψ + h · b + n`. A Kalman filter over the fixes with
+//! the state `[ψ, b]` predicts each fix's heading from the previous one by the carried change
+//! less `h · b` (process noise: angle random walk over the carry's duration, the scale factor
+//! over the angle turned, the bias's wander over the carry) and updates it with the sun heading.
+//! The bias is a constant of the state, so the filter's last estimate of it is the batch
+//! estimate over all fixes. A sun heading more than [`REJECT_SIGMA`] σ from the prediction is
+//! left out and named. [`recalibrate`] runs the estimator again with the bias taken out of every
+//! delta-angle and the heading's drift σ shrunk to what the estimate leaves.
+//!
+//! The onboard solution stays the rover's own real-time estimate (`localization.onboard`); this
+//! is what the ground makes of the same telemetry, as [`crate::relevel`] is.
+
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+
+use crate::attitude::wrap_pi;
+use crate::error::Result;
+use crate::estimate::{HeadingSource, OnboardSolution, SappConfig, SappInput, estimate};
+
+/// A sun heading this many σ from the filter's prediction is left out.
+pub const REJECT_SIGMA: f64 = 5.0;
+
+/// The gyro bias the sun fixes measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GyroBiasEstimate {
+    /// The bias, rad/s in rover axes: the configuration's correction plus what the fixes showed.
+    pub bias_rad_s: [f64; 3],
+    /// Its covariance, (rad/s)², rover axes.
+    pub covariance_rad2_s2: [[f64; 3]; 3],
+    /// Sun headings that followed a gyro carry and weighed in.
+    pub fixes_used: usize,
+    /// Total time the gyros carried the heading between those fixes, seconds.
+    pub carried_s: f64,
+    /// Mean normalised innovation squared of the fixes used (1 when the error model is right).
+    pub nis_mean: f64,
+    /// Sun headings left out, with why.
+    pub rejected: Vec<String>,
+}
+
+impl GyroBiasEstimate {
+    /// The 1-σ of each axis of the bias, rad/s.
+    pub fn sigma_rad_s(&self) -> [f64; 3] {
+        let c = &self.covariance_rad2_s2;
+        [c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt(), c[2][2].max(0.0).sqrt()]
+    }
+}
+
+/// The gyro bias from the attitude fixes of `solution`, which `config` made (its
+/// `gyro_bias_rad_s` already taken out): `None` when fewer than two sun headings followed a
+/// gyro carry.
+pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<GyroBiasEstimate> {
+    let sig = config.gyro_bias_sigmas();
+    let mut x = Vector4::zeros();
+    let mut p = Matrix4::zeros();
+    let mut started = false;
+    let mut prev_heading = 0.0;
+    let (mut used, mut carried, mut nis) = (0usize, 0.0, 0.0);
+    let mut rejected = Vec::new();
+    for f in &solution.attitude_fixes {
+        // The heading observation of the fix, apart from the gyros: the sun's, or the configured.
+        let observed = match (f.source, f.sun_heading_rad, f.sun_heading_sigma_rad) {
+            (_, Some(z), Some(s)) => Some((z, s)),
+            (HeadingSource::Configured, _, _) => Some((f.heading_rad, f.heading_sigma_rad)),
+            _ => None,
+        };
+        let carry = f.gyro_carry.zip(f.gyro_heading_rad);
+        if !started {
+            let Some((z, s)) = observed else { continue };
+            x = Vector4::new(z, 0.0, 0.0, 0.0);
+            p = Matrix4::from_diagonal(&Vector4::new(s * s, sig[0].powi(2), sig[1].powi(2), sig[2].powi(2)));
+            started = true;
+            prev_heading = f.heading_rad;
+            continue;
+        }
+        let Some((c, psi_gyro)) = carry else {
+            // No carry to this fix (no drive between): start again from its heading.
+            if let Some((z, s)) = observed {
+                x[0] = z;
+                p.fixed_view_mut::<1, 4>(0, 0).fill(0.0);
+                p.fixed_view_mut::<4, 1>(0, 0).fill(0.0);
+                p[(0, 0)] = s * s;
+            }
+            prev_heading = f.heading_rad;
+            continue;
+        };
+        // Predict: ψ = ψ_prev + (ψ_gyro − ψ_prev,fused) − h·b.
+        let h = Vector3::from(c.bias_sensitivity_s);
+        let delta = wrap_pi(psi_gyro - prev_heading);
+        let mut fm = Matrix4::identity();
+        fm[(0, 1)] = -h.x;
+        fm[(0, 2)] = -h.y;
+        fm[(0, 3)] = -h.z;
+        x[0] = wrap_pi(x[0] + delta - h.dot(&x.fixed_rows::<3>(1)));
+        let q = config.gyro_arw_rad_sqrt_s.powi(2) * c.duration_s
+            + (config.gyro_scale_sigma * c.turned_rad).powi(2)
+            + (config.gyro_bias_instability_rad_s * h.norm()).powi(2);
+        p = fm * p * fm.transpose();
+        p[(0, 0)] += q;
+        prev_heading = f.heading_rad;
+        let Some((z, s)) = observed else { continue };
+        let nu = wrap_pi(z - x[0]);
+        let var = p[(0, 0)] + s * s;
+        if !(var.is_finite() && var > 0.0 && nu.is_finite()) {
+            rejected.push(format!("drive {} (site {}): innovation not finite", f.drive_index, f.site));
+            continue;
+        }
+        if nu.abs() > REJECT_SIGMA * var.sqrt() {
+            rejected.push(format!(
+                "drive {} (site {}): sun heading {:.2}° from the gyros' prediction ({:.1} σ)",
+                f.drive_index,
+                f.site,
+                nu.to_degrees(),
+                nu.abs() / var.sqrt()
+            ));
+            continue;
+        }
+        let k: Vector4<f64> = p.column(0) / var;
+        x += k * nu;
+        x[0] = wrap_pi(x[0]);
+        p -= k * p.row(0);
+        p = (p + p.transpose()) * 0.5;
+        used += 1;
+        carried += c.duration_s;
+        nis += nu * nu / var;
+    }
+    if used < 2 {
+        return None;
+    }
+    let b0 = Vector3::from(config.gyro_bias_rad_s);
+    let b = b0 + x.fixed_rows::<3>(1);
+    let pb: Matrix3<f64> = p.fixed_view::<3, 3>(1, 1).into_owned();
+    let cov = [
+        [pb[(0, 0)], pb[(0, 1)], pb[(0, 2)]],
+        [pb[(1, 0)], pb[(1, 1)], pb[(1, 2)]],
+        [pb[(2, 0)], pb[(2, 1)], pb[(2, 2)]],
+    ];
+    Some(GyroBiasEstimate {
+        bias_rad_s: [b.x, b.y, b.z],
+        covariance_rad2_s2: cov,
+        fixes_used: used,
+        carried_s: carried,
+        nis_mean: nis / used as f64,
+        rejected,
+    })
+}
+
+/// The onboard solution computed again on the ground with the gyro bias the sun fixes measured.
+#[derive(Debug, Clone)]
+pub struct Recalibration {
+    /// The solution without the bias (the first pass's, when there was no estimate).
+    pub solution: OnboardSolution,
+    /// The bias taken out, when the fixes measured one.
+    pub bias: Option<GyroBiasEstimate>,
+    /// The configuration that made `solution`.
+    pub config: SappConfig,
+}
+
+/// Measures the gyro bias from the fixes of `first` ([`estimate`] of `input` with `config`) by
+/// [`estimate_bias`], and runs the estimator again with the bias taken out and the bias's σ that
+/// the estimate leaves (its wander included). Without an estimate (fewer than two sun fixes after
+/// a carry) `first` is returned, with a warning that says so.
+pub fn recalibrate(input: &SappInput<'_>, config: &SappConfig, first: &OnboardSolution) -> Result<Recalibration> {
+    let Some(bias) = estimate_bias(first, config) else {
+        let mut solution = first.clone();
+        solution.warnings.push(
+            "gyro bias not estimated: fewer than two sun fixes followed a gyro carry; the solution keeps the onboard bias model"
+                .to_string(),
+        );
+        return Ok(Recalibration { solution, bias: None, config: *config });
+    };
+    let s = bias.sigma_rad_s();
+    let wander = config.gyro_bias_instability_rad_s;
+    let prior = config.gyro_bias_sigmas();
+    let left = |k: usize| s[k].hypot(wander).min(prior[k]);
+    let second = SappConfig {
+        gyro_bias_rad_s: bias.bias_rad_s,
+        gyro_bias_sigma_axes_rad_s: Some([left(0), left(1), left(2)]),
+        ..*config
+    };
+    let mut solution = estimate(input, &second)?;
+    for r in &bias.rejected {
+        solution.warnings.push(format!("gyro bias estimate: {r}"));
+    }
+    Ok(Recalibration { solution, bias: Some(bias), config: second })
+}
