@@ -693,12 +693,16 @@ fn the_sun_fixes_measure_a_yaw_bias_shared_by_all_drives_and_the_ground_takes_it
 
 #[test]
 fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
-    // On a plane tilted 5° in roll and 10° in pitch, through an arc and a turn in place, a bias
-    // known to the estimator (taken out of every increment) moves the next fix's carried
-    // heading by −h · b: h is checked against that, axis by axis, by finite differences.
+    // On a plane tilted 5° in roll and 10° in pitch, through an arc, a turn in place and 50
+    // minutes straight, a bias known to the estimator (taken out of every increment) moves the
+    // next fix's carried heading by −h · b: h is checked against that, axis by axis, by finite
+    // differences. Over the 3140 s drive Mars' rate turns an attitude error by 0.22 rad, which
+    // moves the tilt axes' sensitivities by a few percent.
     let r0 = attitude(0.3, Tilt { roll_rad: 5f64.to_radians(), pitch_rad: 10f64.to_radians() });
     let t0 = sunny_time();
-    let a = make_stream(t0, r0, &segments(), 1e-6);
+    let mut long = segments();
+    long.push(Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 24_000 });
+    let a = make_stream(t0, r0, &long, 1e-6);
     let t1 = a.end_tdb_s + 600.0;
     let (_, _, r_end) = *a.truth.last().unwrap();
     let b = make_stream(t1, r_end, &segments()[..1], 1e-6);
@@ -736,8 +740,8 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
     let fix = &base.attitude_fixes[1];
     let h = fix.gyro_carry.unwrap().bias_sensitivity_s;
     assert!((fix.gyro_carry.unwrap().duration_s - (a.end_tdb_s - t0)).abs() < 1e-6);
-    // The drive lasted 139.75 s: the yaw sensitivity is about that times cos(tilt).
-    assert!(h[2] > 120.0 && h[2] < 140.0, "h = {h:?}");
+    // The drive lasted 3139.75 s: the yaw sensitivity is about that times cos(tilt).
+    assert!(h[2] > 2900.0 && h[2] < 3200.0, "h = {h:?}");
     let eps = 1e-5;
     for axis in 0..3 {
         let mut c = SappConfig::default();
@@ -749,6 +753,6 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
             s.attitude_fixes[1].gyro_heading_rad.unwrap() - s.attitude_fixes[0].heading_rad
         };
         let dpsi = crate::attitude::wrap_pi(carried(&moved) - carried(&base)) / eps;
-        assert!((dpsi + h[axis]).abs() < 0.01 * h[2], "axis {axis}: ∂ψ/∂b {dpsi} s against −h {} s", -h[axis]);
+        assert!((dpsi + h[axis]).abs() < 1e-3 * h[2], "axis {axis}: ∂ψ/∂b {dpsi} s against −h {} s", -h[axis]);
     }
 }
