@@ -230,6 +230,29 @@ pub struct GyroCarry {
     pub duration_s: f64,
     /// Angle turned about the rover's z axis, |Δθ_z| summed, radians (for the scale factor).
     pub turned_rad: f64,
+    /// The tilt the accelerometers levelled at this fix against the tilt the gyros carried here
+    /// from the last drive's start: the turn from the carried attitude to the levelled one, S
+    /// x and y, radians (`None` when the fix was not levelled).
+    pub tilt_innovation_rad: Option<[f64; 2]>,
+    /// What a bias did to that carried tilt: S rows x and y of the last drive's attitude error
+    /// per unit bias (rover axes), seconds.
+    pub tilt_bias_sensitivity_s: [[f64; 3]; 2],
+    /// What a heading error at the last drive's start did to it (Mars' rate taken out through
+    /// the wrong heading), S x and y, radians per radian.
+    pub tilt_heading_sensitivity: [f64; 2],
+}
+
+impl GyroCarry {
+    fn empty() -> Self {
+        Self {
+            bias_sensitivity_s: [0.0; 3],
+            duration_s: 0.0,
+            turned_rad: 0.0,
+            tilt_innovation_rad: None,
+            tilt_bias_sensitivity_s: [[0.0; 3]; 2],
+            tilt_heading_sensitivity: [0.0; 2],
+        }
+    }
 }
 
 /// The gradient of [`heading_of`] with respect to a small rotation `δφ` of the attitude in S
@@ -495,7 +518,9 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
     // The heading's drift rate, and the tilt's, from the bias left (rover z; x and y).
     let (heading_rate_sigma, tilt_rate_sigma) = (bias_sigma[2], bias_sigma[0].max(bias_sigma[1]));
     // What the gyros did to the heading since the last fix (`GyroCarry`).
-    let mut carry = GyroCarry { bias_sensitivity_s: [0.0; 3], duration_s: 0.0, turned_rad: 0.0 };
+    let mut carry = GyroCarry::empty();
+    // The attitude the gyros carried to the last drive's end, before any levelling there.
+    let mut carried_end: Option<UnitQuaternion<f64>> = None;
     let mut prev_end = f64::NEG_INFINITY;
     let mut imu_used = 0usize;
     let h = crate::attitude::horizontal();
@@ -607,8 +632,12 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         let sun = sun_fix.as_ref().map(|(p, s, _)| (*p, *s));
         let sun_tdb = sun_fix.map(|(_, _, t)| t).unwrap_or_default();
         let gyro = q.map(|q0| (heading_of(&q0), sigma_heading));
+        if levelled && let Some(ce) = carried_end {
+            let w = (attitude(heading_of(&ce), tilt) * ce.inverse()).scaled_axis();
+            carry.tilt_innovation_rad = w.iter().all(|v| v.is_finite()).then_some([w.x, w.y]);
+        }
         let gyro_carry = q.map(|_| carry);
-        carry = GyroCarry { bias_sensitivity_s: [0.0; 3], duration_s: 0.0, turned_rad: 0.0 };
+        carry = GyroCarry::empty();
         // The heading, and the fix it takes in (its σ and weight) for the error budget.
         let mut fix = None;
         let (heading, sigma, source) = match (sun, gyro) {
@@ -683,6 +712,8 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         // estimated attitude, so an attitude error leaks its rate in).
         let mut integral = Matrix3::zeros();
         let omega_cross = omega_s.cross_matrix();
+        // And what a heading error at the start does: `δφ = heading_turn · δψ`.
+        let mut heading_turn = Vector3::z();
         for (s, m) in samples.iter().zip(&motions) {
             let dtheta = Vector3::from(s.delta_angle_rad) - (qd.inverse() * omega_s + gyro_bias) * s.dt_s;
             let q_mid = qd * rotation_of(&(dtheta * 0.5));
@@ -697,6 +728,7 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
             let r_mid = q_mid.to_rotation_matrix();
             budget.step(&dp, r_mid.matrix(), s.dt_s);
             integral += (r_mid.matrix() - omega_cross * integral) * s.dt_s;
+            heading_turn -= omega_cross * heading_turn * s.dt_s;
             carry.duration_s += s.dt_s;
             carry.turned_rad += dtheta.z.abs();
             qd *= rotation_of(&dtheta);
@@ -719,6 +751,12 @@ pub fn estimate(input: &SappInput<'_>, config: &SappConfig) -> Result<OnboardSol
         for (c, hk) in carry.bias_sensitivity_s.iter_mut().zip(h.iter()) {
             *c += hk;
         }
+        carry.tilt_bias_sensitivity_s = [
+            [integral[(0, 0)], integral[(0, 1)], integral[(0, 2)]],
+            [integral[(1, 0)], integral[(1, 1)], integral[(1, 2)]],
+        ];
+        carry.tilt_heading_sensitivity = [heading_turn.x, heading_turn.y];
+        carried_end = Some(qd);
         // Levelled again at the drive's end; the heading is the gyros'.
         let drive_states = &states[states.len() - samples.len()..];
         if let Some(t_end) = level_at_end(samples, &motions, drive_states, config.end_level_window_s) {

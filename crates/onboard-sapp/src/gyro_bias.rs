@@ -22,7 +22,7 @@
 //! The onboard solution stays the rover's own real-time estimate (`localization.onboard`); this
 //! is what the ground makes of the same telemetry, as [`crate::relevel`] is.
 
-use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+use nalgebra::{Matrix2, Matrix2x4, Matrix3, Matrix4, Matrix4x2, Vector2, Vector3, Vector4};
 
 use crate::attitude::wrap_pi;
 use crate::error::Result;
@@ -44,6 +44,10 @@ pub struct GyroBiasEstimate {
     pub carried_s: f64,
     /// Mean normalised innovation squared of the fixes used (1 when the error model is right).
     pub nis_mean: f64,
+    /// Levellings at rest whose tilt, against the tilt the gyros carried there, weighed in.
+    pub levellings_used: usize,
+    /// Their mean normalised innovation squared per axis.
+    pub tilt_nis_mean: f64,
     /// Sun headings left out, with why.
     pub rejected: Vec<String>,
 }
@@ -66,6 +70,7 @@ pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<
     let mut started = false;
     let mut prev_heading = 0.0;
     let (mut used, mut carried, mut nis) = (0usize, 0.0, 0.0);
+    let (mut levellings, mut tilt_nis) = (0usize, 0.0);
     let mut rejected = Vec::new();
     for f in &solution.attitude_fixes {
         // The heading observation of the fix, apart from the gyros: the sun's, or the configured.
@@ -94,6 +99,48 @@ pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<
             prev_heading = f.heading_rad;
             continue;
         };
+        // The levelling at this fix against the tilt the gyros carried through the last drive
+        // from its start: `y = −(Φẑ δψ₀ + M b)_xy + noise`, with `δψ₀ = ψ̂_prev − ψ_prev` the
+        // heading error the drive started with (the state still holds ψ_prev).
+        if let Some(y) = c.tilt_innovation_rad {
+            let ht = Vector2::from(c.tilt_heading_sensitivity);
+            let m = c.tilt_bias_sensitivity_s;
+            let mut hm = Matrix2x4::zeros();
+            for r in 0..2 {
+                hm[(r, 0)] = ht[r];
+                for k in 0..3 {
+                    hm[(r, k + 1)] = -m[r][k];
+                }
+            }
+            let predicted = -ht * wrap_pi(prev_heading - x[0]) + hm.fixed_view::<2, 3>(0, 1) * x.fixed_rows::<3>(1);
+            let nu = Vector2::from(y) - predicted;
+            let r = (2.0 * config.tilt_sigma_rad).powi(2)
+                + config.gyro_arw_rad_sqrt_s.powi(2) * c.duration_s
+                + (config.gyro_bias_instability_rad_s * c.duration_s).powi(2);
+            let sm = hm * p * hm.transpose() + Matrix2::identity() * r;
+            match sm.try_inverse() {
+                Some(si) if nu.iter().all(|v| v.is_finite()) => {
+                    let d2 = (nu.transpose() * si * nu).x;
+                    if d2.sqrt() > REJECT_SIGMA * std::f64::consts::SQRT_2 {
+                        rejected.push(format!(
+                            "drive {} (site {}): levelled tilt {:.3}° from the gyros' prediction ({:.1} σ)",
+                            f.drive_index,
+                            f.site,
+                            nu.norm().to_degrees(),
+                            d2.sqrt()
+                        ));
+                    } else {
+                        let k: Matrix4x2<f64> = p * hm.transpose() * si;
+                        x += k * nu;
+                        p -= k * hm * p;
+                        p = (p + p.transpose()) * 0.5;
+                        levellings += 1;
+                        tilt_nis += d2 / 2.0;
+                    }
+                }
+                _ => rejected.push(format!("drive {} (site {}): tilt innovation not usable", f.drive_index, f.site)),
+            }
+        }
         // Predict: ψ = ψ_prev + (ψ_gyro − ψ_prev,fused) − h·b.
         let h = Vector3::from(c.bias_sensitivity_s);
         let delta = wrap_pi(psi_gyro - prev_heading);
@@ -151,6 +198,8 @@ pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<
         fixes_used: used,
         carried_s: carried,
         nis_mean: nis / used as f64,
+        levellings_used: levellings,
+        tilt_nis_mean: if levellings > 0 { tilt_nis / levellings as f64 } else { 0.0 },
         rejected,
     })
 }

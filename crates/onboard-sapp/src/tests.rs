@@ -552,8 +552,8 @@ fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
 }
 
 /// Six straight drives of 45 m, 900 s each, on level ground, each sun-fixed at rest with the
-/// sighting turned about the rover's z axis by `sun_errors_rad[k]`; the gyros carry a yaw bias of
-/// `yaw_bias_rad_s` on every drive. Returns the input's parts, the true rover position and
+/// sighting turned about the rover's z axis by `sun_errors_rad[k]`; the gyros carry the bias
+/// `bias_rad_s` (rover axes) on every drive. Returns the input's parts, the true rover position and
 /// heading at each panorama, and the sites.
 struct SixDrives {
     imu: Vec<ImuSample>,
@@ -566,7 +566,7 @@ struct SixDrives {
     truth: Vec<(Vector3<f64>, f64)>,
 }
 
-fn six_drives(yaw_bias_rad_s: f64, sun_errors_rad: &[f64; 6], sun_sigma_rad: f64) -> SixDrives {
+fn six_drives(bias_rad_s: Vector3<f64>, sun_errors_rad: &[f64; 6], sun_sigma_rad: f64) -> SixDrives {
     let heading = 1.0;
     let r0 = attitude(heading, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
     let straight = [Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 7200 }];
@@ -585,7 +585,9 @@ fn six_drives(yaw_bias_rad_s: f64, sun_errors_rad: &[f64; 6], sun_sigma_rad: f64
     for k in 0..6u32 {
         let mut s = make_stream(t, r0, &straight, sun_sigma_rad);
         for x in &mut s.imu {
-            x.delta_angle_rad[2] += yaw_bias_rad_s * x.dt_s;
+            for (a, b) in x.delta_angle_rad.iter_mut().zip(bias_rad_s.iter()) {
+                *a += b * x.dt_s;
+            }
         }
         // The sighting's error: the sun seen turned about the rover's z axis.
         let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), sun_errors_rad[k as usize]);
@@ -641,7 +643,7 @@ fn the_sun_fixes_measure_a_yaw_bias_shared_by_all_drives_and_the_ground_takes_it
     let bias = 2f64.to_radians() / 3600.0;
     let sigma = 0.2f64.to_radians();
     let errors = [1.0, -0.6, 0.3, -1.2, 0.8, -0.2].map(|e| e * sigma);
-    let d = six_drives(bias, &errors, sigma);
+    let d = six_drives(Vector3::new(0.0, 0.0, bias), &errors, sigma);
     let (ls, rv) = (landing(), rover());
     let input = six_input(&d, &ls, &rv);
     let config = SappConfig::default();
@@ -658,8 +660,13 @@ fn the_sun_fixes_measure_a_yaw_bias_shared_by_all_drives_and_the_ground_takes_it
         est.bias_rad_s[2] * 3600f64.to_degrees(),
         s[2] * 3600f64.to_degrees()
     );
-    // The horizontal axes hardly show on level ground: their σ stays the prior's.
-    assert!(s[0] > 0.9 * config.gyro_bias_sigma_rad_s && s[1] > 0.9 * config.gyro_bias_sigma_rad_s);
+    // The horizontal axes (zero here) are measured by the levellings at rest against the tilt
+    // the gyros carried, 0.1° of accelerometer error over 900 s: σ ≈ 0.2 °/h.
+    assert_eq!(est.levellings_used, 5);
+    for k in 0..2 {
+        assert!(s[k] < 0.3 * config.gyro_bias_sigma_rad_s, "axis {k}: σ {} °/h", s[k] * 3600f64.to_degrees());
+        assert!(est.bias_rad_s[k].abs() < 3.0 * s[k], "axis {k}: {} °/h", est.bias_rad_s[k] * 3600f64.to_degrees());
+    }
     let recal = crate::gyro_bias::recalibrate(&input, &config, &first).unwrap();
     assert_eq!(recal.config.gyro_bias_rad_s, est.bias_rad_s);
     // The panoramas' headings and positions against truth, before and after.
@@ -754,5 +761,81 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
         };
         let dpsi = crate::attitude::wrap_pi(carried(&moved) - carried(&base)) / eps;
         assert!((dpsi + h[axis]).abs() < 1e-3 * h[2], "axis {axis}: ∂ψ/∂b {dpsi} s against −h {} s", -h[axis]);
+        // The levelling at the next fix sees the carried tilt move the other way: +M b. (The
+        // known bias is also taken out of the two 2 s levelling windows, which moves the
+        // levelled tilts by up to 4 s · b: the tolerance is 3 ‰ of h_z, 9 s.)
+        let tilt = |s: &crate::OnboardSolution| s.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap();
+        let m = fix.gyro_carry.unwrap().tilt_bias_sensitivity_s;
+        for r in 0..2 {
+            let dy = (tilt(&moved)[r] - tilt(&base)[r]) / eps;
+            assert!(
+                (dy - m[r][axis]).abs() < 3e-3 * h[2],
+                "axis {axis}, tilt row {r}: {dy} s against {} s",
+                m[r][axis]
+            );
+        }
     }
+    // A heading error at the drive's start tilts what the gyros carry (Mars' rate taken out
+    // about the wrong axes): the first sun sighting turned by 1 mrad about the rover's z axis
+    // moves the start heading, and the levelling at the next fix sees −Φẑ · δψ₀.
+    let mut turned_sun = sun.clone();
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1e-3);
+    turned_sun[0].direction_rover = (turn * Vector3::from(turned_sun[0].direction_rover)).into();
+    let input = SappInput { sun: &turned_sun, ..input };
+    let moved = estimate(&input, &SappConfig::default()).unwrap();
+    let dpsi0 = crate::attitude::wrap_pi(moved.attitude_fixes[0].heading_rad - base.attitude_fixes[0].heading_rad);
+    assert!(dpsi0.abs() > 5e-4, "the start heading moved by {dpsi0} rad");
+    let ht = fix.gyro_carry.unwrap().tilt_heading_sensitivity;
+    // ω_M's horizontal part over 3140 s: about 0.2 rad per rad.
+    assert!(ht[0].hypot(ht[1]) > 0.1, "Φẑ = {ht:?}");
+    for r in 0..2 {
+        let got = moved.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap()[r]
+            - base.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap()[r];
+        let want = -ht[r] * dpsi0;
+        assert!((got - want).abs() < 0.02 * dpsi0.abs(), "tilt row {r}: {got} rad against {want} rad");
+    }
+}
+
+#[test]
+fn the_levellings_measure_the_tilt_axes_bias_and_the_heading_error_it_hides() {
+    // The six straight drives with a bias of 1.5 °/h on the pitch axis and −1 °/h on the roll
+    // axis, none on yaw. Each drive's levelling at rest sees the tilt the gyros carried off by
+    // 6.5 and 4.4 mrad, against accelerometer levellings of 0.9 mrad.
+    let deg_h = 1f64.to_radians() / 3600.0;
+    let bias = Vector3::new(-1.0 * deg_h, 1.5 * deg_h, 0.0);
+    let sigma = 0.2f64.to_radians();
+    let errors = [0.4, -0.9, 1.1, 0.2, -0.5, 0.7].map(|e| e * sigma);
+    let d = six_drives(bias, &errors, sigma);
+    let (ls, rv) = (landing(), rover());
+    let input = six_input(&d, &ls, &rv);
+    let config = SappConfig::default();
+    let first = estimate(&input, &config).unwrap();
+    let est = crate::gyro_bias::estimate_bias(&first, &config).unwrap();
+    let s = est.sigma_rad_s();
+    for k in 0..3 {
+        assert!(
+            (est.bias_rad_s[k] - bias[k]).abs() < 3.0 * s[k],
+            "axis {k}: {} °/h against {} °/h (σ {} °/h)",
+            est.bias_rad_s[k] / deg_h,
+            bias[k] / deg_h,
+            s[k] / deg_h
+        );
+    }
+    assert!(s[0] < 0.3 * deg_h && s[1] < 0.3 * deg_h, "σ {:?} °/h", s.map(|v| v / deg_h));
+    // The filter's innovations are what the error model says (per axis ~1 for the tilt).
+    assert!(est.tilt_nis_mean < 3.0, "tilt NIS {}", est.tilt_nis_mean);
+    // Taken out, the tilt at each drive's end is right without relevelling.
+    let recal = crate::gyro_bias::recalibrate(&input, &config, &first).unwrap();
+    let z = Vector3::z();
+    let tilt_err = |sol: &crate::OnboardSolution| -> f64 {
+        let mut worst: f64 = 0.0;
+        for di in 0..6 {
+            let last = sol.samples.iter().rfind(|x| x.drive_index == di).unwrap();
+            // Level ground: the true down is the S down.
+            worst = worst.max((last.pose.t_s_rover.rotation() * z).angle(&z));
+        }
+        worst
+    };
+    let (before, after) = (tilt_err(&first), tilt_err(&recal.solution));
+    assert!(before > 5e-3 && after < before / 4.0, "worst tilt at a drive's end {before} → {after} rad");
 }

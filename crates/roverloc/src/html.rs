@@ -945,10 +945,15 @@ fn gyro_bias(r: &Value, a: &Value, body: &mut String) {
     let at = |k: &str, i: usize| g.get(k).and_then(|v| v.get(i));
     let _ = write!(
         body,
-        "<p>The gyro bias, measured on the ground from the {} sun fixes that followed a gyro carry ({} h carried;          mean normalised innovation² {}). The later stages build on the onboard solution with it taken out.</p>         <table><tr><th>Rover axis</th><th>Bias (°/h)</th><th>1-σ (°/h)</th><th>Truth (°/h)</th><th>Error / σ</th></tr>",
+        "<p>The gyro bias, measured on the ground from the {} sun fixes that followed a gyro carry ({} h carried; \
+         mean normalised innovation² {}) and the {} levellings at rest against the tilt the gyros carried there \
+         ({} per axis). The later stages build on the onboard solution with it taken out.</p>\
+         <table><tr><th>Rover axis</th><th>Bias (°/h)</th><th>1-σ (°/h)</th><th>Truth (°/h)</th><th>Error / σ</th></tr>",
         num(g.get("fixes_used"), 0),
         num(g.get("carried_h"), 2),
-        num(g.get("nis_mean"), 2)
+        num(g.get("nis_mean"), 2),
+        num(g.get("levellings_used"), 0),
+        num(g.get("tilt_nis_mean"), 2)
     );
     for (i, axis) in ["x (forward)", "y (right)", "z (down)"].iter().enumerate() {
         let _ = write!(
@@ -962,7 +967,9 @@ fn gyro_bias(r: &Value, a: &Value, body: &mut String) {
     }
     let _ = write!(
         body,
-        "</table><table><tr><th></th><th>Onboard</th><th>Bias taken out</th></tr>         <tr><th class=l>Heading error at drive starts, RMS</th><td>{} °</td><td>{} °</td></tr>         <tr><th class=l>Heading error at drive ends, RMS</th><td>{} °</td><td>{} °</td></tr></table>",
+        "</table><table><tr><th></th><th>Onboard</th><th>Bias taken out</th></tr>\
+         <tr><th class=l>Heading error at drive starts, RMS</th><td>{} °</td><td>{} °</td></tr>\
+         <tr><th class=l>Heading error at drive ends, RMS</th><td>{} °</td><td>{} °</td></tr></table>",
         num(a.get("heading_error_deg_rms"), 3),
         num(g.get("heading_error_deg_rms"), 3),
         num(a.get("drive_end_heading_error_deg_rms"), 3),
@@ -970,7 +977,7 @@ fn gyro_bias(r: &Value, a: &Value, body: &mut String) {
     );
     if let Some(rej) = g.get("rejected").and_then(Value::as_array).filter(|v| !v.is_empty()) {
         let items: Vec<String> = rej.iter().filter_map(Value::as_str).map(esc).collect();
-        let _ = write!(body, "<p class=note>Sun fixes left out: {}</p>", items.join("; "));
+        let _ = write!(body, "<p class=note>Left out of the bias estimate: {}</p>", items.join("; "));
     }
 }
 
@@ -1147,7 +1154,7 @@ mod tests {
             "attitude": {"heading_error_deg_rms": 0.5, "heading_error_deg_max": 0.8, "tilt_error_deg_rms": 0.1,
                          "per_site": [{"site": 1, "heading_error_deg": 0.5, "heading_sigma_deg": 0.4, "tilt_error_deg": 0.1}]},
             "onboard_gyro_bias": {"bias_deg_h": [0.1, -0.2, 1.07], "sigma_deg_h": [1.0, 1.0, 0.163], "fixes_used": 8,
-                                  "carried_h": 4.67, "nis_mean": 0.81, "rejected": ["drive 3 (site 2): sun heading 4.00° from the gyros' prediction (6.0 σ)"],
+                                  "carried_h": 4.67, "nis_mean": 0.81, "levellings_used": 8, "tilt_nis_mean": 0.9, "rejected": ["drive 3 (site 2): sun heading 4.00° from the gyros' prediction (6.0 σ)"],
                                   "true_bias_deg_h": [0.3, 0.1, 1.0], "error_over_sigma": [-0.2, -0.3, 0.43],
                                   "heading_error_deg_rms": 0.25, "drive_end_heading_error_deg_rms": 0.3},
             "bundle": {"image_rms_px_before": 2.5, "image_rms_px_after": 0.31, "object_rms_m_before": 0.2, "object_rms_m_after": 0.02,
@@ -1179,7 +1186,7 @@ mod tests {
             "gyro bias row"
         );
         assert!(r.html.contains("<td>0.500 °</td><td>0.250 °</td>"), "heading before / after");
-        assert!(r.html.contains("6.0 σ"));
+        assert!(r.html.contains("6.0 σ") && r.html.contains("the 8 levellings at rest"));
         assert!(!r.html.contains("<h2 id=\"onboard_gyro_bias\">"), "not repeated as a generic section");
         // The PNG is embedded as base64 ("\x89PNG" → "iVBORw==").
         assert!(r.html.contains("data:image/png;base64,iVBORw=="));

@@ -76,7 +76,11 @@ pub struct GyroBiasReport {
     pub carried_h: f64,
     /// Mean normalised innovation squared of those fixes (1 when the error model is right).
     pub nis_mean: f64,
-    /// Sun fixes left out, and why.
+    /// Levellings at rest whose tilt, against the tilt the gyros carried there, weighed in.
+    pub levellings_used: usize,
+    /// Their mean normalised innovation squared per axis.
+    pub tilt_nis_mean: f64,
+    /// Sun fixes and levellings left out, and why.
     pub rejected: Vec<String>,
     /// The true bias, degrees per hour, when the truth records it.
     pub true_bias_deg_h: Option<[f64; 3]>,
@@ -210,6 +214,8 @@ pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_
             fixes_used: b.fixes_used,
             carried_h: b.carried_s / 3600.0,
             nis_mean: b.nis_mean,
+            levellings_used: b.levellings_used,
+            tilt_nis_mean: b.tilt_nis_mean,
             rejected: b.rejected.clone(),
             true_bias_deg_h: true_bias.map(|t| t.map(|v| v * per_h)),
             error_over_sigma: true_bias
