@@ -663,9 +663,9 @@ fn the_sun_fixes_measure_a_yaw_bias_shared_by_all_drives_and_the_ground_takes_it
     // The horizontal axes (zero here) are measured by the levellings at rest against the tilt
     // the gyros carried, 0.1° of accelerometer error over 900 s: σ ≈ 0.2 °/h.
     assert_eq!(est.levellings_used, 5);
-    for k in 0..2 {
-        assert!(s[k] < 0.3 * config.gyro_bias_sigma_rad_s, "axis {k}: σ {} °/h", s[k] * 3600f64.to_degrees());
-        assert!(est.bias_rad_s[k].abs() < 3.0 * s[k], "axis {k}: {} °/h", est.bias_rad_s[k] * 3600f64.to_degrees());
+    for (k, (sk, bk)) in s.iter().zip(est.bias_rad_s).take(2).enumerate() {
+        assert!(*sk < 0.3 * config.gyro_bias_sigma_rad_s, "axis {k}: σ {} °/h", sk * 3600f64.to_degrees());
+        assert!(bk.abs() < 3.0 * sk, "axis {k}: {} °/h", bk * 3600f64.to_degrees());
     }
     let recal = crate::gyro_bias::recalibrate(&input, &config, &first).unwrap();
     assert_eq!(recal.config.gyro_bias_rad_s, est.bias_rad_s);
@@ -766,12 +766,12 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
         // levelled tilts by up to 4 s · b: the tolerance is 3 ‰ of h_z, 9 s.)
         let tilt = |s: &crate::OnboardSolution| s.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap();
         let m = fix.gyro_carry.unwrap().tilt_bias_sensitivity_s;
-        for r in 0..2 {
+        for (r, m_row) in m.iter().enumerate() {
             let dy = (tilt(&moved)[r] - tilt(&base)[r]) / eps;
             assert!(
-                (dy - m[r][axis]).abs() < 3e-3 * h[2],
+                (dy - m_row[axis]).abs() < 3e-3 * h[2],
                 "axis {axis}, tilt row {r}: {dy} s against {} s",
-                m[r][axis]
+                m_row[axis]
             );
         }
     }
@@ -788,10 +788,10 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
     let ht = fix.gyro_carry.unwrap().tilt_heading_sensitivity;
     // ω_M's horizontal part over 3140 s: about 0.2 rad per rad.
     assert!(ht[0].hypot(ht[1]) > 0.1, "Φẑ = {ht:?}");
-    for r in 0..2 {
+    for (r, ht_r) in ht.iter().enumerate() {
         let got = moved.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap()[r]
             - base.attitude_fixes[1].gyro_carry.unwrap().tilt_innovation_rad.unwrap()[r];
-        let want = -ht[r] * dpsi0;
+        let want = -ht_r * dpsi0;
         assert!((got - want).abs() < 0.02 * dpsi0.abs(), "tilt row {r}: {got} rad against {want} rad");
     }
 }
@@ -802,7 +802,7 @@ fn the_levellings_measure_the_tilt_axes_bias_and_the_heading_error_it_hides() {
     // axis, none on yaw. Each drive's levelling at rest sees the tilt the gyros carried off by
     // 6.5 and 4.4 mrad, against accelerometer levellings of 0.9 mrad.
     let deg_h = 1f64.to_radians() / 3600.0;
-    let bias = Vector3::new(-1.0 * deg_h, 1.5 * deg_h, 0.0);
+    let bias = Vector3::new(-deg_h, 1.5 * deg_h, 0.0);
     let sigma = 0.2f64.to_radians();
     let errors = [0.4, -0.9, 1.1, 0.2, -0.5, 0.7].map(|e| e * sigma);
     let d = six_drives(bias, &errors, sigma);
