@@ -383,6 +383,20 @@ fn estimate_on(
     estimate(&input, &SappConfig::default()).unwrap()
 }
 
+/// The IMU and encoder streams of two drives, one after the other: the second stream counts its
+/// wheels from zero, so it carries the first's totals.
+fn joined(a: &Stream, b: &Stream) -> (Vec<ImuSample>, Vec<EncoderSample>) {
+    let mut imu = a.imu.clone();
+    imu.extend(b.imu.iter().copied());
+    let mut encoders = a.encoders.clone();
+    let last = *a.encoders.last().unwrap();
+    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
+        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
+        ..*e
+    }));
+    (imu, encoders)
+}
+
 fn two_drives(pitch_bias_rad_s: f64) -> (Stream, Stream, Vec<ImageEpoch>, crate::OnboardSolution) {
     let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
     let t0 = sunny_time();
@@ -394,15 +408,7 @@ fn two_drives(pitch_bias_rad_s: f64) -> (Stream, Stream, Vec<ImageEpoch>, crate:
     let t1 = a.end_tdb_s + 3600.0;
     let (_, _, r_end) = *a.truth.last().unwrap();
     let b = make_stream(t1, r_end, &segments()[2..], 1e-6);
-    let mut imu = a.imu.clone();
-    imu.extend(b.imu.iter().copied());
-    let mut encoders = a.encoders.clone();
-    let last = *a.encoders.last().unwrap();
-    // The second stream counts from zero: carry the first's totals.
-    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
-        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
-        ..*e
-    }));
+    let (imu, encoders) = joined(&a, &b);
     let sites = vec![
         SiteRecord { id: 0, sol: 2, parent: None, telemetry_pose: None },
         SiteRecord { id: 1, sol: 2, parent: Some(0), telemetry_pose: None },
@@ -504,41 +510,8 @@ fn a_gyro_bias_shared_by_all_drives_stays_inside_the_height_bound() {
     // drives, not with its square root: the predicted σ must grow the same way, or the error
     // leaves its bound (drives in quadrature would put it at 2.3 σ by the sixth).
     let bias = SappConfig::default().gyro_bias_sigma_rad_s;
-    let r0 = attitude(1.0, Tilt { roll_rad: 0.0, pitch_rad: 0.0 });
-    let straight = [Segment { v_m_s: 0.05, omega_rad_s: 0.0, steps: 7200 }];
-    let mut t = sunny_time();
-    let (mut imu, mut encoders, mut sun) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut drives, mut sites, mut images) = (Vec::new(), Vec::new(), Vec::new());
-    let mut carried = [0i64; 6];
-    for k in 0..6u32 {
-        let mut s = make_stream(t, r0, &straight, 1e-6);
-        for x in &mut s.imu {
-            x.delta_angle_rad[1] += bias * x.dt_s;
-        }
-        imu.extend(s.imu.iter().copied());
-        let skip = usize::from(k > 0); // consecutive drives share the instant at rest
-        encoders.extend(
-            s.encoders
-                .iter()
-                .skip(skip)
-                .map(|e| EncoderSample { wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + carried[i]), ..*e }),
-        );
-        carried = encoders.last().map(|e: &EncoderSample| e.wheel_counts).unwrap();
-        sun.extend(s.sun.iter().copied());
-        sites.push(SiteRecord { id: k, sol: 2, parent: k.checked_sub(1), telemetry_pose: None });
-        drives.push(DriveRecord {
-            id: 1,
-            site: k,
-            sol: 2,
-            start_tdb_s: t,
-            end_tdb_s: s.end_tdb_s,
-            commanded_length_m: 45.0,
-        });
-        images.push(ImageEpoch { id: format!("pano{}", k + 1), tdb_s: s.end_tdb_s + 10.0, site: k + 1 });
-        t = s.end_tdb_s + 300.0;
-    }
-    sites.push(SiteRecord { id: 6, sol: 2, parent: Some(5), telemetry_pose: None });
-    let sol = estimate_on(&sites, &drives, &images, &imu, &encoders, &sun);
+    let d = six_drives(Vector3::new(0.0, bias, 0.0), &[0.0; 6], 1e-6);
+    let sol = estimate_on(&d.sites, &d.drives, &d.images, &d.imu, &d.encoders, &d.sun);
     let mut ratios = Vec::new();
     for k in 1..=6u32 {
         let p = &sol.image_poses[&format!("pano{k}")];
@@ -713,14 +686,7 @@ fn the_carry_sensitivity_is_what_a_small_bias_does_to_the_carried_heading() {
     let t1 = a.end_tdb_s + 600.0;
     let (_, _, r_end) = *a.truth.last().unwrap();
     let b = make_stream(t1, r_end, &segments()[..1], 1e-6);
-    let mut imu = a.imu.clone();
-    imu.extend(b.imu.iter().copied());
-    let mut encoders = a.encoders.clone();
-    let last = *a.encoders.last().unwrap();
-    encoders.extend(b.encoders.iter().map(|e| EncoderSample {
-        wheel_counts: std::array::from_fn(|i| e.wheel_counts[i] + last.wheel_counts[i]),
-        ..*e
-    }));
+    let (imu, encoders) = joined(&a, &b);
     let mut sun = a.sun.clone();
     sun.extend(b.sun.iter().copied());
     let sites = vec![
