@@ -22,7 +22,7 @@
 //! The onboard solution stays the rover's own real-time estimate (`localization.onboard`); this
 //! is what the ground makes of the same telemetry, as [`crate::relevel`] is.
 
-use nalgebra::{Matrix2, Matrix2x4, Matrix3, Matrix4, Matrix4x2, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Matrix4x2, Vector2, Vector3, Vector4};
 
 use crate::attitude::wrap_pi;
 use crate::error::Result;
@@ -88,14 +88,9 @@ pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<
             prev_heading = f.heading_rad;
             continue;
         }
+        // Every fix after the first was carried to by the gyros (the estimator gives a fix no
+        // gyro heading only before its first drive).
         let Some((c, psi_gyro)) = carry else {
-            // No carry to this fix (no drive between): start again from its heading.
-            if let Some((z, s)) = observed {
-                x[0] = z;
-                p.fixed_view_mut::<1, 4>(0, 0).fill(0.0);
-                p.fixed_view_mut::<4, 1>(0, 0).fill(0.0);
-                p[(0, 0)] = s * s;
-            }
             prev_heading = f.heading_rad;
             continue;
         };
@@ -186,12 +181,8 @@ pub fn estimate_bias(solution: &OnboardSolution, config: &SappConfig) -> Option<
     }
     let b0 = Vector3::from(config.gyro_bias_rad_s);
     let b = b0 + x.fixed_rows::<3>(1);
-    let pb: Matrix3<f64> = p.fixed_view::<3, 3>(1, 1).into_owned();
-    let cov = [
-        [pb[(0, 0)], pb[(0, 1)], pb[(0, 2)]],
-        [pb[(1, 0)], pb[(1, 1)], pb[(1, 2)]],
-        [pb[(2, 0)], pb[(2, 1)], pb[(2, 2)]],
-    ];
+    // Symmetric: nalgebra's column-major array is the row-major one.
+    let cov: [[f64; 3]; 3] = p.fixed_view::<3, 3>(1, 1).into_owned().into();
     Some(GyroBiasEstimate {
         bias_rad_s: [b.x, b.y, b.z],
         covariance_rad2_s2: cov,
@@ -213,20 +204,21 @@ pub struct Recalibration {
     pub bias: Option<GyroBiasEstimate>,
     /// The configuration that made `solution`.
     pub config: SappConfig,
+    /// What the recalibration says: no estimate and why, or the fixes it left out.
+    pub warnings: Vec<String>,
 }
 
 /// Measures the gyro bias from the fixes of `first` ([`estimate`] of `input` with `config`) by
 /// [`estimate_bias`], and runs the estimator again with the bias taken out and the bias's σ that
 /// the estimate leaves (its wander included). Without an estimate (fewer than two sun fixes after
-/// a carry) `first` is returned, with a warning that says so.
+/// a carry) `first` is returned, and `warnings` says so.
 pub fn recalibrate(input: &SappInput<'_>, config: &SappConfig, first: &OnboardSolution) -> Result<Recalibration> {
     let Some(bias) = estimate_bias(first, config) else {
-        let mut solution = first.clone();
-        solution.warnings.push(
+        let warnings = vec![
             "gyro bias not estimated: fewer than two sun fixes followed a gyro carry; the solution keeps the onboard bias model"
                 .to_string(),
-        );
-        return Ok(Recalibration { solution, bias: None, config: *config });
+        ];
+        return Ok(Recalibration { solution: first.clone(), bias: None, config: *config, warnings });
     };
     let s = bias.sigma_rad_s();
     let wander = config.gyro_bias_instability_rad_s;
@@ -237,9 +229,7 @@ pub fn recalibrate(input: &SappInput<'_>, config: &SappConfig, first: &OnboardSo
         gyro_bias_sigma_axes_rad_s: Some([left(0), left(1), left(2)]),
         ..*config
     };
-    let mut solution = estimate(input, &second)?;
-    for r in &bias.rejected {
-        solution.warnings.push(format!("gyro bias estimate: {r}"));
-    }
-    Ok(Recalibration { solution, bias: Some(bias), config: second })
+    let solution = estimate(input, &second)?;
+    let warnings = bias.rejected.iter().map(|r| format!("gyro bias estimate: {r}")).collect();
+    Ok(Recalibration { solution, bias: Some(bias), config: second, warnings })
 }

@@ -116,9 +116,7 @@ pub fn run_with(dataset_dir: &Path, out_dir: &Path, options: &RunOptions) -> Res
                 localization.insert("onboard".to_string(), score);
             }
             let mut warnings = onboard.solution.warnings.clone();
-            // The ground pass repeats the onboard fallbacks (with its own σ); only what the bias
-            // estimate itself says is added.
-            warnings.extend(onboard.ground.warnings.iter().filter(|w| w.starts_with("gyro bias")).cloned());
+            warnings.extend(onboard.ground_warnings);
             // The ground's version for every later stage: the gyro bias the sun fixes measured
             // taken out (`onboard_sapp::gyro_bias`), then each drive's tilt drift with the next
             // levelling (`onboard_sapp::relevel`); `localization.onboard` stays the rover's own

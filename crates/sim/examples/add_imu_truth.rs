@@ -9,7 +9,7 @@
 
 use std::path::PathBuf;
 
-use dataset::truth::{ImuErrorTruth, TruthSummary};
+use dataset::truth::TruthSummary;
 use sim::rover::RoverSim;
 use sim::scenario::{derive_seed, seeds};
 
@@ -23,12 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ds = dataset::Dataset::load(&root)?;
     let summary_file = ds.manifest.truth.as_ref().and_then(|t| t.summary.clone()).expect("a truth summary");
     let mut summary: TruthSummary = ron::from_str(&std::fs::read_to_string(root.join(&summary_file))?)?;
-    summary.imu = Some(ImuErrorTruth {
-        gyro_bias_rad_s: e.gyro_bias_rad_s.into(),
-        gyro_scale_factor: e.gyro_scale_factor.into(),
-        accel_bias_m_s2: e.accel_bias_m_s2.into(),
-        accel_scale_factor: e.accel_scale_factor.into(),
-    });
+    summary.imu = Some(e.truth());
     let pretty = ron::ser::PrettyConfig::new();
     std::fs::write(root.join(&summary_file), ron::ser::to_string_pretty(&summary, pretty)?)?;
     let per_h = 3600f64.to_degrees();

@@ -1236,15 +1236,7 @@ pub fn simulate(scenario: &Scenario, out: &Path, progress: &mut dyn FnMut(Progre
         halted_drives: halts.len(),
         halts: halts.clone(),
         orbital_dtm_datum_offset_m: dtm_datum_offsets,
-        imu: Some({
-            let e = rover.imu_errors();
-            dataset::truth::ImuErrorTruth {
-                gyro_bias_rad_s: e.gyro_bias_rad_s.into(),
-                gyro_scale_factor: e.gyro_scale_factor.into(),
-                accel_bias_m_s2: e.accel_bias_m_s2.into(),
-                accel_scale_factor: e.accel_scale_factor.into(),
-            }
-        }),
+        imu: Some(rover.imu_errors().truth()),
     };
     let contact = (summary.wheel_contact_max_gap_m, summary.wheel_contact_gap_over_1cm_fraction);
     let summary_text = ron::ser::to_string_pretty(&summary, ron::ser::PrettyConfig::new())

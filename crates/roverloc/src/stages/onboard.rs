@@ -103,6 +103,8 @@ pub struct OnboardStage {
     pub ground: OnboardSolution,
     /// The bias estimate and what it did, when there was one.
     pub gyro_bias: Option<GyroBiasReport>,
+    /// What the ground's recalibration says (no estimate and why, fixes left out).
+    pub ground_warnings: Vec<String>,
     /// Its stations scored against truth, when there is truth.
     pub localization: Option<LocalizationScore>,
     /// Its attitude scored against truth, when there is truth.
@@ -246,7 +248,15 @@ pub fn run(ds: &Dataset, truth: Option<&Truth>) -> Result<OnboardStage, onboard_
             });
         }
     }
-    Ok(OnboardStage { solution, ground: recal.solution, gyro_bias, localization, attitude, station_errors })
+    Ok(OnboardStage {
+        solution,
+        ground: recal.solution,
+        gyro_bias,
+        ground_warnings: recal.warnings,
+        localization,
+        attitude,
+        station_errors,
+    })
 }
 
 #[cfg(test)]

@@ -58,6 +58,18 @@ pub struct ImuErrors {
     pub accel_vrw_m_s_sqrt_s: f64,
 }
 
+impl ImuErrors {
+    /// The constant errors as the dataset's truth records them (`truth/summary.ron`, `imu`).
+    pub fn truth(&self) -> dataset::truth::ImuErrorTruth {
+        dataset::truth::ImuErrorTruth {
+            gyro_bias_rad_s: self.gyro_bias_rad_s.into(),
+            gyro_scale_factor: self.gyro_scale_factor.into(),
+            accel_bias_m_s2: self.accel_bias_m_s2.into(),
+            accel_scale_factor: self.accel_scale_factor.into(),
+        }
+    }
+}
+
 /// The true increments of one interval, rover axes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrueIncrements {
